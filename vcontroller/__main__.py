@@ -1,0 +1,3 @@
+from vcontroller.cli import main
+
+raise SystemExit(main())
