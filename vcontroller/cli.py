@@ -1,2 +1,91 @@
-def main(argv=None) -> int:
-    return 0
+"""The `vcontroller` command line.
+
+Each subcommand imports what it needs when it runs, so `vcontroller check` starts in a tenth of
+a second and never pays for numpy, scipy or python-control.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Callable, Sequence
+
+
+def _check(args: argparse.Namespace) -> int:
+    from vcontroller.commands.check import run
+
+    return run(args)
+
+
+def _calc(args: argparse.Namespace) -> int:
+    from vcontroller.commands.calc import run
+
+    return run(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="vcontroller",
+        description="A virtual MTS FlexTest/793-style test controller for rehearsing hybrid "
+        "simulations.",
+    )
+    from vcontroller import __version__
+
+    parser.add_argument("--version", action="version", version=f"vcontroller {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    p = sub.add_parser(
+        "check",
+        help="compile calculation scripts (and station files) and report every problem",
+        description="Compile each file and print every error and warning GCC-style "
+        "(FILE:LINE:COL). Exit status 0 when there are no errors, 1 when there are.",
+    )
+    p.add_argument("files", nargs="+", metavar="FILE", help="a .calc script or a station .toml")
+    p.add_argument("--rate", type=int, default=None, help="system rate in Hz (default 1024)")
+    p.add_argument("--quiet", "-q", action="store_true", help="print diagnostics only")
+    p.set_defaults(func=_check)
+
+    p = sub.add_parser(
+        "calc",
+        help="run one calculation script on its own and print its signals as CSV",
+        description="Run a calculation script for N ticks at the given system rate and print "
+        "tick, time and the signals it writes as CSV (full double precision).",
+    )
+    p.add_argument("file", metavar="FILE")
+    p.add_argument("--rate", type=int, default=1024, metavar="HZ", help="system rate (1024)")
+    p.add_argument("--ticks", type=int, required=True, metavar="N", help="ticks to run")
+    p.add_argument("--input", action="append", default=[], metavar="NAME=VALUE",
+                   help="a constant input signal (repeatable)")
+    p.add_argument("--inputs", metavar="FILE.csv",
+                   help="input signals per tick: header = signal names, row k = tick k; "
+                   "the last row holds after the end")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="a calculation parameter; arrays as 'b=[1, -0.5]' (repeatable)")
+    p.add_argument("--output", action="append", default=None, metavar="NAME",
+                   help="print only these signals (repeatable; default: all it writes)")
+    p.add_argument("--every", type=int, default=1, metavar="K", help="print every K-th tick")
+    p.add_argument("--seed", type=int, default=0, metavar="S", help="noise seed (0)")
+    p.add_argument("--budget", type=int, default=None, metavar="OPS",
+                   help="per-tick operation budget for loops (the watchdog)")
+    p.set_defaults(func=_calc)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    func: Callable[[argparse.Namespace], int] = args.func
+    try:
+        return int(func(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+    except BrokenPipeError:  # e.g. `vcontroller calc ... | head`: stop quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

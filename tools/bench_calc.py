@@ -1,0 +1,195 @@
+#!/usr/bin/env python3
+"""Calculation-language benchmark; prints JSON.
+
+- µs per tick of calcs/reference.calc as compiled, side by side (interleaved rounds, one
+  process) with hand-written Python doing the same work, and their ratio;
+- parse and compile time of the reference script (ms);
+- wall time of `vcontroller check` on every script in calcs/ (a fresh process each time).
+
+Targets (issue 2): ≤ 0.5 µs/tick and within 2x of hand-written; compile ≤ 50 ms;
+`vcontroller check` ≤ 0.3 s wall.  The machine is shared: compare the ratios.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from vcontroller.calc import compile_source  # noqa: E402
+from vcontroller.calc.program import CalcProgram  # noqa: E402
+
+RATE = 1024
+P = {
+    "amp": 10.0, "freq": 1.0, "kp": 2.0, "ki": 20.0, "ilim": 5.0, "tv": 0.005, "kv": 50.0,
+    "fc": 0.2, "vs": 1.0, "k": 2.0, "fcut": 200.0,
+}
+
+
+def hand_written(n: int, out: list) -> None:
+    """The reference script written directly in Python, as fast as plain code gets."""
+    sin, tanh, fabs = math.sin, math.tanh, math.fabs
+    amp, freq, kp, ki, ilim = P["amp"], P["freq"], P["kp"], P["ki"], P["ilim"]
+    tv, kv, fc, vs, k = P["tv"], P["kv"], P["fc"], P["vs"], P["k"]
+    dt = 1.0 / RATE
+    w = 2.0 * math.pi * freq
+    alpha = 1.0 - math.exp(-2.0 * math.pi * P["fcut"] / RATE)
+    integ = spool = pos = fb = prev = pk = 0.0
+    first = False
+    reversals = lastdir = 0
+    for tick in range(n):
+        t = tick / RATE
+        cmd = amp * sin(w * t)
+        err = cmd - fb
+        integ = integ + ki * err * dt
+        if integ > ilim:
+            integ = ilim
+        elif integ < -ilim:
+            integ = -ilim
+        u = kp * err + integ
+        u = -10.0 if u < -10.0 else (10.0 if u > 10.0 else u)
+        spool = spool + (u - spool) * dt / tv
+        vel = kv * spool
+        pos = pos + vel * dt
+        ffric = fc * tanh(vel / vs)
+        force = k * pos + ffric
+        fb += alpha * (pos - fb)
+        frate = (force - prev) * RATE if first else 0.0
+        prev, first = force, True
+        direction = 1 if vel >= 0.0 else -1
+        if direction != lastdir:
+            reversals += 1
+            lastdir = direction
+        if fabs(force) > pk:
+            pk = fabs(force)
+        if tick % n == 0:
+            out.append((tick, cmd, u, pos, force, frate, err))
+
+
+def bench_tick(rounds: int, n: int) -> dict:
+    text = (ROOT / "calcs" / "reference.calc").read_text()
+    unit = compile_source(text, "calcs/reference.calc", rate=RATE).unit
+    gen, hand = [], []
+    for _ in range(rounds):  # interleave so both see the same machine load
+        prog = CalcProgram(unit, RATE)
+        t0 = time.perf_counter()
+        prog.run(n, every=n)
+        gen.append((time.perf_counter() - t0) / n * 1e6)
+        out: list = []
+        t0 = time.perf_counter()
+        hand_written(n, out)
+        hand.append((time.perf_counter() - t0) / n * 1e6)
+    # same results?
+    prog = CalcProgram(unit, RATE)
+    rows = prog.run(5000, every=1)
+    ref: list = []
+    hand_written_rows(5000, ref)
+    agree = max(abs(a - b) for r1, r2 in zip(rows, ref, strict=True)
+                for a, b in zip(r1[1:], r2[1:], strict=True))
+    g, h = min(gen), min(hand)
+    return {
+        "us_per_tick_generated": round(g, 4),
+        "us_per_tick_hand_written": round(h, 4),
+        "ratio_generated_to_hand": round(g / h, 3),
+        "us_per_tick_generated_median": round(statistics.median(gen), 4),
+        "us_per_tick_hand_written_median": round(statistics.median(hand), 4),
+        "ticks_per_round": n,
+        "rounds": rounds,
+        "max_abs_difference_over_5000_ticks": agree,
+        "statements": 25,
+    }
+
+
+def hand_written_rows(n: int, out: list) -> None:
+    """Same as hand_written but records every tick (to check both compute the same)."""
+    sin, tanh = math.sin, math.tanh
+    dt = 1.0 / RATE
+    w = 2.0 * math.pi * P["freq"]
+    alpha = 1.0 - math.exp(-2.0 * math.pi * P["fcut"] / RATE)
+    integ = spool = pos = fb = prev = 0.0
+    first = False
+    for tick in range(n):
+        cmd = P["amp"] * sin(w * (tick / RATE))
+        err = cmd - fb
+        integ = min(max(integ + P["ki"] * err * dt, -P["ilim"]), P["ilim"])
+        u = min(max(P["kp"] * err + integ, -10.0), 10.0)
+        spool = spool + (u - spool) * dt / P["tv"]
+        vel = P["kv"] * spool
+        pos = pos + vel * dt
+        force = P["k"] * pos + P["fc"] * tanh(vel / P["vs"])
+        fb += alpha * (pos - fb)
+        frate = (force - prev) * RATE if first else 0.0
+        prev, first = force, True
+        out.append((tick, cmd, u, pos, force, frate, err))
+
+
+def bench_compile(rounds: int) -> dict:
+    """Grammar load (cold, from lark's cache), parse alone, and the whole compile."""
+    from vcontroller.calc.diagnostics import DiagnosticBag
+    from vcontroller.calc.parser import _lark, parse
+
+    text = (ROOT / "calcs" / "reference.calc").read_text()
+    t0 = time.perf_counter()
+    _lark()
+    build = (time.perf_counter() - t0) * 1e3
+    parse_ms, total_ms = [], []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        parse(text, DiagnosticBag("reference.calc", text))
+        t1 = time.perf_counter()
+        result = compile_source(text, "reference.calc", rate=RATE)
+        CalcProgram(result.unit, RATE)  # includes Python's compile() of the generated code
+        t2 = time.perf_counter()
+        parse_ms.append((t1 - t0) * 1e3)
+        total_ms.append((t2 - t1) * 1e3)
+    return {
+        "grammar_load_ms": round(build, 2),
+        "parse_ms": round(min(parse_ms), 3),
+        "compile_ms": round(min(total_ms), 3),
+        "compile_ms_median": round(statistics.median(total_ms), 3),
+    }
+
+
+def bench_check(rounds: int) -> dict:
+    exe = Path(sys.executable).with_name("vcontroller")
+    files = sorted(str(p) for p in (ROOT / "calcs").rglob("*.calc"))
+    subprocess.run([sys.executable, "-m", "compileall", "-q", str(ROOT / "vcontroller")],
+                   check=False)
+    walls = []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        proc = subprocess.run([str(exe), "check", "-q", *files], capture_output=True,
+                              env={**os.environ}, check=False)
+        walls.append(time.perf_counter() - t0)
+        if proc.returncode != 0:
+            raise SystemExit(proc.stdout.decode() + proc.stderr.decode())
+    return {"check_wall_s": round(min(walls), 3),
+            "check_wall_s_median": round(statistics.median(walls), 3),
+            "check_files": len(files)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--rounds", type=int, default=7)
+    ap.add_argument("--ticks", type=int, default=200_000)
+    args = ap.parse_args()
+    result = {"benchmark": "calc", "python": sys.version.split()[0]}
+    result.update(bench_tick(args.rounds, args.ticks))
+    result.update(bench_compile(args.rounds * 3))
+    result.update(bench_check(args.rounds))
+    result["targets"] = {"us_per_tick": 0.5, "ratio_to_hand": 2.0, "compile_ms": 50,
+                         "check_wall_s": 0.3}
+    print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,1461 @@
+"""Check a calculation and generate the Python that runs it once per system tick.
+
+One pass over the syntax tree resolves names (local variable -> calculation parameter ->
+signal; quoted names skip locals), types every expression with C rules (int is 32-bit two's
+complement, real is float64), reports problems with positions, and emits straight-line Python.
+
+Safety: the generated code is built from the tree only.  Script identifiers and quoted names
+never appear in it; they map to numbered internal names (``u0_v3``) chosen here, and numbers
+appear as literals re-printed from their parsed values.  Speed: parameters are baked in as
+literals, every variable is a local of the host's loop function, stateful built-ins keep their
+state in locals too, and 32-bit wrapping is applied lazily, only where a non-modular operation
+needs the canonical value.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from vcontroller.calc import ast
+from vcontroller.calc.diagnostics import DiagnosticBag, Span
+from vcontroller.calc.runtime import (
+    c_ceil,
+    c_cosh,
+    c_exp,
+    c_floor,
+    c_fmod,
+    c_log,
+    c_log10,
+    c_pow,
+    c_quantize,
+    c_sinh,
+    div0,
+    to_int,
+    wrap32,
+)
+
+BUILTIN_SIGNALS = ("Time", "System Tick Count")
+DEFAULT_BUDGET = 100_000
+MAX_ARRAY = 1 << 20
+_UNROLL = 16
+
+
+# ---------------------------------------------------------------- host interface
+@dataclass(slots=True)
+class CalcContext:
+    """What the host (a station or the standalone runner) tells the compiler."""
+
+    rate: int = 1024
+    params: dict[str, float | tuple[float, ...]] = field(default_factory=dict)
+    # Known signal names, or None when any name may be a signal (a script checked on its own).
+    signals: frozenset[str] | None = None
+    # Signals this calculation may assign, or None for "any signal except the built-ins".
+    writable: frozenset[str] | None = None
+    budget: int = DEFAULT_BUDGET
+    prefix: str = "u0_"
+
+
+@dataclass(slots=True)
+class StateVar:
+    ident: str
+    init: float | int | list | tuple
+    array: bool = False
+
+
+@dataclass(slots=True)
+class FaultSite:
+    span: Span
+    message: str
+
+
+@dataclass(slots=True)
+class CalcUnit:
+    """A compiled calculation, ready for a host to splice into its tick function."""
+
+    filename: str
+    reads: list[str]  # signals read, in order of first appearance
+    writes: list[str]  # signals written, in order of first appearance
+    signal_idents: dict[str, str]  # signal name -> the identifier the host chose for it
+    state: list[StateVar]  # persistent locals with their load-time values
+    lines: list[tuple[int, str, Span | None]]  # (indent, python, script span) for one tick
+    faults: list[FaultSite]
+    noise: list[tuple[str, int]]  # (identifier, site number) of NoiseSource objects to bind
+    params: dict[str, float | tuple[float, ...]]
+    has_loops: bool
+
+    def source(self, indent: int = 0) -> str:
+        pad = "    "
+        return "\n".join(pad * (indent + i) + code for i, code, _ in self.lines)
+
+
+# ---------------------------------------------------------------- values
+@dataclass(slots=True)
+class Val:
+    code: str
+    type: str  # "int" or "real"
+    wrapped: bool = True  # int only: value already in [-2**31, 2**31)
+    boolean: bool = False  # Python bool (result of a comparison or logical operator)
+    const: float | int | None = None  # known at compile time
+    simple: bool = False  # a name or literal: safe to repeat without a temporary
+
+    @property
+    def is_const(self) -> bool:
+        return self.const is not None
+
+
+def _lit(value: float | int, typ: str) -> Val:
+    if typ == "int":
+        value = int(value)
+        code = str(value) if value >= 0 else f"({value})"
+        return Val(code, "int", True, False, value, True)
+    value = float(value)
+    if value != value:
+        code = "_nan"
+    elif value in (math.inf, -math.inf):
+        code = "_inf" if value > 0 else "(-_inf)"
+    else:
+        code = repr(value) if math.copysign(1.0, value) > 0 else f"({value!r})"
+    return Val(code, "real", True, False, value, True)
+
+
+_BINARY_INT_ONLY = {"%", "<<", ">>", "&", "|", "^"}
+_COMPARE = {"<", ">", "<=", ">=", "==", "!="}
+
+
+class _Symbol:
+    __slots__ = ("array", "ident", "name", "size", "span", "type")
+
+    def __init__(self, name: str, typ: str, ident: str, span: Span, size: int | None):
+        self.name, self.type, self.ident, self.span, self.size = name, typ, ident, span, size
+        self.array = size is not None
+
+
+class _Loop:
+    __slots__ = ("step",)
+
+    def __init__(self, step: list[tuple[int, str]]):
+        self.step = step  # lines to run before `continue` (a for statement's step)
+
+
+def _fold_binary(op: str, a: float | int, b: float | int, typ: str) -> float | int | None:
+    """Compile-time value of ``a op b`` with exactly the run-time semantics, or None."""
+    if typ == "int":
+        a, b = int(a), int(b)
+        if op == "+":
+            return wrap32(a + b)
+        if op == "-":
+            return wrap32(a - b)
+        if op == "*":
+            return wrap32(a * b)
+        if op in ("/", "%"):
+            if b == 0:
+                return None  # leave it to run time, which faults with a position
+            q = abs(a) // abs(b)
+            if op == "/":
+                return wrap32(q if (a < 0) == (b < 0) else -q)
+            r = abs(a) % abs(b)
+            return -r if a < 0 else r
+        if op == "<<":
+            return wrap32(a << (b & 31))
+        if op == ">>":
+            return a >> (b & 31)
+        if op == "&":
+            return a & b
+        if op == "|":
+            return a | b
+        if op == "^":
+            return a ^ b
+    else:
+        a, b = float(a), float(b)
+        if op == "+":
+            return a + b
+        if op == "-":
+            return a - b
+        if op == "*":
+            return a * b
+        if op == "/":
+            return a / b if b != 0.0 else div0(a, b)
+    if op == "<":
+        return int(a < b)
+    if op == ">":
+        return int(a > b)
+    if op == "<=":
+        return int(a <= b)
+    if op == ">=":
+        return int(a >= b)
+    if op == "==":
+        return int(a == b)
+    if op == "!=":
+        return int(a != b)
+    return None
+
+
+# Pure one-argument real functions: (inline template using {t}, folding function).
+_MATH1: dict[str, tuple[str, Callable[[float], float]]] = {
+    "sqrt": ("(_sqrt({t}) if ({t} := {x}) >= 0.0 else _nan)",
+             lambda x: math.sqrt(x) if x >= 0.0 else math.nan),
+    "exp": ("(_exp({t}) if ({t} := {x}) < 709.0 else _c_exp({t}))", c_exp),
+    "log": ("(_log({t}) if ({t} := {x}) > 0.0 else _c_log({t}))", c_log),
+    "log10": ("(_log10({t}) if ({t} := {x}) > 0.0 else _c_log10({t}))", c_log10),
+    "sin": ("(_sin({t}) if ({t} := {x}) - {t} == 0.0 else _nan)",
+            lambda x: math.sin(x) if x - x == 0.0 else math.nan),
+    "cos": ("(_cos({t}) if ({t} := {x}) - {t} == 0.0 else _nan)",
+            lambda x: math.cos(x) if x - x == 0.0 else math.nan),
+    "tan": ("(_tan({t}) if ({t} := {x}) - {t} == 0.0 else _nan)",
+            lambda x: math.tan(x) if x - x == 0.0 else math.nan),
+    "asin": ("(_asin({t}) if -1.0 <= ({t} := {x}) <= 1.0 else _nan)",
+             lambda x: math.asin(x) if -1.0 <= x <= 1.0 else math.nan),
+    "acos": ("(_acos({t}) if -1.0 <= ({t} := {x}) <= 1.0 else _nan)",
+             lambda x: math.acos(x) if -1.0 <= x <= 1.0 else math.nan),
+    "atan": ("_atan({x})", math.atan),
+    "sinh": ("_c_sinh({x})", c_sinh),
+    "cosh": ("_c_cosh({x})", c_cosh),
+    "tanh": ("_tanh({x})", math.tanh),
+    "floor": ("(_float(_floor({t})) if ({t} := {x}) - {t} == 0.0 else {t})", c_floor),
+    "ceil": ("(_float(_ceil({t})) if ({t} := {x}) - {t} == 0.0 else {t})", c_ceil),
+    "fabs": ("_fabs({x})", math.fabs),
+}
+_MATH2: dict[str, tuple[str, Callable[[float, float], float]]] = {
+    "pow": ("_c_pow({x}, {y})", c_pow),
+    "atan2": ("_atan2({x}, {y})", math.atan2),
+    "fmod": ("_c_fmod({x}, {y})", c_fmod),
+}
+# name -> (min args, max args); None max means "see handler"
+_ARITY: dict[str, tuple[int, int]] = {
+    **{n: (1, 1) for n in _MATH1},
+    **{n: (2, 2) for n in _MATH2},
+    "abs": (1, 1),
+    "min": (2, 2),
+    "max": (2, 2),
+    "sign": (1, 1),
+    "clamp": (3, 3),
+    "shift": (2, 2),
+    "avg": (2, 2),
+    "sum": (2, 2),
+    "SystemRate": (0, 0),
+    "dt": (0, 0),
+    "Pi": (0, 0),
+    "e": (0, 0),
+    "deriv": (1, 1),
+    "integ": (1, 1),
+    "lowpass": (2, 2),
+    "highpass": (2, 2),
+    "delay": (2, 2),
+    "ratelimit": (2, 2),
+    "deadband": (2, 2),
+    "filter": (3, 3),
+    "noise": (1, 1),
+    "quantize": (2, 2),
+}
+BUILTIN_FUNCTIONS = frozenset(_ARITY)
+_SIGNATURES = {
+    "pow": "pow(x, y)",
+    "atan2": "atan2(y, x)",
+    "fmod": "fmod(x, y)",
+    "min": "min(a, b)",
+    "max": "max(a, b)",
+    "lowpass": "lowpass(x, fc)",
+    "highpass": "highpass(x, fc)",
+    "ratelimit": "ratelimit(x, rate)",
+    "deadband": "deadband(x, width)",
+    "noise": "noise(sigma)",
+    "quantize": "quantize(x, lsb)",
+    "SystemRate": "SystemRate()",
+    "dt": "dt()",
+    "Pi": "Pi()",
+    "e": "e()",
+    "shift": "shift(array, x)",
+    "avg": "avg(array, n)",
+    "sum": "sum(array, n)",
+    "filter": "filter(x, b, a)",
+    "delay": "delay(x, n)",
+    "clamp": "clamp(x, lo, hi)",
+}
+
+
+class _Abort(Exception):
+    """An expression could not be typed; its error is already reported."""
+
+
+def _suggest(name: str, options) -> str:
+    import difflib
+
+    close = difflib.get_close_matches(name, list(options), n=1, cutoff=0.75)
+    return f"; did you mean '{close[0]}'?" if close else ""
+
+
+# ---------------------------------------------------------------- the compiler
+class _Compiler:
+    def __init__(
+        self,
+        bag: DiagnosticBag,
+        ctx: CalcContext,
+        signal_ident: Callable[[str], str],
+    ):
+        self.bag = bag
+        self.ctx = ctx
+        self.signal_ident = signal_ident
+        self.p = ctx.prefix
+        self.scopes: list[dict[str, _Symbol]] = [{}]
+        self.nvars = 0
+        self.ntemps = 0
+        self.lines: list[tuple[int, str, Span | None]] = []
+        self.indent = 0
+        self.pre: list[tuple[int, str]] = []
+        self.state: list[StateVar] = []
+        self.faults: list[FaultSite] = []
+        self.noise: list[tuple[str, int]] = []
+        self.reads: list[str] = []
+        self.writes: list[str] = []
+        self.sig_idents: dict[str, str] = {}
+        self.loops: list[_Loop] = []
+        self.has_loops = False
+        self.literal_only = False  # array sizes: literals and arithmetic only
+        self.params_used: dict[str, float | tuple[float, ...]] = {}
+        self.param_arrays: dict[str, str] = {}
+        self.nan_sites: dict[str, int] = {}  # output signal -> fault site of its NaN check
+        self.stmt_span: Span | None = None
+
+    # ----- small helpers
+    def tmp(self) -> str:
+        self.ntemps += 1
+        return f"{self.p}t{self.ntemps}"
+
+    def new_state(self, init, array: bool = False, kind: str = "z") -> str:
+        self.nvars += 1
+        ident = f"{self.p}{kind}{self.nvars}"
+        self.state.append(StateVar(ident, init, array))
+        return ident
+
+    def fault(self, span: Span, message: str) -> int:
+        self.faults.append(FaultSite(span, message))
+        return len(self.faults) - 1
+
+    def emit(self, code: str, span: Span | None = None) -> None:
+        self.lines.append((self.indent, code, span or self.stmt_span))
+
+    def flush_pre(self) -> None:
+        for rel, code in self.pre:
+            self.lines.append((self.indent + rel, code, self.stmt_span))
+        self.pre = []
+
+    def signal(self, name: str, span: Span, write: bool) -> str:
+        if self.ctx.signals is not None and name not in self.ctx.signals and (
+            name not in BUILTIN_SIGNALS
+        ):
+            hint = _suggest(name, self.ctx.signals)
+            kind = "cannot assign unknown signal" if write else "unknown signal"
+            self.bag.error(f'{kind} "{name}"{hint}', span)
+        if write:
+            if name in BUILTIN_SIGNALS:
+                self.bag.error(f'cannot assign built-in signal "{name}"', span)
+            elif self.ctx.writable is not None and name not in self.ctx.writable:
+                outs = ", ".join(f'"{w}"' for w in sorted(self.ctx.writable)) or "none"
+                self.bag.error(
+                    f'cannot assign signal "{name}": it is not an output of this calculation '
+                    f"(outputs: {outs})",
+                    span,
+                )
+            if name not in self.writes:
+                self.writes.append(name)
+        elif name not in self.reads:
+            self.reads.append(name)
+        ident = self.sig_idents.get(name)
+        if ident is None:
+            ident = self.signal_ident(name)
+            self.sig_idents[name] = ident
+        return ident
+
+    def lookup(self, name: str) -> _Symbol | None:
+        for scope in reversed(self.scopes):
+            sym = scope.get(name)
+            if sym is not None:
+                return sym
+        return None
+
+    def canon(self, v: Val) -> Val:
+        if v.type != "int" or v.wrapped:
+            return v
+        return Val(f"((({v.code}) + 2147483648) & 4294967295) - 2147483648", "int", True)
+
+    def as_real(self, v: Val) -> Val:
+        if v.type == "real":
+            return v
+        v = self.canon(v)
+        if v.is_const:
+            return _lit(float(v.const), "real")
+        return Val(f"({v.code} + 0.0)", "real")  # exact for 32-bit ints, cheaper than float()
+
+    def truth(self, v: Val) -> str:
+        """A Python expression that is truthy exactly when the C value is non-zero."""
+        if v.boolean:
+            return v.code
+        return self.canon(v).code
+
+    def as_bool(self, v: Val) -> str:
+        """A Python bool for the C truth value."""
+        if v.boolean:
+            return v.code
+        v = self.canon(v)
+        return f"({v.code} != 0)" if v.type == "int" else f"({v.code} != 0.0)"
+
+    def reuse(self, v: Val) -> tuple[str, str]:
+        """Code for a first use (binding a temporary when needed) and for later uses."""
+        if v.simple:
+            return v.code, v.code
+        t = self.tmp()
+        return f"({t} := {v.code})", t
+
+    def convert(self, v: Val, target: str, span: Span, what: str) -> Val:
+        """Assignment conversion, with the 793's warning for an implicit int->real."""
+        if target == v.type:
+            return self.canon(v) if target == "int" else v
+        if target == "real":
+            self.bag.warning(f"implicit conversion from int to real in assignment to {what}", span)
+            return self.as_real(v)
+        self.bag.warning(
+            f"implicit conversion from real to int in assignment to {what} (truncates)", span
+        )
+        if v.is_const:
+            return _lit(to_int(float(v.const)), "int")
+        return Val(f"_toint({v.code})", "int")
+
+    # ----- expressions
+    def expr(self, e: ast.Expr) -> Val:
+        v = getattr(self, "x_" + type(e).__name__)(e)
+        if v.type == "void":
+            self.bag.error(f"{e.func}() does not return a value", e.span)  # type: ignore[attr-defined]
+            raise _Abort
+        return v
+
+    def x_Num(self, e: ast.Num) -> Val:
+        return _lit(e.value, "int" if e.is_int else "real")
+
+    def x_Name(self, e: ast.Name) -> Val:
+        if self.literal_only:
+            self.bag.error(f"'{e.name}' is not a constant; an array size must be a literal", e.span)
+            raise _Abort
+        if not e.quoted:
+            sym = self.lookup(e.name)
+            if sym is not None:
+                if sym.array:
+                    self.bag.error(f"array '{e.name}' needs an index here", e.span)
+                    raise _Abort
+                return Val(sym.ident, sym.type, True, False, None, True)
+        if e.name in self.ctx.params:
+            value = self.ctx.params[e.name]
+            self.params_used[e.name] = value
+            if isinstance(value, tuple):
+                self.bag.error(f"calculation parameter '{e.name}' is an array; index it", e.span)
+                raise _Abort
+            return _lit(value, "real")
+        return Val(self.signal(e.name, e.span, write=False), "real", simple=True)
+
+    def array_ref(self, name: ast.Name, *, writable: bool) -> tuple[str, int, str, tuple | None]:
+        """(identifier, size, element type, constant values) for an array argument."""
+        if not name.quoted:
+            sym = self.lookup(name.name)
+            if sym is not None:
+                if not sym.array:
+                    self.bag.error(f"'{name.name}' is not an array", name.span)
+                    raise _Abort
+                return sym.ident, sym.size or 0, sym.type, None
+        if name.name in self.ctx.params and isinstance(self.ctx.params[name.name], tuple):
+            values = self.ctx.params[name.name]
+            self.params_used[name.name] = values
+            if writable:
+                self.bag.error(f"cannot modify calculation parameter '{name.name}'", name.span)
+                raise _Abort
+            ident = self.param_arrays.get(name.name, "")
+            return ident, len(values), "real", values
+        self.bag.error(f"undeclared array '{name.name}'", name.span)
+        raise _Abort
+
+    def x_Index(self, e: ast.Index) -> Val:
+        if self.literal_only:
+            self.bag.error("an array size must be a literal", e.span)
+            raise _Abort
+        ident, size, typ, values = self.array_ref(e.target, writable=False)
+        idx = self.expr(e.index)
+        if idx.type != "int":
+            self.bag.error("array index must be an int; convert it with int(...)", e.index.span)
+            raise _Abort
+        idx = self.canon(idx)
+        if idx.is_const:
+            k = int(idx.const)
+            if not 0 <= k < size:
+                self.bag.error(
+                    f"index {k} is out of bounds for '{e.target.name}' (size {size})", e.index.span
+                )
+                raise _Abort
+            if values is not None:
+                return _lit(values[k], "real")
+            return Val(f"{ident}[{k}]", typ)
+        if values is not None and not ident:  # a parameter array indexed at run time
+            ident = self.new_state(tuple(values), array=True, kind="p")
+            self.param_arrays[e.target.name] = ident
+        site = self.fault(
+            e.index.span, f"array index out of bounds for '{e.target.name}' (size {size})"
+        )
+        t = self.tmp()
+        code = f"({ident}[{t}] if 0 <= ({t} := {idx.code}) < {size} else _flt({site}))"
+        return Val(code, typ)
+
+    def x_Cast(self, e: ast.Cast) -> Val:
+        v = self.expr(e.operand)
+        if e.type == "real":
+            return self.as_real(v)
+        if v.type == "int":
+            return self.canon(v)
+        if v.is_const:
+            return _lit(to_int(float(v.const)), "int")
+        return Val(f"_toint({v.code})", "int")
+
+    def x_Unary(self, e: ast.Unary) -> Val:
+        v = self.expr(e.operand)
+        if e.op == "+":
+            return v
+        if e.op == "-":
+            if v.is_const:
+                return _lit(wrap32(-int(v.const)) if v.type == "int" else -float(v.const), v.type)
+            return Val(f"(-{v.code})", v.type, v.type != "int")
+        if e.op == "!":
+            if v.is_const:
+                return _lit(int(not v.const), "int")
+            return Val(f"(not {self.truth(v)})", "int", True, True)
+        # "~"
+        if v.type != "int":
+            self.bag.error("operand of '~' must be an int", e.operand.span)
+            raise _Abort
+        if v.is_const:
+            return _lit(~int(v.const), "int")
+        return Val(f"(~{v.code})", "int", v.wrapped)
+
+    def x_Binary(self, e: ast.Binary) -> Val:
+        op = e.op
+        if op in ("&&", "||"):
+            return self.logical(e)
+        a = self.expr(e.left)
+        b = self.expr(e.right)
+        return self.binary(op, a, b, e)
+
+    def binary(self, op: str, a: Val, b: Val, e: ast.Binary | ast.Assign) -> Val:
+        span = e.op_span
+        both_int = a.type == "int" and b.type == "int"
+        if op in _BINARY_INT_ONLY and not both_int:
+            hint = "; use fmod() for reals" if op == "%" else ""
+            self.bag.error(f"operands of '{op}' must be ints{hint}", span)
+            raise _Abort
+        typ = "int" if both_int else "real"
+        if op in _COMPARE:
+            typ = "int"
+        if a.is_const and b.is_const:
+            folded = _fold_binary(op, a.const, b.const, "int" if both_int else "real")
+            if folded is not None:
+                return _lit(folded, typ)
+        if op in _COMPARE:
+            a, b = self.canon(a), self.canon(b)
+            return Val(f"({a.code} {op} {b.code})", "int", True, True)
+        if both_int:
+            if op in ("+", "-", "*"):
+                return Val(f"({a.code} {op} {b.code})", "int", False)
+            if op == "/":
+                return Val(f"_idiv({self.canon(a).code}, {self.canon(b).code})", "int")
+            if op == "%":
+                return Val(f"_imod({self.canon(a).code}, {self.canon(b).code})", "int")
+            if op == "<<":
+                return Val(f"({a.code} << ({b.code} & 31))", "int", False)
+            if op == ">>":
+                return Val(f"({self.canon(a).code} >> ({b.code} & 31))", "int", True)
+            return Val(f"({a.code} {op} {b.code})", "int", a.wrapped and b.wrapped)
+        a, b = self.canon(a), self.canon(b)
+        if op in ("*", "/") and b.is_const and float(b.const) == 1.0 and a.type == "real":
+            return a  # x*1 and x/1 are exactly x in IEEE arithmetic, NaN and -0.0 included
+        if op == "*" and a.is_const and float(a.const) == 1.0 and b.type == "real":
+            return b
+        if op != "/":
+            return Val(f"({a.code} {op} {b.code})", "real")
+        if b.is_const and float(b.const) != 0.0 and a.type == "real":
+            return Val(f"({a.code} / {b.code})", "real")
+        num = a.code if a.type == "real" else f"_float({a.code})"
+        t = self.tmp()
+        if a.simple:
+            return Val(f"({num} / {t} if ({t} := {b.code}) else _div0({num}, {t}))", "real")
+        n = self.tmp()
+        return Val(
+            f"({n} / {t} if (({n} := {num}) is not None and ({t} := {b.code})) "
+            f"else _div0({n}, {t}))",
+            "real",
+        )
+
+    def guarded(self, e: ast.Expr) -> tuple[Val, list[tuple[int, str]]]:
+        """Generate ``e``, returning its value and the preparation lines it needed."""
+        mark = len(self.pre)
+        v = self.expr(e)
+        prep = self.pre[mark:]
+        del self.pre[mark:]
+        return v, prep
+
+    def logical(self, e: ast.Binary) -> Val:
+        a = self.expr(e.left)
+        b, prep = self.guarded(e.right)
+        if a.is_const and b.is_const and not prep:
+            ta, tb = a.const != 0, b.const != 0
+            return _lit(int(ta and tb) if e.op == "&&" else int(ta or tb), "int")
+        pyop = "and" if e.op == "&&" else "or"
+        if not prep:
+            return Val(f"({self.as_bool(a)} {pyop} {self.as_bool(b)})", "int", True, True)
+        # The right operand has side effects (a stateful built-in): evaluate it only when C would.
+        t = self.tmp()
+        self.pre.append((0, f"{t} = {self.as_bool(a)}"))
+        self.pre.append((0, f"if {'' if e.op == '&&' else 'not '}{t}:"))
+        self.pre.extend((rel + 1, code) for rel, code in prep)
+        self.pre.append((1, f"{t} = {self.as_bool(b)}"))
+        return Val(t, "int", True, True, None, True)
+
+    def x_Ternary(self, e: ast.Ternary) -> Val:
+        c = self.expr(e.cond)
+        a, prep_a = self.guarded(e.then)
+        b, prep_b = self.guarded(e.other)
+        typ = "int" if a.type == b.type == "int" else "real"
+        if typ == "real":
+            a, b = self.as_real(a), self.as_real(b)
+        else:
+            a, b = self.canon(a), self.canon(b)
+        if c.is_const and not prep_a and not prep_b:
+            return a if c.const != 0 else b
+        if not prep_a and not prep_b:
+            return Val(f"({a.code} if {self.truth(c)} else {b.code})", typ, True,
+                       a.boolean and b.boolean)
+        t = self.tmp()
+        self.pre.append((0, f"if {self.truth(c)}:"))
+        self.pre.extend((rel + 1, code) for rel, code in prep_a)
+        self.pre.append((1, f"{t} = {a.code}"))
+        self.pre.append((0, "else:"))
+        self.pre.extend((rel + 1, code) for rel, code in prep_b)
+        self.pre.append((1, f"{t} = {b.code}"))
+        return Val(t, typ, True, False, None, True)
+
+    # ----- calls
+    def x_Call(self, e: ast.Call) -> Val:
+        name = e.func
+        if name not in _ARITY:
+            hint = _suggest(name, _ARITY)
+            self.bag.error(f"unknown function '{name}'{hint}", e.func_span)
+            raise _Abort
+        lo, hi = _ARITY[name]
+        if not lo <= len(e.args) <= hi:
+            sig = _SIGNATURES.get(name, f"{name}({', '.join(['x', 'y', 'z'][:lo])})")
+            want = f"{lo}" if lo == hi else f"{lo} to {hi}"
+            self.bag.error(
+                f"{name}() takes {want} argument{'s' if hi != 1 else ''} "
+                f"({len(e.args)} given); usage: {sig}",
+                e.func_span,
+            )
+            raise _Abort
+        if name in _MATH1:
+            return self.math1(name, e)
+        if name in _MATH2:
+            return self.math2(name, e)
+        return getattr(self, "b_" + name)(e)
+
+    def real_arg(self, e: ast.Expr) -> Val:
+        return self.as_real(self.expr(e))
+
+    def math1(self, name: str, e: ast.Call) -> Val:
+        x = self.real_arg(e.args[0])
+        template, fold = _MATH1[name]
+        if x.is_const:
+            return _lit(fold(float(x.const)), "real")
+        if "{t}" in template:
+            if x.simple:
+                code = template.replace("({t} := {x})", "{x}").format(t=x.code, x=x.code)
+            else:
+                code = template.format(t=self.tmp(), x=x.code)
+        else:
+            code = template.format(x=x.code)
+        return Val(code, "real")
+
+    def math2(self, name: str, e: ast.Call) -> Val:
+        x, y = self.real_arg(e.args[0]), self.real_arg(e.args[1])
+        template, fold = _MATH2[name]
+        if x.is_const and y.is_const:
+            return _lit(fold(float(x.const), float(y.const)), "real")
+        return Val(template.format(x=x.code, y=y.code), "real")
+
+    def unify(self, vals: list[Val]) -> tuple[str, list[Val]]:
+        if all(v.type == "int" for v in vals):
+            return "int", [self.canon(v) for v in vals]
+        return "real", [self.as_real(v) for v in vals]
+
+    def b_abs(self, e: ast.Call) -> Val:
+        v = self.expr(e.args[0])
+        if v.type == "real":
+            return self.math1("fabs", e)
+        v = self.canon(v)
+        if v.is_const:
+            return _lit(wrap32(abs(int(v.const))), "int")
+        first, later = self.reuse(v)
+        return Val(f"({later} if {first} >= 0 else -{later})", "int", False)
+
+    def _minmax(self, e: ast.Call, op: str) -> Val:
+        typ, (a, b) = self.unify([self.expr(e.args[0]), self.expr(e.args[1])])
+        if a.is_const and b.is_const:
+            return _lit(a.const if (a.const < b.const) == (op == "<") else b.const, typ)
+        fa, la = self.reuse(a)
+        fb, lb = self.reuse(b)
+        return Val(f"({la} if {fa} {op} {fb} else {lb})", typ)
+
+    def b_min(self, e: ast.Call) -> Val:
+        return self._minmax(e, "<")
+
+    def b_max(self, e: ast.Call) -> Val:
+        return self._minmax(e, ">")
+
+    def b_sign(self, e: ast.Call) -> Val:
+        v = self.canon(self.expr(e.args[0]))
+        one, zero = ("1", "0") if v.type == "int" else ("1.0", "0.0")
+        if v.is_const:
+            c = v.const
+            return _lit(1 if c > 0 else (-1 if c < 0 else (0 if c == 0 else c)), v.type)
+        first, later = self.reuse(v)
+        tail = zero if v.type == "int" else f"({zero} if {later} == 0.0 else {later})"
+        return Val(f"({one} if {first} > {zero} else (-{one} if {later} < {zero} else {tail}))",
+                   v.type)
+
+    def b_clamp(self, e: ast.Call) -> Val:
+        typ, (x, lo, hi) = self.unify([self.expr(a) for a in e.args])
+        if x.is_const and lo.is_const and hi.is_const:
+            c = lo.const if x.const < lo.const else (hi.const if x.const > hi.const else x.const)
+            return _lit(c, typ)
+        fx, lx = self.reuse(x)
+        flo, llo = self.reuse(lo)
+        fhi, lhi = self.reuse(hi)
+        return Val(f"({llo} if {fx} < {flo} else ({lhi} if {lx} > {fhi} else {lx}))", typ)
+
+    def b_SystemRate(self, e: ast.Call) -> Val:
+        return _lit(self.ctx.rate, "int")
+
+    def b_dt(self, e: ast.Call) -> Val:
+        return _lit(1.0 / self.ctx.rate, "real")
+
+    def b_Pi(self, e: ast.Call) -> Val:
+        return _lit(math.pi, "real")
+
+    def b_e(self, e: ast.Call) -> Val:
+        return _lit(math.e, "real")
+
+    def const_int_arg(self, e: ast.Expr, what: str, minimum: int = 0) -> int:
+        v = self.expr(e)
+        if not v.is_const:
+            self.bag.error(f"{what} must be a constant (a literal or a parameter)", e.span)
+            raise _Abort
+        c = v.const
+        if isinstance(c, float):
+            if c != c or abs(c) > MAX_ARRAY or c != math.floor(c):
+                self.bag.error(f"{what} must be a whole number (got {c!r})", e.span)
+                raise _Abort
+            c = int(c)
+        if not minimum <= c <= MAX_ARRAY:
+            self.bag.error(f"{what} must be between {minimum} and {MAX_ARRAY} (got {c})", e.span)
+            raise _Abort
+        return c
+
+    def array_arg(self, e: ast.Expr, fname: str, *, writable: bool):
+        if not isinstance(e, ast.Name):
+            self.bag.error(f"{fname}() needs an array name here", e.span)
+            raise _Abort
+        return self.array_ref(e, writable=writable)
+
+    def b_shift(self, e: ast.Call) -> Val:
+        ident, size, typ, _ = self.array_arg(e.args[0], "shift", writable=True)
+        x = self.expr(e.args[1])
+        x = self.convert(x, typ, e.args[1].span, f"an element of '{e.args[0].name}'")
+        if size <= 8:
+            for k in range(size - 1, 0, -1):
+                self.pre.append((0, f"{ident}[{k}] = {ident}[{k - 1}]"))
+            self.pre.append((0, f"{ident}[0] = {x.code}"))
+        else:
+            t = self.tmp()
+            self.pre.append((0, f"{t} = {x.code}"))
+            self.pre.append((0, f"{ident}.pop()"))
+            self.pre.append((0, f"{ident}.insert(0, {t})"))
+        return Val("None", "void")
+
+    def _avgsum(self, e: ast.Call, fname: str) -> Val:
+        ident, size, typ, values = self.array_arg(e.args[0], fname, writable=False)
+        n = self.expr(e.args[1])
+        if n.type != "int":
+            self.bag.error(f"{fname}(): n must be an int", e.args[1].span)
+            raise _Abort
+        n = self.canon(n)
+        if n.is_const:
+            k = int(n.const)
+            low = 1 if fname == "avg" else 0
+            if not low <= k <= size:
+                self.bag.error(
+                    f"{fname}(): n = {k} is outside {low}..{size} (the size of "
+                    f"'{e.args[0].name}')",
+                    e.args[1].span,
+                )
+                raise _Abort
+            if values is not None:
+                total = sum(values[:k])
+                return _lit(total / k if fname == "avg" else total, "real")
+            if k <= _UNROLL:
+                terms = " + ".join(f"{ident}[{i}]" for i in range(k)) or "0.0"
+                if typ == "int":
+                    terms = f"_float({terms})"
+                return Val(f"(({terms}) / {k}.0)" if fname == "avg" else f"({terms})", "real")
+            return Val(f"_{fname}_n({ident}, {k})", "real")
+        return Val(f"_{fname}_n({ident}, {n.code})", "real")
+
+    def b_avg(self, e: ast.Call) -> Val:
+        return self._avgsum(e, "avg")
+
+    def b_sum(self, e: ast.Call) -> Val:
+        return self._avgsum(e, "sum")
+
+    # stateful built-ins: each textual call owns locals that persist from tick to tick
+    def b_deriv(self, e: ast.Call) -> Val:
+        x = self.real_arg(e.args[0])
+        prev, first = self.new_state(0.0), self.new_state(False)
+        t, r = self.tmp(), self.tmp()
+        rate = float(self.ctx.rate)
+        self.pre += [
+            (0, f"{t} = {x.code}"),
+            (0, f"{r} = ({t} - {prev}) * {rate!r} if {first} else 0.0"),
+            (0, f"{prev} = {t}"),
+            (0, f"{first} = True"),
+        ]
+        return Val(r, "real", simple=True)
+
+    def b_integ(self, e: ast.Call) -> Val:
+        x = self.real_arg(e.args[0])
+        acc, prev, first = self.new_state(0.0), self.new_state(0.0), self.new_state(False)
+        t = self.tmp()
+        half_dt = 0.5 / self.ctx.rate
+        self.pre += [
+            (0, f"{t} = {x.code}"),
+            (0, f"if {first}:"),
+            (1, f"{acc} += ({t} + {prev}) * {half_dt!r}"),
+            (0, f"{prev} = {t}"),
+            (0, f"{first} = True"),
+        ]
+        return Val(acc, "real", simple=True)
+
+    def _alpha(self, fc: Val, highpass: bool) -> Val:
+        """1 - exp(-2*pi*fc/rate) for a low-pass, exp(-2*pi*fc/rate) for a high-pass."""
+        k = -2.0 * math.pi / self.ctx.rate
+        if fc.is_const:
+            beta = c_exp(k * float(fc.const))
+            return _lit(beta if highpass else 1.0 - beta, "real")
+        t = self.tmp()
+        self.pre.append((0, f"{t} = _c_exp({k!r} * {fc.code})"))
+        return Val(t if highpass else f"(1.0 - {t})", "real", simple=highpass)
+
+    def b_lowpass(self, e: ast.Call) -> Val:
+        x = self.real_arg(e.args[0])
+        a = self._alpha(self.real_arg(e.args[1]), highpass=False)
+        y = self.new_state(0.0)
+        self.pre.append((0, f"{y} += {a.code} * ({x.code} - {y})"))
+        return Val(y, "real", simple=True)
+
+    def b_highpass(self, e: ast.Call) -> Val:
+        x = self.real_arg(e.args[0])
+        b = self._alpha(self.real_arg(e.args[1]), highpass=True)
+        y, xp = self.new_state(0.0), self.new_state(0.0)
+        t = self.tmp()
+        self.pre += [
+            (0, f"{t} = {x.code}"),
+            (0, f"{y} = {b.code} * ({y} + {t} - {xp})"),
+            (0, f"{xp} = {t}"),
+        ]
+        return Val(y, "real", simple=True)
+
+    def b_delay(self, e: ast.Call) -> Val:
+        x = self.real_arg(e.args[0])
+        n = self.const_int_arg(e.args[1], "delay(): the number of ticks")
+        if n == 0:
+            return x
+        buf, pos = self.new_state([0.0] * n, array=True), self.new_state(0)
+        r = self.tmp()
+        self.pre += [
+            (0, f"{r} = {buf}[{pos}]"),
+            (0, f"{buf}[{pos}] = {x.code}"),
+            (0, f"{pos} = {pos} + 1 if {pos} < {n - 1} else 0"),
+        ]
+        return Val(r, "real", simple=True)
+
+    def b_ratelimit(self, e: ast.Call) -> Val:
+        x = self.real_arg(e.args[0])
+        r = self.real_arg(e.args[1])
+        y = self.new_state(0.0)
+        if r.is_const:
+            step = _lit(abs(float(r.const)) / self.ctx.rate, "real")
+        else:
+            step = Val(self.tmp(), "real", simple=True)
+            self.pre.append((0, f"{step.code} = _fabs({r.code}) * {1.0 / self.ctx.rate!r}"))
+        t, d = self.tmp(), self.tmp()
+        s = step.code
+        self.pre += [
+            (0, f"{t} = {x.code}"),
+            (0, f"{d} = {t} - {y}"),
+            (0, f"if {d} > {s}:"),
+            (1, f"{y} += {s}"),
+            (0, f"elif {d} < -{s}:"),
+            (1, f"{y} -= {s}"),
+            (0, "else:"),
+            (1, f"{y} = {t}"),
+        ]
+        return Val(y, "real", simple=True)
+
+    def b_deadband(self, e: ast.Call) -> Val:
+        x = self.real_arg(e.args[0])
+        w = self.real_arg(e.args[1])
+        y = self.new_state(0.0)
+        if w.is_const:
+            hw = _lit(abs(float(w.const)) / 2.0, "real")
+        else:
+            hw = Val(self.tmp(), "real", simple=True)
+            self.pre.append((0, f"{hw.code} = _fabs({w.code}) * 0.5"))
+        t = self.tmp()
+        h = hw.code
+        self.pre += [
+            (0, f"{t} = {x.code}"),
+            (0, f"if {y} < {t} - {h}:"),
+            (1, f"{y} = {t} - {h}"),
+            (0, f"elif {y} > {t} + {h}:"),
+            (1, f"{y} = {t} + {h}"),
+            (0, f"elif {t} != {t}:"),
+            (1, f"{y} = {t}"),
+        ]
+        return Val(y, "real", simple=True)
+
+    def b_quantize(self, e: ast.Call) -> Val:
+        x = self.real_arg(e.args[0])
+        q = self.real_arg(e.args[1])
+        if x.is_const and q.is_const:
+            return _lit(c_quantize(float(x.const), float(q.const)), "real")
+        if q.is_const and float(q.const) != 0.0 and math.isfinite(float(q.const)):
+            t = self.tmp()
+            qc = q.code
+            return Val(f"(_round({t} / {qc}) * {qc} if ({t} := {x.code}) - {t} == 0.0 "
+                       f"and abs({t} / {qc}) < 4.5e15 else {t})", "real")
+        return Val(f"_c_quantize({x.code}, {q.code})", "real")
+
+    def b_noise(self, e: ast.Call) -> Val:
+        sigma = self.real_arg(e.args[0])
+        site = len(self.noise)
+        src = f"{self.p}g{site}"
+        self.noise.append((src, site))
+        buf, pos = self.new_state([], kind="n"), self.new_state(1 << 30)  # buf is rebound
+        r = self.tmp()
+        self.pre += [
+            (0, f"if {pos} >= 4096:"),
+            (1, f"{buf} = {src}.block()"),
+            (1, f"{pos} = 0"),
+            (0, f"{r} = {buf}[{pos}] * {sigma.code}"),
+            (0, f"{pos} += 1"),
+        ]
+        return Val(r, "real", simple=True)
+
+    def b_filter(self, e: ast.Call) -> Val:
+        x = self.real_arg(e.args[0])
+        bi, nb, _bt, bv = self.array_arg(e.args[1], "filter", writable=False)
+        ai, na, _at, av = self.array_arg(e.args[2], "filter", writable=False)
+        if nb < 1 or na < 1:
+            self.bag.error("filter(): the coefficient arrays must not be empty", e.span)
+            raise _Abort
+        order = max(nb, na) - 1
+        t, y = self.tmp(), self.tmp()
+        zs = [self.new_state(0.0) for _ in range(order)]
+
+        def coef(ident: str, values, k: int, n: int) -> Val | None:
+            if k >= n:
+                return None
+            if values is not None:
+                return _lit(values[k], "real")
+            return Val(f"{ident}[{k}]", "real")
+
+        if av is not None and bv is not None:
+            a0 = float(av[0])
+            if a0 == 0.0:
+                self.bag.error("filter(): a[0] must not be zero (it normalises)", e.args[2].span)
+                raise _Abort
+            norm = lambda v: None if v is None else _lit(float(v.const) / a0, "real")  # noqa: E731
+        else:
+            inv = self.tmp()
+            a0c = coef(ai, av, 0, na).code
+            self.pre.append((0, f"{inv} = 1.0 / {a0c} if {a0c} else _nan"))
+            norm = lambda v: None if v is None else Val(f"({v.code} * {inv})", "real")  # noqa: E731
+
+        def term(c: Val | None, var: str) -> str:
+            if c is None or (c.is_const and c.const == 0.0):
+                return ""
+            return f" + {c.code} * {var}"
+
+        b = [norm(coef(bi, bv, k, nb)) for k in range(order + 1)]
+        a = [norm(coef(ai, av, k, na)) for k in range(order + 1)]
+        self.pre.append((0, f"{t} = {x.code}"))
+        first = (f"{zs[0]}" if order else "0.0") + term(b[0], t)
+        self.pre.append((0, f"{y} = {first}"))
+        for k in range(order):
+            rest = zs[k + 1] if k + 1 < order else "0.0"
+            negated = None if a[k + 1] is None else (
+                _lit(-float(a[k + 1].const), "real") if a[k + 1].is_const
+                else Val(f"(-{a[k + 1].code})", "real"))
+            self.pre.append((0, f"{zs[k]} = {rest}{term(b[k + 1], t)}{term(negated, y)}"))
+        return Val(y, "real", simple=True)
+
+    # ----- statements
+    def stmt(self, s: ast.Stmt) -> None:
+        self.stmt_span = s.span
+        try:
+            getattr(self, "s_" + type(s).__name__)(s)
+        except _Abort:
+            self.pre = []
+
+    def body(self, s: ast.Stmt | None) -> None:
+        """Emit a nested statement (an if/loop body), never leaving the block empty."""
+        mark = len(self.lines)
+        self.indent += 1
+        if s is not None:
+            self.stmt(s)
+        if len(self.lines) == mark:
+            self.emit("pass")
+        self.indent -= 1
+
+    def s_Empty(self, s: ast.Empty) -> None:
+        return None
+
+    def s_Block(self, s: ast.Block) -> None:
+        self.scopes.append({})
+        for item in s.body:
+            self.stmt(item)
+        self.scopes.pop()
+
+    def s_Declaration(self, s: ast.Declaration) -> None:
+        for d in s.declarators:
+            self.declare(s.type, d)
+
+    def declare(self, typ: str, d: ast.Declarator) -> None:
+        scope = self.scopes[-1]
+        if d.name in scope:
+            prev = scope[d.name].span
+            self.bag.error(
+                f"'{d.name}' is already declared in this block (line {prev.line})", d.span
+            )
+            return
+        size = None
+        if d.size is not None:
+            self.literal_only = True
+            try:
+                v = self.expr(d.size)
+            except _Abort:
+                v = None
+            finally:
+                self.literal_only = False
+                self.pre = []
+            if v is None:
+                return
+            if not v.is_const or v.type != "int":
+                self.bag.error("array size must be a constant integer", d.size.span)
+                return
+            size = int(v.const)
+            if not 1 <= size <= MAX_ARRAY:
+                self.bag.error(f"array size must be between 1 and {MAX_ARRAY}", d.size.span)
+                return
+        zero: float | int = 0.0 if typ == "real" else 0
+        init: float | int | list = [zero] * size if size is not None else zero
+        if d.init is not None:
+            values = self.initializer(typ, d, size)
+            if values is None:
+                return
+            init = values
+        self.nvars += 1
+        ident = f"{self.p}v{self.nvars}"
+        self.state.append(StateVar(ident, init, size is not None))
+        scope[d.name] = _Symbol(d.name, typ, ident, d.span, size)
+
+    def initializer(self, typ: str, d: ast.Declarator, size: int | None):
+        items = d.init if isinstance(d.init, list) else [d.init]
+        if isinstance(d.init, list) and size is None:
+            self.bag.error(f"'{d.name}' is not an array; a {{...}} initializer needs one", d.span)
+            return None
+        if size is not None and not isinstance(d.init, list):
+            self.bag.error(f"array '{d.name}' needs a {{...}} initializer", d.init.span)
+            return None
+        if size is not None and len(items) > size:
+            self.bag.error(f"too many initializers for '{d.name}[{size}]'", items[size].span)
+            return None
+        values = []
+        for item in items:
+            mark = len(self.pre)
+            try:
+                v = self.expr(item)
+            except _Abort:
+                return None
+            if not v.is_const or len(self.pre) > mark:
+                del self.pre[mark:]
+                self.bag.error(
+                    "an initializer must be a constant (literals, parameters and pure "
+                    "built-ins); it is applied once, at load",
+                    item.span,
+                )
+                return None
+            v = self.convert(v, typ, item.span, f"'{d.name}'")
+            values.append(v.const)
+        if size is None:
+            return values[0]
+        zero = 0.0 if typ == "real" else 0
+        return values + [zero] * (size - len(values))
+
+    def s_Assign(self, s: ast.Assign) -> None:
+        target = s.target
+        if isinstance(target, ast.Index):
+            self.assign_element(s, target)
+            return
+        name = target.name
+        sym = None if target.quoted else self.lookup(name)
+        if sym is not None and sym.array:
+            self.bag.error(f"cannot assign array '{name}' as a whole; assign elements", target.span)
+            return
+        if sym is None and name in self.ctx.params:
+            self.bag.error(f"cannot assign to calculation parameter '{name}'", target.span)
+            return
+        if sym is not None:
+            ident, typ, what = sym.ident, sym.type, f"'{name}'"
+        else:
+            ident, typ, what = self.signal(name, target.span, write=True), "real", f'"{name}"'
+        value = self.expr(s.value)
+        if s.op != "=":
+            current = Val(ident, typ, True, False, None, True)
+            value = self.binary(s.op[0], current, value, s)
+        int_source = value.type == "int"
+        value = self.convert(value, typ, s.value.span, what)
+        self.flush_pre()
+        self.emit(f"{ident} = {value.code}")
+        if sym is None and not int_source and name not in self.nan_sites:
+            # checked once, after the script: a NaN result makes the signal INVALID
+            self.nan_sites[name] = self.fault(s.span, f'NaN assigned to output signal "{name}"')
+
+    def assign_element(self, s: ast.Assign, target: ast.Index) -> None:
+        ident, size, typ, _ = self.array_ref(target.target, writable=True)
+        idx = self.expr(target.index)
+        if idx.type != "int":
+            self.bag.error("array index must be an int; convert it with int(...)",
+                           target.index.span)
+            return
+        idx = self.canon(idx)
+        what = f"an element of '{target.target.name}'"
+        if idx.is_const:
+            k = int(idx.const)
+            if not 0 <= k < size:
+                self.bag.error(
+                    f"index {k} is out of bounds for '{target.target.name}' (size {size})",
+                    target.index.span,
+                )
+                return
+            slot = f"{ident}[{k}]"
+        else:
+            t = self.tmp()
+            site = self.fault(
+                target.index.span,
+                f"array index out of bounds for '{target.target.name}' (size {size})",
+            )
+            self.pre.append((0, f"{t} = {idx.code}"))
+            self.pre.append((0, f"if not 0 <= {t} < {size}:"))
+            self.pre.append((1, f"raise _Fault({site})"))
+            slot = f"{ident}[{t}]"
+        value = self.expr(s.value)
+        if s.op != "=":
+            value = self.binary(s.op[0], Val(slot, typ, True, False, None, True), value, s)
+        value = self.convert(value, typ, s.value.span, what)
+        self.flush_pre()
+        self.emit(f"{slot} = {value.code}")
+
+    def s_CallStmt(self, s: ast.CallStmt) -> None:
+        self.x_Call(s.call)  # a pure call has no effect: only its preparation lines remain
+        self.flush_pre()
+
+    def s_If(self, s: ast.If) -> None:
+        c = self.expr(s.cond)
+        self.flush_pre()
+        if c.is_const:  # still check both branches; emit only the one that runs
+            self.emit("if True:" if c.const != 0 else "if False:")
+        else:
+            self.emit(f"if {self.truth(c)}:")
+        self.body(s.then)
+        if s.other is not None:
+            self.stmt_span = s.other.span
+            self.emit("else:")
+            self.body(s.other)
+
+    def budget_check(self, span: Span, cost: int) -> None:
+        site = self.fault(
+            span,
+            f"operation budget of {self.ctx.budget} per tick exhausted (a loop that does not "
+            "end?)",
+        )
+        ops = f"{self.p}ops"
+        self.emit(f"{ops} -= {cost}")
+        self.emit(f"if {ops} < 0:")
+        self.indent += 1
+        self.emit(f"raise _Fault({site})")
+        self.indent -= 1
+
+    def loop(self, s: ast.While | ast.For, cond: ast.Expr | None, step: ast.Assign | None,
+             body: ast.Stmt) -> None:
+        self.has_loops = True
+        step_lines: list[tuple[int, str]] = []
+        if step is not None:  # generate the step once, in isolation, to reuse at `continue`
+            saved_lines, saved_indent = self.lines, self.indent
+            self.lines, self.indent = [], 0
+            self.stmt(step)
+            step_lines = [(i, code) for i, code, _ in self.lines]
+            self.lines, self.indent = saved_lines, saved_indent
+            self.stmt_span = s.span
+        self.emit("while True:")
+        self.indent += 1
+        self.budget_check(s.span, 1 + _count(body))
+        if cond is not None:
+            c = self.expr(cond)
+            self.flush_pre()
+            if c.is_const:
+                if c.const == 0:
+                    self.emit("break")
+            else:
+                self.emit(f"if not {self.truth(c)}:")
+                self.indent += 1
+                self.emit("break")
+                self.indent -= 1
+        self.loops.append(_Loop(step_lines))
+        self.indent -= 1
+        self.body(body)
+        self.indent += 1
+        self.loops.pop()
+        for i, code in step_lines:
+            self.lines.append((self.indent + i, code, s.span))
+        self.indent -= 1
+
+    def s_While(self, s: ast.While) -> None:
+        self.loop(s, s.cond, None, s.body)
+
+    def s_For(self, s: ast.For) -> None:
+        if s.init is not None:
+            self.stmt(s.init)
+            self.stmt_span = s.span
+        self.loop(s, s.cond, s.step, s.body)
+
+    def s_Break(self, s: ast.Break) -> None:
+        if not self.loops:
+            self.bag.error("'break' outside a loop", s.span)
+            return
+        self.emit("break")
+
+    def s_Continue(self, s: ast.Continue) -> None:
+        if not self.loops:
+            self.bag.error("'continue' outside a loop", s.span)
+            return
+        for i, code in self.loops[-1].step:
+            self.lines.append((self.indent + i, code, s.span))
+        self.emit("continue")
+
+    def program(self, prog: ast.Program) -> None:
+        if self.has_loops_in(prog):
+            self.lines.append((0, f"{self.p}ops = {int(self.ctx.budget)}", None))
+        for s in prog.body:
+            self.stmt(s)
+        self.stmt_span = None
+        self.nan_check()
+
+    def nan_check(self) -> None:
+        """Fault when a real-valued output holds NaN after the script (one test in the
+        common case: a sum is NaN if any term is; inf - inf false alarms fall through)."""
+        if not self.nan_sites:
+            return
+        idents = [self.sig_idents[n] for n in self.nan_sites]
+        if len(idents) == 1:
+            self.emit(f"if {idents[0]} != {idents[0]}:")
+            self.indent += 1
+            self.emit(f"raise _Fault({next(iter(self.nan_sites.values()))})")
+            self.indent -= 1
+            return
+        t = self.tmp()
+        self.emit(f"if ({t} := {' + '.join(idents)}) != {t}:")
+        self.indent += 1
+        for ident, site in zip(idents, self.nan_sites.values(), strict=True):
+            self.emit(f"if {ident} != {ident}:")
+            self.emit(f"    raise _Fault({site})")
+        self.indent -= 1
+    def has_loops_in(self, node) -> bool:
+        if isinstance(node, ast.While | ast.For):
+            return True
+        for attr in ("body", "then", "other"):
+            child = getattr(node, attr, None)
+            if isinstance(child, list):
+                if any(self.has_loops_in(c) for c in child):
+                    return True
+            elif isinstance(child, ast.Stmt) and self.has_loops_in(child):
+                return True
+        return False
+
+
+def _count(s: ast.Stmt | None) -> int:
+    """Statements in a loop body: the cost of one iteration against the budget."""
+    if s is None:
+        return 0
+    if isinstance(s, ast.Block):
+        return sum(_count(c) for c in s.body)
+    if isinstance(s, ast.If):
+        return 1 + _count(s.then) + _count(s.other)
+    if isinstance(s, ast.While | ast.For):
+        return 1 + _count(s.body)
+    return 1
+
+
+# ---------------------------------------------------------------- pragmas (@param docs)
+_PRAGMA = re.compile(r"@(param|input|output)\b[ \t]*(.*)")
+_PARAM = re.compile(
+    r'^(?P<name>"[^"\n]+"|[A-Za-z_][A-Za-z0-9_]*)\s*=?\s*'
+    r"(?P<value>\[[^\]\n]*\]|[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]+)?)"
+    r"\s*(?P<rest>.*)$"
+)
+
+
+@dataclass(slots=True)
+class ParamDoc:
+    name: str
+    default: float | tuple[float, ...]
+    unit: str
+    description: str
+    span: Span
+
+
+@dataclass(slots=True)
+class SignalDoc:
+    name: str
+    direction: str  # "input" or "output"
+    unit: str
+    description: str
+
+
+@dataclass(slots=True)
+class Pragmas:
+    params: dict[str, ParamDoc] = field(default_factory=dict)
+    signals: list[SignalDoc] = field(default_factory=list)
+
+
+def _comment_texts(text: str):
+    """(line, col, text) of each line inside comments."""
+    i, n = 0, len(text)
+    while i < n:
+        ch = text[i]
+        if ch == '"':
+            j = text.find('"', i + 1)
+            nl = text.find("\n", i + 1)
+            i = (j if j >= 0 and (nl < 0 or j < nl) else (nl if nl >= 0 else n)) + 1
+        elif text.startswith("//", i):
+            end = text.find("\n", i)
+            end = n if end < 0 else end
+            yield i + 2, text[i + 2 : end]
+            i = end
+        elif text.startswith("/*", i):
+            end = text.find("*/", i + 2)
+            end = n if end < 0 else end
+            start = i + 2
+            for part in text[start:end].split("\n"):
+                yield start, part
+                start += len(part) + 1
+            i = end + 2
+        else:
+            i += 1
+
+
+def scan_pragmas(text: str, bag: DiagnosticBag) -> Pragmas:
+    """Read ``@param name = value unit description`` (and @input/@output) from comments.
+
+    The 793 keeps calculation parameters beside the expression; a file needs them written down,
+    so a script documents its parameters and their defaults in comments the 793 editor ignores.
+    """
+    out = Pragmas()
+    for offset, line_text in _comment_texts(text):
+        m = _PRAGMA.search(line_text)
+        if not m:
+            continue
+        pos = offset + m.start()
+        line = text.count("\n", 0, pos) + 1
+        col = pos - (text.rfind("\n", 0, pos) + 1) + 1
+        span = Span.at(line, col, len(m.group(0)))
+        kind, body = m.group(1), m.group(2).strip()
+        if kind == "param":
+            pm = _PARAM.match(body)
+            if not pm:
+                bag.error("malformed @param; expected '@param name = value unit description'", span)
+                continue
+            name = pm.group("name").strip('"')
+            raw = pm.group("value")
+            try:
+                if raw.startswith("["):
+                    inner = raw[1:-1].strip()
+                    value: float | tuple[float, ...] = tuple(
+                        float(v) for v in inner.split(",") if v.strip()
+                    )
+                    if not value:
+                        raise ValueError
+                else:
+                    value = float(raw)
+            except ValueError:
+                bag.error(f"@param {name}: cannot read the value {raw!r}", span)
+                continue
+            rest = pm.group("rest").split(None, 1)
+            unit = rest[0] if rest else ""
+            desc = rest[1] if len(rest) > 1 else ""
+            if name in out.params:
+                bag.error(f"@param {name} is documented twice", span)
+                continue
+            out.params[name] = ParamDoc(name, value, unit, desc, span)
+        else:
+            sm = re.match(r'^("[^"\n]+"|[A-Za-z_][A-Za-z0-9_]*)\s*(.*)$', body)
+            if not sm:
+                bag.error(f"malformed @{kind}; expected '@{kind} \"Signal Name\" unit text'", span)
+                continue
+            rest = sm.group(2).split(None, 1)
+            out.signals.append(
+                SignalDoc(
+                    sm.group(1).strip('"'),
+                    kind,
+                    rest[0] if rest else "",
+                    rest[1] if len(rest) > 1 else "",
+                )
+            )
+    return out
+
+
+def compile_program(
+    prog: ast.Program,
+    bag: DiagnosticBag,
+    ctx: CalcContext,
+    signal_ident: Callable[[str], str],
+) -> CalcUnit | None:
+    """Check and generate one calculation; None when it has errors (they are in ``bag``)."""
+    comp = _Compiler(bag, ctx, signal_ident)
+    comp.program(prog)
+    if bag.has_errors():
+        return None
+    return CalcUnit(
+        filename=bag.filename,
+        reads=comp.reads,
+        writes=comp.writes,
+        signal_idents=comp.sig_idents,
+        state=comp.state,
+        lines=comp.lines,
+        faults=comp.faults,
+        noise=comp.noise,
+        params=comp.params_used,
+        has_loops=comp.has_loops,
+    )

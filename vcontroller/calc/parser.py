@@ -1,0 +1,467 @@
+"""Source text -> syntax tree, reporting every syntax problem it can find.
+
+The grammar lives in grammar.lark (LALR, contextual lexer, positions kept).  Before lark sees
+the text, a small scan rejects what no token can start with (a stray '$', an unterminated
+comment or quoted name) and blanks it out, so one bad character costs one diagnostic instead
+of stopping the parse.  Syntax errors are recovered from by inserting a missing ';' when that
+is clearly what was meant, else by skipping tokens to the next ';' or '}'.
+"""
+
+from __future__ import annotations
+
+import re
+from functools import cache
+from importlib import resources
+
+from lark import Lark, Token, Transformer, v_args
+from lark.exceptions import UnexpectedCharacters, UnexpectedInput, UnexpectedToken, VisitError
+
+from vcontroller.calc import ast
+from vcontroller.calc.diagnostics import DiagnosticBag, Span
+
+_ALLOWED = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_")
+_ALLOWED |= set(" \t\r\n\f+-*/%<>=!~&|^?:;,()[]{}.\"")
+
+_READABLE = {
+    "SEMICOLON": "';'",
+    "COMMA": "','",
+    "LPAR": "'('",
+    "RPAR": "')'",
+    "LSQB": "'['",
+    "RSQB": "']'",
+    "LBRACE": "'{'",
+    "RBRACE": "'}'",
+    "COLON": "':'",
+    "QMARK": "'?'",
+    "ASSIGN": "'='",
+    "PLUSEQ": "'+='",
+    "MINUSEQ": "'-='",
+    "STAREQ": "'*='",
+    "SLASHEQ": "'/='",
+    "OROR": "'||'",
+    "ANDAND": "'&&'",
+    "BAR": "'|'",
+    "CARET": "'^'",
+    "AMP": "'&'",
+    "EQ": "'=='",
+    "NE": "'!='",
+    "LE": "'<='",
+    "GE": "'>='",
+    "LT": "'<'",
+    "GT": "'>'",
+    "SHL": "'<<'",
+    "SHR": "'>>'",
+    "PLUS": "'+'",
+    "MINUS": "'-'",
+    "STAR": "'*'",
+    "SLASH": "'/'",
+    "PERCENT": "'%'",
+    "BANG": "'!'",
+    "TILDE": "'~'",
+    "NAME": "a name",
+    "QNAME": "a quoted name",
+    "INT": "a number",
+    "REAL": "a number",
+    "REAL_KW": "'real'",
+    "INT_KW": "'int'",
+    "IF": "'if'",
+    "ELSE": "'else'",
+    "WHILE": "'while'",
+    "FOR": "'for'",
+    "BREAK": "'break'",
+    "CONTINUE": "'continue'",
+    "$END": "end of file",
+}
+_EXPR_START = {"INT", "REAL", "NAME", "QNAME", "LPAR", "BANG", "TILDE", "PLUS", "MINUS"}
+_CAST = {"REAL_KW", "INT_KW"}
+KEYWORDS = frozenset({"real", "int", "if", "else", "while", "for", "break", "continue"})
+_MAX_SYNTAX_ERRORS = 50
+
+
+@cache
+def _lark() -> Lark:
+    grammar = resources.files("vcontroller.calc").joinpath("grammar.lark").read_text("utf-8")
+    return Lark(
+        grammar,
+        parser="lalr",
+        lexer="contextual",
+        propagate_positions=True,
+        maybe_placeholders=True,
+        cache=True,
+    )
+
+
+def decode_source(data: bytes, bag: DiagnosticBag) -> str | None:
+    """Turn file bytes into text; binary or non-UTF-8 input becomes a diagnostic."""
+    nul = data.find(b"\0")
+    if nul >= 0:
+        line = data.count(b"\n", 0, nul) + 1
+        col = nul - (data.rfind(b"\n", 0, nul) + 1) + 1
+        bag.error("file looks binary (it contains a NUL byte)", Span.at(line, col))
+        return None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        col = exc.start - (data.rfind(b"\n", 0, exc.start) + 1) + 1
+        bag.error(
+            f"file is not valid UTF-8 (byte 0x{data[exc.start]:02x} at offset {exc.start})",
+            Span.at(line, col),
+        )
+        return None
+
+
+def _prescan(text: str, bag: DiagnosticBag) -> tuple[str, list[int]]:
+    """Blank out comments, and report and blank characters no token can start with.
+
+    Positions stay intact, so lark's line/column numbers are the file's.
+    """
+    out = list(text)
+    bad: list[int] = []
+    i, n, line, col = 0, len(text), 1, 1
+
+    def advance(k: int = 1) -> None:
+        nonlocal i, line, col
+        for _ in range(k):
+            if i < n and text[i] == "\n":
+                line, col = line + 1, 1
+            else:
+                col += 1
+            i += 1
+
+    while i < n:
+        ch = text[i]
+        if ch == "/" and text.startswith("//", i):
+            while i < n and text[i] != "\n":
+                out[i] = " "
+                advance()
+        elif ch == "/" and text.startswith("/*", i):
+            end = text.find("*/", i + 2)
+            if end < 0:
+                bag.error("unterminated comment ('/*' without '*/')", Span.at(line, col, 2))
+                end = n
+            for j in range(i, min(end + 2, n)):
+                if out[j] != "\n":
+                    out[j] = " "
+            if end >= n:
+                break
+            advance(end + 2 - i)
+        elif ch == '"':
+            end = i + 1
+            while end < n and text[end] not in '"\n':
+                end += 1
+            if end >= n or text[end] == "\n":
+                bag.error("unterminated quoted name (missing closing '\"')", Span.at(line, col))
+                for j in range(i, end):
+                    out[j] = " "
+            advance(end + 1 - i)
+        elif ch not in _ALLOWED:
+            shown = repr(ch) if ch.isprintable() else f"U+{ord(ch):04X}"
+            bag.error(f"unexpected character {shown}", Span.at(line, col))
+            out[i] = " "
+            bad.append(i)
+            advance()
+        else:
+            advance()
+    return "".join(out), bad
+
+
+_FOR_DECL = re.compile(r"\bfor\s*\(\s*(int|real)\b")
+
+
+def _reject_for_declarations(text: str, bag: DiagnosticBag) -> str:
+    """``for (int i = 0; ...)`` would run its initializer only once, at load: refuse it clearly."""
+    for m in _FOR_DECL.finditer(text):
+        line = text.count("\n", 0, m.start(1)) + 1
+        col = m.start(1) - (text.rfind("\n", 0, m.start(1)) + 1) + 1
+        bag.error(
+            "a declaration is not allowed in a for statement (variables are static and "
+            "initialised once, at load); declare the variable before the loop",
+            Span.at(line, col, len(m.group(1))),
+        )
+        depth, j = 0, m.end(0) - len(m.group(1)) - 1  # at the '('
+        while j < len(text):
+            depth += {"(": 1, ")": -1}.get(text[j], 0)
+            if depth == 0:
+                break
+            j += 1
+        lo, hi = m.start(0), min(j + 1, len(text))
+        text = text[:lo] + "".join(c if c == "\n" else " " for c in text[lo:hi]) + text[hi:]
+    return text
+
+
+def _describe(token: Token) -> str:
+    if token.type == "$END":
+        return "end of file"
+    return repr(str(token))
+
+
+def _expected(names: set[str]) -> str:
+    if len(names & _EXPR_START) >= 4 and len(names - _EXPR_START - _CAST) <= 2:
+        rest = sorted(_READABLE.get(t, t) for t in names - _EXPR_START - _CAST)
+        return "an expression" + (" or " + " or ".join(rest) if rest else "")
+    shown = sorted({_READABLE.get(t, f"'{t}'") for t in names})
+    if len(shown) > 6:
+        return "a statement or declaration"
+    return " or ".join(shown)
+
+
+class _Recovery:
+    """Report a syntax error, then blank out the statement it is in and parse again.
+
+    Blanking keeps every later position unchanged, so diagnostics keep pointing at the file;
+    parsing again from a clean state avoids the cascades that token skipping produces.
+    """
+
+    def __init__(self, bag: DiagnosticBag, text: str):
+        self.bag = bag
+        self.text = text  # comments already blanked
+
+    def _line_col(self, offset: int) -> tuple[int, int]:
+        line = self.text.count("\n", 0, offset) + 1
+        return line, offset - (self.text.rfind("\n", 0, offset) + 1) + 1
+
+    def _previous_end(self, pos: int) -> int | None:
+        """Offset just after the last non-blank character before ``pos``."""
+        j = min(pos, len(self.text)) - 1
+        while j >= 0 and self.text[j] in " \t\r\n\f":
+            j -= 1
+        return j + 1 if j >= 0 else None
+
+    def report(self, e: UnexpectedInput) -> tuple[int, int] | None:
+        """Record ``e``; return the (start, end) offsets to blank, or None to stop."""
+        if isinstance(e, UnexpectedCharacters):  # the prescan should prevent these
+            pos = e.pos_in_stream
+            self.bag.error(f"unexpected character {e.char!r}", Span.at(e.line, e.column))
+            return pos, pos + 1
+        assert isinstance(e, UnexpectedToken)
+        tok = e.token
+        accepts = set(e.accepts or e.expected or ())
+        at_end = tok.type == "$END"
+        pos = len(self.text) if at_end or tok.start_pos is None else tok.start_pos
+        prev = self._previous_end(pos)
+        where = Span.at(*self._line_col(prev)) if prev is not None else Span.at(1, 1)
+        if at_end:
+            if "RBRACE" in accepts:
+                self.bag.error("unexpected end of file; a '{' is not closed by '}'", where)
+            else:
+                self.bag.error(f"unexpected end of file; expected {_expected(accepts)}", where)
+            return None
+        keyword = self._keyword_before(pos)
+        if keyword is not None and keyword[0] == "else":  # the lexer took a stray else for a name
+            span = Span.at(*self._line_col(keyword[1]), 4)
+            self.bag.error("'else' without a matching 'if'", span)
+            return self._statement_around(pos)
+        if "SEMICOLON" in accepts and prev is not None and tok.line > self._line_col(prev)[0]:
+            self.bag.error(f"expected ';' before {_describe(tok)}", where)
+        else:
+            self.bag.error(
+                f"unexpected {_describe(tok)}; expected {_expected(accepts)}", _tspan(tok)
+            )
+        return self._statement_around(pos)
+
+    def _keyword_before(self, pos: int) -> tuple[str, int] | None:
+        """A reserved word the lexer took for a name just before ``pos``, if any."""
+        j = self._previous_end(pos)
+        if j is None:
+            return None
+        k = j
+        while k > 0 and (self.text[k - 1].isalnum() or self.text[k - 1] == "_"):
+            k -= 1
+        word = self.text[k:j]
+        return (word, k) if word in KEYWORDS else None
+
+    def _statement_around(self, pos: int) -> tuple[int, int]:
+        """The offsets of the statement containing ``pos``, braces kept balanced."""
+        text = self.text
+        start = pos
+        while start > 0 and text[start - 1] not in ";{}":
+            start -= 1
+        depth, i = 0, start
+        while i < len(text):
+            ch = text[i]
+            if ch == "{":
+                depth += 1
+            elif ch == "}":
+                if depth == 0:  # the enclosing block ends: keep its brace unless it is the error
+                    stray = i == pos and not text[start:i].strip()
+                    return start, i + 1 if stray else i
+                depth -= 1
+                if depth == 0 and i >= pos:
+                    return start, i + 1
+            elif ch == ";" and depth == 0 and i >= pos:
+                return start, i + 1
+            i += 1
+        return start, len(text)
+
+
+def _span(meta) -> Span:
+    return Span(meta.line, meta.column, meta.end_line, meta.end_column)
+
+
+def _tspan(tok: Token) -> Span:
+    return Span(tok.line, tok.column, tok.end_line or tok.line, tok.end_column or tok.column + 1)
+
+
+class _ToAst(Transformer):
+    """lark tree -> vcontroller.calc.ast nodes."""
+
+    def __init__(self, bag: DiagnosticBag):
+        super().__init__(visit_tokens=False)
+        self.bag = bag
+
+    @v_args(meta=True)
+    def start(self, meta, items):
+        span = _span(meta) if not meta.empty else Span(1, 1, 1, 1)
+        return ast.Program(span, [i for i in items if i is not None])
+
+    def type(self, items):
+        return str(items[0])
+
+    @v_args(meta=True)
+    def declaration(self, meta, items):
+        return ast.Declaration(_span(meta), str(items[0]), items[1:])
+
+    @v_args(meta=True)
+    def declarator(self, meta, items):
+        name, size, _assign, init = items
+        return ast.Declarator(_span(meta), str(name), size, init)
+
+    def array_size(self, items):
+        return items[0]
+
+    def init_list(self, items):
+        return [i for i in items if i is not None]
+
+    @v_args(meta=True)
+    def empty(self, meta, items):
+        return ast.Empty(_span(meta))
+
+    @v_args(meta=True)
+    def block(self, meta, items):
+        return ast.Block(_span(meta), [i for i in items if i is not None])
+
+    @v_args(meta=True)
+    def assignment(self, meta, items):
+        target, op, value = items
+        return ast.Assign(_span(meta), target, str(op), _tspan(op), value)
+
+    @v_args(meta=True)
+    def call_stmt(self, meta, items):
+        return ast.CallStmt(_span(meta), items[0])
+
+    @v_args(meta=True)
+    def if_stmt(self, meta, items):
+        _kw, cond, then, _else, other = items
+        return ast.If(_span(meta), cond, then, other)
+
+    @v_args(meta=True)
+    def while_stmt(self, meta, items):
+        return ast.While(_span(meta), items[1], items[2])
+
+    @v_args(meta=True)
+    def for_stmt(self, meta, items):
+        _kw, init, cond, step, body = items
+        return ast.For(_span(meta), init, cond, step, body)
+
+    @v_args(meta=True)
+    def break_stmt(self, meta, items):
+        return ast.Break(_span(meta))
+
+    @v_args(meta=True)
+    def continue_stmt(self, meta, items):
+        return ast.Continue(_span(meta))
+
+    # ----- expressions -----
+    @v_args(meta=True)
+    def name(self, meta, items):
+        tok = items[0]
+        if tok.type == "QNAME":
+            text = str(tok)[1:-1]
+            if not text:
+                self.bag.error("empty quoted name", _tspan(tok))
+            return ast.Name(_tspan(tok), text, True)
+        if str(tok) in KEYWORDS:
+            self.bag.error(f"'{tok}' is a reserved word and cannot be used as a name", _tspan(tok))
+        return ast.Name(_tspan(tok), str(tok), False)
+
+    @v_args(meta=True)
+    def index(self, meta, items):
+        return ast.Index(_span(meta), items[0], items[1])
+
+    @v_args(meta=True)
+    def int_lit(self, meta, items):
+        text = str(items[0])
+        value = int(text, 16) if text[:2] in ("0x", "0X") else int(text)
+        span = _tspan(items[0])
+        if text[:2] in ("0x", "0X"):
+            if value > 0xFFFFFFFF:
+                self.bag.error(f"hex constant {text} does not fit in a 32-bit int", span)
+                value = 0
+            elif value > 0x7FFFFFFF:
+                value -= 1 << 32  # the two's-complement bit pattern, as C's int conversion
+        elif value > 0x7FFFFFFF:
+            self.bag.error(
+                f"integer constant {text} is too large for int (max 2147483647); "
+                f"write it as a real, e.g. {text}.0",
+                span,
+            )
+            value = 0
+        return ast.Num(span, value, True)
+
+    @v_args(meta=True)
+    def real_lit(self, meta, items):
+        return ast.Num(_tspan(items[0]), float(str(items[0])), False)
+
+    @v_args(meta=True)
+    def call(self, meta, items):
+        name, *args = items
+        args = [a for a in args if a is not None]
+        return ast.Call(_span(meta), str(name), _tspan(name), args)
+
+    @v_args(meta=True)
+    def cast(self, meta, items):
+        return ast.Cast(_span(meta), str(items[0]), items[1])
+
+    @v_args(meta=True)
+    def unop(self, meta, items):
+        return ast.Unary(_span(meta), str(items[0]), items[1])
+
+    @v_args(meta=True)
+    def binop(self, meta, items):
+        left, op, right = items
+        return ast.Binary(_span(meta), str(op), _tspan(op), left, right)
+
+    @v_args(meta=True)
+    def ternary(self, meta, items):
+        return ast.Ternary(_span(meta), items[0], items[1], items[2])
+
+
+def parse(text: str, bag: DiagnosticBag) -> ast.Program | None:
+    """Parse script text; syntax problems go into ``bag``. Returns None if nothing usable."""
+    clean, bad = _prescan(text, bag)
+    for pos in bad:  # one stray character costs one diagnostic: drop its whole statement
+        lo, hi = _Recovery(bag, clean)._statement_around(pos)
+        clean = clean[:lo] + "".join(c if c == "\n" else " " for c in clean[lo:hi]) + clean[hi:]
+    clean = _reject_for_declarations(clean, bag)
+    for _attempt in range(_MAX_SYNTAX_ERRORS):
+        try:
+            tree = _lark().parse(clean)
+            break
+        except UnexpectedInput as exc:
+            region = _Recovery(bag, clean).report(exc)
+            if region is None:
+                return None
+            lo, hi = region
+            blanked = "".join(c if c == "\n" else " " for c in clean[lo:hi])
+            if blanked == clean[lo:hi]:  # no progress: give up rather than loop
+                return None
+            clean = clean[:lo] + blanked + clean[hi:]
+    else:
+        return None
+    try:
+        return _ToAst(bag).transform(tree)
+    except VisitError as exc:  # a malformed recovered tree; the syntax errors already say why
+        if not bag.has_errors():
+            bag.error(f"cannot understand this script ({exc.orig_exc})", Span.at(1, 1))
+        return None

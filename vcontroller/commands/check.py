@@ -1,0 +1,49 @@
+"""`vcontroller check FILE...`: every problem in every file, GCC-style, never a traceback."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def check_calc(path: str, rate: int) -> tuple[int, int, str]:
+    """(errors, warnings, rendered diagnostics) of one calculation script."""
+    from vcontroller.calc import compile_file
+
+    result = compile_file(path, rate=rate, strict_params=False)
+    bag = result.bag
+    return len(bag.errors), len(bag.warnings), bag.render()
+
+
+def check_station_file(path: str, rate: int | None) -> tuple[int, int, str]:
+    from vcontroller.station.check import check_station
+
+    return check_station(path)
+
+
+def run(args: argparse.Namespace) -> int:
+    errors = warnings = 0
+    out = sys.stdout
+    for path in args.files:
+        try:
+            if Path(path).suffix.lower() == ".toml":
+                e, w, text = check_station_file(path, args.rate)
+            else:
+                e, w, text = check_calc(path, args.rate or 1024)
+        except Exception as exc:  # a bug must still not look like a crash to the user
+            e, w, text = 1, 0, f"{path}:1:1: error: internal error while checking: {exc!r}"
+        errors += e
+        warnings += w
+        if text:
+            out.write(text + "\n")
+        if not args.quiet and e == 0:
+            note = f" ({w} warning{'s' if w != 1 else ''})" if w else ""
+            out.write(f"{path}: ok{note}\n")
+    if not args.quiet:
+        n = len(args.files)
+        out.write(
+            f"{n} file{'s' if n != 1 else ''} checked: {errors} error{'s' if errors != 1 else ''}, "
+            f"{warnings} warning{'s' if warnings != 1 else ''}\n"
+        )
+    return 1 if errors else 0
