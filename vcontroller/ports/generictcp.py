@@ -1,0 +1,172 @@
+"""OpenFresco ``expControl GenericTCP`` port: we are the "generic controller", sans-IO.
+
+Wire format (wire-protocols.md §4.4): a 44-byte sizes ID ``[sizeCtrl(5), sizeDaq(5), 256]``,
+then zero or more 16385-byte init-file line messages (byte 0 = 0x02, the line, a NUL, then
+stale bytes), then 256-double vectors: 3 trial, 6 DAQ query (the only one with a reply),
+99 DIE.  Init lines and vectors are told apart by their first byte: every valid command code
+(3.0, 5.0, 6.0, 99.0) starts with a zero byte as an LE double.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from vcontroller.ports.base import (
+    Die,
+    Event,
+    Info,
+    Measured,
+    ProtocolError,
+    Query,
+    Session,
+    Setup,
+    Sizes,
+)
+from vcontroller.ports.genericclient import (
+    COMMIT,
+    DIE,
+    GET_DAQ,
+    ID_STRUCT,
+    MAX_DATA_SIZE,
+    SET_TRIAL,
+    SETUP,
+    VectorLayout,
+    validate_sizes,
+)
+
+__all__ = ["INIT_LINE_BYTES", "GenericTcpSession"]
+
+INIT_LINE_BYTES = 16385  # maxLineLength + 1 in ECGenericTCP::setup
+_DAQ_QUERY = Query("daq")
+
+# states
+_ID, _INIT, _RUN, _DEAD = range(4)
+
+
+class GenericTcpSession(Session):
+    """Server side of one ECGenericTCP connection.
+
+    Init-file lines are accepted only between the ID and the first vector, as the client
+    sends them; commit sends nothing on this protocol, but a 5 is still taken as a Commit.
+    """
+
+    protocol = "GenericTCP"
+
+    def __init__(self, max_data_size: int = MAX_DATA_SIZE) -> None:
+        self._max_data_size = max_data_size
+        self._buf = bytearray()
+        self._state = _ID
+        self.layout: VectorLayout | None = None
+        self.init_lines: list[str] = []
+
+    @property
+    def buffered(self) -> int:
+        """Bytes received but not yet consumed."""
+        return len(self._buf)
+
+    @property
+    def finished(self) -> bool:
+        """True once DIE has arrived."""
+        return self._state == _DEAD
+
+    @property
+    def sizes(self) -> Sizes | None:
+        """The client's ctrl/daq sizes once its ID has arrived."""
+        return self.layout.sizes if self.layout else None
+
+    def feed(self, data: bytes) -> list[Event]:
+        """Consume stream bytes; complete units become events, the rest stays buffered."""
+        if self._state == _DEAD and data:
+            raise ProtocolError(f"{self.protocol}: {len(data)} bytes after DIE")
+        if self._buf:
+            self._buf += data
+            view: bytes | bytearray | memoryview = self._buf
+        else:
+            view = data
+        events: list[Event] = []
+        off, end = 0, len(view)
+        while off < end and self._state != _DEAD:
+            state = self._state
+            if state == _ID:
+                if end - off < ID_STRUCT.size:
+                    break
+                self._setup(view, off, events)
+                off += ID_STRUCT.size
+                continue
+            layout: VectorLayout = self.layout  # type: ignore[assignment]
+            if state == _INIT and view[off] == SETUP:
+                if end - off < INIT_LINE_BYTES:
+                    break
+                self._init_line(view, off, events)
+                off += INIT_LINE_BYTES
+                continue
+            if end - off < layout.nbytes:
+                break
+            self._state = _RUN
+            self._message(layout, view, off, events)
+            off += layout.nbytes
+        if self._state == _DEAD and off < end:
+            raise ProtocolError(f"{self.protocol}: {end - off} bytes after DIE")
+        if view is self._buf:
+            del self._buf[:off]
+        elif off < end:
+            self._buf = bytearray(view[off:])
+        return events
+
+    def _setup(self, view: bytes | bytearray | memoryview, off: int, events: list[Event]) -> None:
+        ids = ID_STRUCT.unpack_from(view, off)
+        sizes = validate_sizes(
+            ids[0:5],
+            ids[5:10],
+            ids[10],
+            protocol=self.protocol,
+            matrices=False,
+            max_data_size=self._max_data_size,
+        )
+        self.layout = VectorLayout(sizes, ids[10], self.protocol)
+        self._state = _INIT
+        events.append(Setup(sizes, ids[10]))
+
+    def _init_line(
+        self, view: bytes | bytearray | memoryview, off: int, events: list[Event]
+    ) -> None:
+        raw = bytes(view[off + 1 : off + INIT_LINE_BYTES])
+        nul = raw.find(b"\x00")
+        if nul < 0:
+            raise ProtocolError(f"{self.protocol}: init-file line without a NUL terminator")
+        text = raw[:nul].decode("utf-8", "replace").rstrip("\r")  # the rest is stale bytes
+        self.init_lines.append(text)
+        events.append(Info(text))
+
+    def _message(
+        self,
+        layout: VectorLayout,
+        view: bytes | bytearray | memoryview,
+        off: int,
+        events: list[Event],
+    ) -> None:
+        code = layout.code(view, off)
+        if code == SET_TRIAL:
+            events.append(layout.trial(view, off))
+        elif code == GET_DAQ:
+            events.append(_DAQ_QUERY)
+        elif code == COMMIT:
+            events.append(layout.commit(view, off))
+        elif code == DIE:
+            self._state = _DEAD
+            events.append(Die())
+        else:
+            raise ProtocolError(f"{self.protocol}: unexpected command code {code}")
+
+    def answer(
+        self,
+        query: Query,
+        measured: Measured | None = None,
+        matrix: Sequence[Sequence[float]] | None = None,
+    ) -> bytes:
+        """The DAQ reply: enabled DAQ blocks from slot 0, padded to dataSize (256) doubles."""
+        if query.kind != "daq":
+            raise ValueError(f"{self.protocol}: cannot answer a {query.kind!r} query")
+        if self.layout is None:
+            raise ValueError(f"{self.protocol}: no sizes ID yet, nothing to answer")
+        return self.layout.daq(measured)
