@@ -24,6 +24,18 @@ def _calc(args: argparse.Namespace) -> int:
     return run(args)
 
 
+def _run(args: argparse.Namespace) -> int:
+    from vcontroller.commands.run import run
+
+    return run(args)
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from vcontroller.commands.plot import run
+
+    return run(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="vcontroller",
@@ -70,6 +82,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--budget", type=int, default=None, metavar="OPS",
                    help="per-tick operation budget for loops (the watchdog)")
     p.set_defaults(func=_calc)
+
+    from vcontroller.commands import run as run_cmd
+
+    p = sub.add_parser(
+        "run",
+        help="run a virtual station (station file) at its system rate",
+        description="Run the station's fixed-rate loop: command, PIDF per control channel, valve "
+        "Output, calculated signals, limits and interlocks, recording.",
+    )
+    run_cmd.add_arguments(p)
+    p.set_defaults(func=_run)
+
+    p = sub.add_parser(
+        "plot",
+        help="plot a recording: time histories and x-y (hysteresis) loops as PNG",
+        description="Write PNGs of a recording's time histories and of x-y pairs.",
+    )
+    from vcontroller.commands import plot as plot_cmd
+
+    plot_cmd.add_arguments(p)
+    p.set_defaults(func=_plot)
     return parser
 
 

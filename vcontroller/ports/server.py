@@ -1,0 +1,364 @@
+"""Hybrid-simulation ports: sessions on sockets, events to the station, answers back.
+
+Each accepted connection (or UDP peer) gets a protocol session (sans-IO) and an ordered queue
+of its events.  A Trial ramps the mapped control channels to the trial displacements over the
+port's ramp time; a Query that follows is answered only once that ramp is done, with the
+measured displacements and forces converted to the client's units.  In the fast clock the
+runner runs exactly the ticks a ramp needs, so simulated time advances only as clients demand;
+in real time the ramp runs on the wall clock.
+
+Bad input never takes the station down: a session error closes that connection with a log
+line naming the peer and the reason; the channels hold their last command and other clients go
+on.  The station keeps serving after a client ends (DIE or disconnect).
+"""
+
+from __future__ import annotations
+
+import selectors
+from collections import deque
+from collections.abc import Callable, Sequence
+
+from vcontroller.ports.base import (
+    Commit,
+    Die,
+    Info,
+    Measured,
+    ProtocolError,
+    Query,
+    Send,
+    Session,
+    Setup,
+    Trial,
+)
+from vcontroller.ports.transport import (
+    Hub,
+    TcpConnection,
+    TcpListener,
+    peer_text,
+    udp_socket,
+)
+from vcontroller.station.config import DofCfg, PortCfg
+from vcontroller.station.control import StationError
+
+MAX_BUFFERED_IN = 64 << 20  # bytes a session may hold unparsed before we call it a flood
+MAX_QUEUED_EVENTS = 100_000
+MATRIX_KINDS = ("k_init", "k_tangent", "damp", "mass")
+
+
+def make_session(protocol: str, udp: bool = False) -> Session:
+    if protocol == "genericclient":
+        from vcontroller.ports.genericclient import GenericClientSession, GenericClientUdpSession
+
+        return GenericClientUdpSession() if udp else GenericClientSession()
+    if protocol == "shadowsite":
+        from vcontroller.ports.shadowsite import ShadowSiteSession
+
+        return ShadowSiteSession()
+    if protocol == "generictcp":
+        from vcontroller.ports.generictcp import GenericTcpSession
+
+        return GenericTcpSession()
+    raise ValueError(f"no session for protocol {protocol!r}")
+
+
+class _Client:
+    """One client (a TCP connection or a UDP peer) of a hybrid port."""
+
+    def __init__(self, port: HybridPort, peer: str, session: Session,
+                 send: Callable[[bytes], None], close: Callable[[str], None]):
+        self.port = port
+        self.peer = peer
+        self.session = session
+        self.send = send
+        self.close = close
+        self.queue: deque = deque()
+        self.ramp: int | None = None  # id of the ramp this client's last trial started
+        self.dofs: list[DofCfg] = []
+        self.last_trial: Trial | None = None
+        self.died = False
+        self.closed = False
+        self.messages = 0
+
+    def feed(self, data: bytes) -> None:
+        try:
+            events = self.session.feed(data)
+        except ProtocolError as exc:
+            self.close(f"protocol error: {exc}")
+            return
+        except Exception as exc:  # a session bug must not take the station down
+            self.close(f"internal error decoding the message: {exc!r}")
+            return
+        if self.session.buffered > MAX_BUFFERED_IN:
+            self.close(f"too much unparsed data ({self.session.buffered} bytes)")
+            return
+        self.queue.extend(events)
+        self.messages += len(events)
+        if len(self.queue) > MAX_QUEUED_EVENTS:
+            self.close("too many requests waiting for the station")
+            return
+        self.pump()
+
+    def pump(self) -> bool:
+        """Handle queued events in order; returns True while a query waits for a ramp."""
+        port = self.port
+        station = port.station
+        while self.queue and not self.closed:
+            ev = self.queue[0]
+            if isinstance(ev, Query):
+                if self.ramp is not None and not station.ramp_done(self.ramp):
+                    return True
+                try:
+                    out = self.answer(ev)
+                except StationError as exc:
+                    self.close(f"cannot answer {ev.kind}: {exc}")
+                    return False
+                self.send(out)
+            elif isinstance(ev, Trial):
+                self.trial(ev)
+            elif isinstance(ev, Send):
+                self.send(ev.data)
+            elif isinstance(ev, Setup):
+                if not self.setup(ev):
+                    return False
+            elif isinstance(ev, Commit):
+                port.commits += 1
+            elif isinstance(ev, Info):
+                port.log(f"{port.label}: {self.peer}: {ev.text}")
+            elif isinstance(ev, Die):
+                if not self.died:
+                    port.log(f"{port.label}: {self.peer} ended the session (DIE)")
+                self.died = True
+            self.queue.popleft()
+        return False
+
+    def setup(self, ev: Setup) -> bool:
+        port = self.port
+        n = ev.sizes.ndof
+        limit = port.ndof_limit()
+        if n < 1 or n > len(port.cfg.dofs) or (limit is not None and n != limit):
+            want = limit if limit is not None else len(port.cfg.dofs)
+            self.close(f"the client has {n} DOF{'s' if n != 1 else ''}; this port maps {want}")
+            return False
+        self.dofs = port.cfg.dofs[:n]
+        port.log(f"{port.label}: {self.peer}: {n} DOF{'s' if n != 1 else ''} -> "
+                 + ", ".join(f'"{d.channel}"' for d in self.dofs)
+                 + f" (dataSize {ev.data_size})")
+        return True
+
+    def trial(self, ev: Trial) -> None:
+        self.last_trial = ev
+        if ev.disp is None or not self.dofs:
+            return
+        state = self.port.station.program_state()
+        if state != "run" and self.port.held_warning != state:
+            self.port.held_warning = state
+            self.port.log(f"{self.port.label}: {self.peer}: trial waits: the program is {state} "
+                          "(reset and run to go on)")
+        targets = {d.channel: v * d.length_factor for d, v in zip(self.dofs, ev.disp,
+                                                                    strict=False)}
+        try:
+            self.ramp = self.port.station.ramp(targets, self.port.cfg.ramp_time)
+        except StationError as exc:
+            self.close(f"trial refused: {exc}")
+
+    def answer(self, q: Query) -> bytes:
+        station = self.port.station
+        if q.kind in MATRIX_KINDS:
+            # model force_i per model length_j = station value * lf_j / ff_i
+            mats = station.matrix(q.kind, [d.channel for d in self.dofs])
+            matrix = [[mats[i][j] * dj.length_factor / di.force_factor
+                       for j, dj in enumerate(self.dofs)] for i, di in enumerate(self.dofs)]
+            return self.session.answer(q, matrix=matrix)
+        names = [d.displacement for d in self.dofs] + [d.force for d in self.dofs]
+        values = station.read(names)
+        n = len(self.dofs)
+        disp = [values[i] / self.dofs[i].length_factor for i in range(n)]
+        force = [values[n + i] / self.dofs[i].force_factor for i in range(n)]
+        t = self.last_trial
+        vel = list(t.vel) if t is not None and t.vel is not None else [0.0] * n
+        acc = list(t.accel) if t is not None and t.accel is not None else [0.0] * n
+        return self.session.answer(q, measured=Measured(disp, force, vel, acc, station.time()))
+
+
+class HybridPort:
+    """A genericClient, ShadowSite or GenericTCP port of the station (TCP, or UDP)."""
+
+    def __init__(self, hub: Hub, station, cfg: PortCfg, log: Callable[[str], None]):
+        self.hub = hub
+        self.station = station
+        self.cfg = cfg
+        self.log = log
+        self.clients: dict[object, _Client] = {}
+        self.commits = 0
+        self.connections = 0
+        self.held_warning = ""
+        kind = "udp" if cfg.udp else "tcp"
+        if cfg.udp:
+            if cfg.protocol != "genericclient":
+                raise ValueError(f"{cfg.protocol} runs over TCP only; --udp is for genericclient")
+            self.sock = udp_socket(cfg.bind, cfg.port)
+            self.port = self.sock.getsockname()[1]
+            hub.register(self.sock, selectors.EVENT_READ, self._datagram)
+            hub.closers.append(self.sock.close)
+        else:
+            self.listener = TcpListener(hub, cfg.bind, cfg.port, cfg.protocol, self._accept)
+            self.port = self.listener.port
+        self.label = f"port {self.port} ({cfg.protocol}/{kind})"
+        hub.pollers.append(self.poll)
+        log(f"{self.label}: listening on {cfg.bind}:{self.port}, {len(cfg.dofs)} DOF map: "
+            + ", ".join(f'"{d.channel}"' for d in cfg.dofs))
+
+    def ndof_limit(self) -> int | None:
+        """DOFs a client must have: the specimen's, when the port maps its channels."""
+        sp = self.station.cfg.specimen
+        if sp.stiffness is None:
+            return None
+        chans = [d.channel for d in self.cfg.dofs]
+        if chans[: sp.ndof] == sp.channels[: sp.ndof]:
+            return sp.ndof
+        return None
+
+    # ----- TCP
+    def _accept(self, sock, addr) -> None:
+        self.connections += 1
+        session = make_session(self.cfg.protocol)
+        holder: dict[str, _Client] = {}
+
+        def on_data(conn: TcpConnection, data: bytes) -> None:
+            holder["c"].feed(data)
+
+        def on_close(conn: TcpConnection, reason: str) -> None:
+            client = holder["c"]
+            client.closed = True
+            self.clients.pop(conn, None)
+            pending = client.session.buffered
+            if reason == "peer closed the connection":
+                if pending:
+                    reason = f"peer closed the connection mid-message ({pending} bytes pending)"
+                elif not client.died:
+                    reason = "peer closed the connection without DIE"
+                else:
+                    reason = "peer closed the connection after DIE"
+            self.log(f"{self.label}: {conn.peer} closed: {reason}; channels hold their last "
+                     "command")
+
+        conn = TcpConnection(self.hub, sock, addr, self.label, on_data, on_close)
+        client = _Client(self, conn.peer, session, conn.send, conn.close)
+        holder["c"] = client
+        self.clients[conn] = client
+        self.log(f"{self.label}: {conn.peer} connected")
+
+    # ----- UDP
+    def _datagram(self, mask: int) -> None:
+        for _ in range(256):
+            try:
+                data, addr = self.sock.recvfrom(1 << 16)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:
+                self.log(f"{self.label}: receive failed: {exc.strerror or exc}")
+                return
+            client = self.clients.get(addr)
+            if client is None or client.closed:
+                client = self._udp_client(addr)
+            client.feed(data)
+
+    def _udp_client(self, addr) -> _Client:
+        from vcontroller.ports.genericclient import split_datagrams
+
+        peer = peer_text(addr)
+        session = make_session(self.cfg.protocol, udp=True)
+
+        def send(data: bytes) -> None:
+            for part in split_datagrams(data):
+                try:
+                    self.sock.sendto(part, addr)
+                except OSError as exc:
+                    self.log(f"{self.label}: send to {peer} failed: {exc.strerror or exc}")
+                    return
+
+        def close(reason: str) -> None:
+            c = self.clients.pop(addr, None)
+            if c is not None:
+                c.closed = True
+            self.log(f"{self.label}: {peer} dropped: {reason}; channels hold their last command")
+
+        self.connections += 1
+        client = _Client(self, peer, session, send, close)
+        self.clients[addr] = client
+        self.log(f"{self.label}: {peer} (udp) started")
+        return client
+
+    def poll(self) -> bool:
+        """Answer queries whose ramps have finished. Waiting for ticks is the runner's job
+        (it asks the station for pending_ticks), so this never reports busy."""
+        for client in list(self.clients.values()):
+            if client.queue:
+                client.pump()
+        return False
+
+
+class CsiPort:
+    """The MTS CSI-style interface (JSON lines over TCP): vcontroller.ports.csi."""
+
+    def __init__(self, hub: Hub, station, cfg: PortCfg, log: Callable[[str], None]):
+        from vcontroller.ports.csi import CsiService
+
+        self.hub = hub
+        self.station = station
+        self.cfg = cfg
+        self.log = log
+        self.service = CsiService(station)
+        self.conns: dict[int, TcpConnection] = {}
+        self.sessions: dict[int, object] = {}
+        self._next = 0
+        self.listener = TcpListener(hub, cfg.bind, cfg.port, "csi", self._accept)
+        self.port = self.listener.port
+        self.label = f"port {self.port} (csi/tcp)"
+        hub.pollers.append(self.poll)
+        log(f"{self.label}: listening on {cfg.bind}:{self.port}")
+
+    def _accept(self, sock, addr) -> None:
+        from vcontroller.ports.csi import CsiSession
+
+        self._next += 1
+        cid = self._next
+        session = CsiSession()
+
+        def on_data(conn: TcpConnection, data: bytes) -> None:
+            try:
+                for req in session.feed(data):
+                    out = self.service.handle(cid, req)
+                    if out:
+                        conn.send(out)
+            except ProtocolError as exc:
+                conn.close(f"protocol error: {exc}")
+
+        def on_close(conn: TcpConnection, reason: str) -> None:
+            self.conns.pop(cid, None)
+            self.sessions.pop(cid, None)
+            self.service.drop(cid)
+            self.log(f"{self.label}: {conn.peer} closed: {reason}; channels hold their last "
+                     "command")
+
+        conn = TcpConnection(self.hub, sock, addr, self.label, on_data, on_close)
+        self.conns[cid] = conn
+        self.sessions[cid] = session
+        self.log(f"{self.label}: {conn.peer} connected")
+
+    def poll(self) -> bool:
+        for cid, out in self.service.poll():
+            conn = self.conns.get(cid)
+            if conn is not None:
+                conn.send(out)
+        return False
+
+
+def open_ports(hub: Hub, station, ports: Sequence[PortCfg], log: Callable[[str], None]) -> list:
+    out = []
+    for cfg in ports:
+        if cfg.protocol == "csi":
+            out.append(CsiPort(hub, station, cfg, log))
+        else:
+            out.append(HybridPort(hub, station, cfg, log))
+    return out

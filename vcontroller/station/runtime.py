@@ -1,0 +1,516 @@
+"""A running station: its state, its ticks, and the StationControl operations ports use.
+
+``StationRuntime.run(n)`` advances n ticks through the generated tick function, handling the
+events a tick reports (calculation faults, limit trips, INVALID feedback, hydraulics reaching
+their pressure) and handing full recording blocks to the recorder.  Every operation from a
+port or the console writes the state list between ticks; the next tick sees it.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import sys
+import time as _time
+import traceback
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+from vcontroller.station.build import (
+    EV_FAULT,
+    EV_HSM,
+    EV_INVALID,
+    EV_LIMIT,
+    HOLD,
+    RUN,
+    SRC_HOLD,
+    SRC_RAMP,
+    STOP,
+    StationProgram,
+)
+from vcontroller.station.control import (
+    ChannelInfo,
+    LimitInfo,
+    ModeInfo,
+    SignalInfo,
+    StationError,
+)
+
+INVALID_FEEDBACK_MESSAGE = ("Cannot turn on hydraulic power because one or more of the control "
+                            "channels has an INVALID active feedback.")
+
+
+@dataclass(slots=True)
+class FaultRecord:
+    unit: str
+    tick: int
+    message: str
+
+
+def _log_stderr(message: str) -> None:
+    sys.stderr.write(f"vcontroller: {message}\n")
+
+
+class RecordingBuffer:
+    """Preallocated rows the tick function packs recorded signals into (no per-tick objects)."""
+
+    def __init__(self, columns: int, rows: int, sink: Callable[[memoryview, int], None]):
+        self.columns = columns
+        self.rows = rows
+        self.row_bytes = 8 * columns
+        self.buffer = bytearray(self.row_bytes * rows)
+        self.pack = struct.Struct(f"<{columns}d").pack_into
+        self.offset = 0
+        self.sink = sink  # called with (bytes view, number of rows)
+
+    @property
+    def free_rows(self) -> int:
+        return self.rows - self.offset // self.row_bytes
+
+    def flush(self) -> None:
+        if self.offset:
+            self.sink(memoryview(self.buffer)[: self.offset], self.offset // self.row_bytes)
+            self.offset = 0
+
+
+class StationRuntime:
+    """One station instance; implements vcontroller.station.control.StationControl."""
+
+    def __init__(self, program: StationProgram, log: Callable[[str], None] | None = None):
+        self.program = program
+        self.cfg = program.cfg
+        self.name = program.cfg.name
+        self.system_rate = program.cfg.system_rate
+        self.log = log or _log_stderr
+        self.fn = program.make_function()
+        self.ix = program.index()
+        self.S: list = [list(v) if isinstance(v, list) else v for v in program.initial]
+        self.tick = 0
+        self.every = max(1, self.cfg.record.decimation)
+        self.recording: RecordingBuffer | None = None
+        self.faults: list[FaultRecord] = []
+        self._causes: list[str] = []  # why the interlock is latched
+        self._events: list = []
+        self._ramp_seq = 0
+        self._ramps: dict[int, list[int]] = {}
+        self._channel = {c.cfg.name: c for c in program.channels}
+        self._signal_ident = {n: s.ident for n, s in program.signals.items()}
+        self._units = {u.index: u for u in program.units}
+        self.trip_count = 0
+
+    # ----- state access
+    def get(self, ident: str):
+        return self.S[self.ix[ident]]
+
+    def set(self, ident: str, value) -> None:
+        self.S[self.ix[ident]] = value
+
+    def value(self, signal: str) -> float:
+        ident = self._signal_ident.get(signal)
+        if ident is None:
+            raise StationError(f'no signal "{signal}"')
+        return self.S[self.ix[ident]]
+
+    # ----- running
+    def attach_recording(self, buffer: RecordingBuffer) -> None:
+        self.recording = buffer
+        self.set("_rec", True)
+
+    def run(self, n: int) -> None:
+        """Advance n ticks (the caller paces them for real time)."""
+        rec = self.recording
+        while n > 0:
+            step = n
+            if rec is not None:
+                if rec.free_rows == 0:
+                    rec.flush()
+                # rows produced by `step` ticks from self.tick is at most ceil(step / every)
+                step = min(step, rec.free_rows * self.every - (self.tick % self.every and 0))
+                step = max(1, step)
+                k, off = self.fn(self.S, self.tick, step, rec.buffer, rec.offset, self.every,
+                                 rec.pack, self._events)
+                rec.offset = off
+            else:
+                k, _ = self.fn(self.S, self.tick, step, None, 0, self.every, None, self._events)
+            n -= k - self.tick
+            self.tick = k
+            if self._events:
+                self._handle_events()
+
+    def _handle_events(self) -> None:
+        events, self._events = self._events, []
+        for kind, index, what, tick in events:
+            when = f"tick {tick} (t = {tick / self.system_rate:.6f} s)"
+            if kind == EV_FAULT:
+                u = self._units[index]
+                msg = self._fault_message(u, what)
+                self.faults.append(FaultRecord(u.name, tick, msg))
+                self.log(f"{msg} at {when}; calculated signal \"{u.name}\" stopped, its outputs "
+                         f"are INVALID: {', '.join(u.writes)}")
+            elif kind == EV_LIMIT:
+                lim = self.cfg.limits[index]
+                side = "upper" if what > 0 else "lower"
+                action = lim.upper_action if what > 0 else lim.lower_action
+                bound = lim.upper if what > 0 else lim.lower
+                self.trip_count += 1
+                cause = (f'limit {lim.key}: "{lim.signal}" crossed its {side} limit {bound:g} '
+                         f"-> {action}")
+                if action == "interlock":
+                    self._causes.append(cause)
+                self.log(f"{cause} at {when}")
+            elif kind == EV_INVALID:
+                ch = self.program.channels[index]
+                fb = self.active_feedback(ch.cfg.name)
+                cause = f'control channel "{ch.cfg.name}": INVALID active feedback "{fb}"'
+                self._causes.append(cause)
+                self.log(f"interlock: {cause} at {when}")
+            elif kind == EV_HSM:
+                self.log(f"HSM {self.hsm_state()} at {when}")
+
+    def _fault_message(self, u, what) -> str:
+        unit = u.result.unit
+        if isinstance(what, int):
+            site = unit.faults[what]
+            return (f"{unit.filename}:{site.span.line}:{site.span.col}: run-time fault: "
+                    f"{site.message}")
+        # an exception from a helper: find the script line through the generated line
+        line = None
+        for frame, lineno in traceback.walk_tb(what.__traceback__):
+            if frame.f_code.co_filename.startswith("<station"):
+                line = lineno
+        span = self._span_of_station_line(u, line)
+        where = f"{unit.filename}:{span.line}:{span.col}" if span else unit.filename
+        return f"{where}: run-time fault: {what}"
+
+    def _span_of_station_line(self, u, lineno: int | None):
+        if lineno is None:
+            return None
+        text = self.program.source.splitlines()
+        # the unit's lines are emitted verbatim; find which one this is by content and order
+        unit_lines = u.result.unit.lines
+        target = text[lineno - 1].strip() if 0 < lineno <= len(text) else ""
+        for _indent, code, span in unit_lines:
+            if code.strip() == target and span is not None:
+                return span
+        return None
+
+    # ----- StationControl
+    def time(self) -> float:
+        return self.tick / self.system_rate
+
+    def signals(self) -> Sequence[SignalInfo]:
+        return [SignalInfo(s.name, s.dimension, s.unit, s.min, s.max)
+                for s in self.program.signals.values() if not s.private]
+
+    def read(self, names: Sequence[str]) -> list[float]:
+        return [self.value(n) for n in names]
+
+    def signal_status(self, name: str) -> str:
+        sig = self.program.signals.get(name)
+        if sig is None:
+            raise StationError(f'no signal "{name}"')
+        v = self.value(name)
+        if v != v:
+            return "invalid"
+        for i, s in enumerate(self.cfg.sensors):
+            if s.signal == name:
+                lo, hi = s.range if s.range is not None else (sig.min, sig.max)
+                raw = v + self.get(f"x{i}_off")
+                if raw >= hi or raw <= lo:
+                    return "saturated"
+        if v > sig.max or v < sig.min:
+            return "out of range"
+        if sig.producer.startswith("calculated") and (v >= sig.max or v <= sig.min):
+            return "saturated"
+        return "ok"
+
+    def channels(self) -> Sequence[ChannelInfo]:
+        out = []
+        for c in self.program.channels:
+            modes = tuple(ModeInfo(m.name, m.feedback) for m in c.cfg.modes)
+            active = c.cfg.modes[self.get(c.prefix + "mode")].name
+            out.append(ChannelInfo(c.cfg.name, modes, active))
+        return out
+
+    def _ch(self, channel: str):
+        c = self._channel.get(channel)
+        if c is None:
+            known = ", ".join(f'"{n}"' for n in self._channel)
+            raise StationError(f'no control channel "{channel}" (channels: {known})')
+        return c
+
+    def active_feedback(self, channel: str) -> str:
+        c = self._ch(channel)
+        return c.cfg.modes[self.get(c.prefix + "mode")].feedback
+
+    def set_control_mode(self, channel: str, mode: str) -> None:
+        c = self._ch(channel)
+        names = [m.name for m in c.cfg.modes]
+        if mode not in names:
+            raise StationError(f'control channel "{channel}" has no control mode "{mode}" '
+                               f"(modes: {', '.join(names)})")
+        j = names.index(mode)
+        if j == self.get(c.prefix + "mode"):
+            return
+        m = c.cfg.modes[j]
+        p = c.prefix
+        self.set(p + "mode", j)
+        for k in ("P", "I", "D", "F"):
+            self.set(p + k, getattr(m, k))
+        self.set(p + "flt", m.lowpass > 0)
+        self.set(p + "a", 1.0 - math.exp(-2.0 * math.pi * m.lowpass / self.system_rate)
+                 if m.lowpass > 0 else 1.0)
+        # bumpless: the new mode starts commanding what it now measures
+        fb = self.value(m.feedback)
+        cmd_now = self.value(c.cfg.command_signal)
+        self.set(p + "i", 0.0)
+        self.set(p + "first", True)
+        self.set(p + "lp", 0.0)
+        self.set(p + "src", SRC_HOLD)
+        self.set(p + "prog", fb - self.get(p + "sp"))
+        self.log(f'control channel "{channel}": control mode {mode} (command {cmd_now:g} -> '
+                 f"{fb:g}, its feedback)")
+
+    def set_gains(self, channel: str, **gains: float) -> None:
+        c = self._ch(channel)
+        for k, v in gains.items():
+            if k not in ("P", "I", "D", "F"):
+                raise StationError(f"unknown gain {k}; gains are P, I, D, F")
+            self.set(c.prefix + k, float(v))
+
+    def hsm_state(self) -> str:
+        p = self.get("h_p")
+        if p >= 1.0:
+            return "high"
+        if p >= self.cfg.hydraulics.low_pressure:
+            return "low"
+        return "off"
+
+    def invalid_feedbacks(self) -> list[str]:
+        bad = []
+        for c in self.program.channels:
+            fb = self.active_feedback(c.cfg.name)
+            v = self.value(fb)
+            if v != v:
+                bad.append(f'{c.cfg.name}: "{fb}"')
+        return bad
+
+    def request_hsm(self, state: str) -> None:
+        state = state.lower()
+        if state not in ("off", "low", "high"):
+            raise StationError(f'HSM state must be off, low or high, not "{state}"')
+        if state == "off":
+            self.set("h_goal", 0.0)
+            self.set("h_step", math.inf)
+            return
+        if self.get("h_ilk"):
+            raise StationError("Cannot turn on hydraulic power: the station is interlocked ("
+                               + "; ".join(self._causes or ["interlock"]) + "). Reset first.")
+        if self.invalid_feedbacks():
+            raise StationError(INVALID_FEEDBACK_MESSAGE + " (" + ", ".join(
+                self.invalid_feedbacks()) + ")")
+        h = self.cfg.hydraulics
+        goal = 1.0 if state == "high" else h.low_pressure
+        now = self.get("h_p")
+        if goal == now:
+            return
+        self.set("h_goal", goal)
+        if h.turn_on_time <= 0 or goal < now:
+            self.set("h_step", math.inf)
+        else:
+            # off -> low and low -> high each take the turn-on time
+            per_tick = (h.low_pressure if now < h.low_pressure else 1.0 - h.low_pressure) / (
+                h.turn_on_time * self.system_rate)
+            self.set("h_step", per_tick)
+        if self.get("h_run") == STOP and not self._causes:
+            pass  # the program stays stopped until run() is asked for
+
+    def interlocks(self) -> list[str]:
+        return list(self._causes) if self.get("h_ilk") else []
+
+    def reset_interlocks(self) -> list[str]:
+        """Interlock Reset: restart stopped calculations, clear latches whose cause is gone.
+
+        A calculation that faults again, or a feedback that stays INVALID, re-trips on the next
+        tick, as on the 793.
+        """
+        for u in self.program.units:
+            if not self.get(u.prefix + "on"):
+                self.set(u.prefix + "on", True)
+                self.log(f'calculated signal "{u.name}" restarted by reset')
+        remaining = []
+        for i, lim in enumerate(self.cfg.limits):
+            p = f"l{i}_"
+            v = self.value(lim.signal)
+            for side, bound_key, op in (("u", "up", lambda a, b: a > b),
+                                        ("l", "lo", lambda a, b: a < b)):
+                if self.get(p + "t" + side):
+                    if op(v, self.get(p + bound_key)):
+                        remaining.append(f'limit {lim.key}: "{lim.signal}" = {v:g} is still '
+                                         f"beyond its {'upper' if side == 'u' else 'lower'} limit")
+                    else:
+                        self.set(p + "t" + side, False)
+        interlock_limits = [r for r in remaining if "->" not in r]
+        if self.get("h_ilk"):
+            if not interlock_limits:
+                self.set("h_ilk", False)
+                self.set(self._signal_ident["Interlock"], 0.0)
+                self._causes = []
+            else:
+                self._causes = remaining
+        return remaining
+
+    def program_state(self) -> str:
+        return {RUN: "run", HOLD: "hold", STOP: "stop"}[self.get("h_run")]
+
+    def set_program_state(self, state: str) -> None:
+        code = {"run": RUN, "hold": HOLD, "stop": STOP}.get(state)
+        if code is None:
+            raise StationError(f'program state must be run, hold or stop, not "{state}"')
+        if code == RUN and self.get("h_ilk"):
+            raise StationError("the station is interlocked; reset first")
+        self.set("h_run", code)
+        self.set(self._signal_ident["Run/Stop"], 1.0 if code == RUN else 0.0)
+        self.set(self._signal_ident["Hold"], 1.0 if code == HOLD else 0.0)
+
+    def ramp(self, targets: Mapping[str, float], ramp_time: float) -> int:
+        """Ramp each channel's command to its target over ramp_time (at least one tick)."""
+        if ramp_time < 0 or ramp_time != ramp_time:
+            raise StationError(f"ramp time must not be negative (got {ramp_time})")
+        chans = [self._ch(name) for name in targets]
+        self._ramp_seq += 1
+        rid = self._ramp_seq
+        n = float(max(1, round(ramp_time * self.system_rate)))
+        for c, target in zip(chans, targets.values(), strict=True):
+            target = float(target)
+            if target != target:
+                raise StationError(f'ramp target for "{c.cfg.name}" is NaN')
+            p = c.prefix
+            start = self.get(p + "prog")
+            goal = target - self.get(p + "spt")
+            self.set(p + "r0", start)
+            self.set(p + "rt", goal)
+            self.set(p + "rd", goal - start)
+            self.set(p + "rn", n)
+            self.set(p + "ri", 0.0)
+            self.set(p + "rid", rid)
+            self.set(p + "src", SRC_RAMP)
+        self._ramps[rid] = [c.index for c in chans]
+        return rid
+
+    def ramp_done(self, ramp_id: int) -> bool:
+        chans = self._ramps.get(ramp_id)
+        if chans is None:
+            return ramp_id <= self._ramp_seq
+        for i in chans:
+            p = self.program.channels[i].prefix
+            if self.get(p + "rid") == ramp_id and self.get(p + "rdone") != ramp_id:
+                return False
+        del self._ramps[ramp_id]
+        return True
+
+    def ramping(self) -> bool:
+        return any(self.get(c.prefix + "src") == SRC_RAMP for c in self.program.channels)
+
+    def ticks_to_finish_ramps(self) -> int:
+        left = 0
+        for c in self.program.channels:
+            p = c.prefix
+            if self.get(p + "src") == SRC_RAMP:
+                left = max(left, int(self.get(p + "rn") - self.get(p + "ri")))
+        return left
+
+    def pending_ticks(self) -> int:
+        """Ticks the fast clock must run for what was asked to finish: ramps (while the
+        program runs) and hydraulics reaching their requested pressure."""
+        n = self.ticks_to_finish_ramps() if self.get("h_run") == RUN else 0
+        p, goal = self.get("h_p"), self.get("h_goal")
+        if p < goal:
+            step = self.get("h_step")
+            n = max(n, 1 if step == math.inf else math.ceil((goal - p) / step))
+        elif p > goal:
+            n = max(n, 1)
+        return n
+
+    def set_setpoint(self, channel: str, value: float, ramp_time: float = 0.0) -> None:
+        c = self._ch(channel)
+        p = c.prefix
+        value = float(value)
+        if value != value:
+            raise StationError("setpoint must be a number")
+        delta = abs(value - self.get(p + "sp"))
+        step = math.inf if ramp_time <= 0 or delta == 0 else delta / (ramp_time *
+                                                                      self.system_rate)
+        self.set(p + "sps", step)
+        self.set(p + "spt", value)
+
+    def limits(self) -> Sequence[LimitInfo]:
+        out = []
+        for i, lim in enumerate(self.cfg.limits):
+            p = f"l{i}_"
+            if lim.upper is not None:
+                out.append(LimitInfo(lim.signal, "upper", self.get(p + "up"), lim.upper_action,
+                                     bool(self.get(p + "on")), bool(self.get(p + "tu"))))
+            if lim.lower is not None:
+                out.append(LimitInfo(lim.signal, "lower", self.get(p + "lo"), lim.lower_action,
+                                     bool(self.get(p + "on")), bool(self.get(p + "tl"))))
+        return out
+
+    def set_limit(self, signal: str, kind: str, value: float, action: str | None = None,
+                  enabled: bool | None = None) -> None:
+        if kind not in ("upper", "lower"):
+            raise StationError('limit kind must be "upper" or "lower"')
+        for i, lim in enumerate(self.cfg.limits):
+            if lim.signal == signal and (getattr(lim, kind) is not None):
+                p = f"l{i}_"
+                self.set(p + ("up" if kind == "upper" else "lo"), float(value))
+                if enabled is not None:
+                    self.set(p + "on", bool(enabled))
+                if action is not None and action != (lim.upper_action if kind == "upper"
+                                                      else lim.lower_action):
+                    raise StationError("changing a limit's action needs a station file change")
+                return
+        raise StationError(f'no {kind} limit detector on "{signal}"')
+
+    def matrix(self, kind: str, dofs: Sequence[str]) -> list[list[float]]:
+        sp = self.cfg.specimen
+        source = {"k_init": sp.stiffness, "k_tangent": sp.stiffness, "damp": sp.damping,
+                  "mass": sp.mass}.get(kind)
+        n = len(dofs)
+        if source is None:
+            if kind in ("k_init", "k_tangent"):
+                raise StationError("the station has no [specimen] stiffness")
+            return [[0.0] * n for _ in range(n)]
+        index = []
+        for d in dofs:
+            if d not in sp.channels:
+                raise StationError(f'control channel "{d}" is not one of specimen.channels')
+            index.append(sp.channels.index(d))
+        size = len(source)
+        return [[float(source[i][j]) if i < size and j < size else 0.0 for j in index]
+                for i in index]
+
+    # ----- conveniences for the runner
+    def start(self) -> None:
+        """Apply the station's start-up hydraulics state."""
+        startup = self.cfg.hydraulics.startup
+        if startup != "off":
+            try:
+                self.request_hsm(startup)
+            except StationError as exc:
+                self.log(str(exc))
+
+    def status_line(self) -> str:
+        parts = [f"t={self.time():9.3f}s", f"HSM {self.hsm_state()}", self.program_state()]
+        if self.get("h_ilk"):
+            parts.append("INTERLOCK")
+        for c in self.program.channels:
+            name = c.cfg.name
+            cmd = self.value(c.cfg.command_signal)
+            fb = self.value(self.active_feedback(name))
+            parts.append(f"{name}: cmd {cmd:+.4g} fb {fb:+.4g} err {cmd - fb:+.3g}")
+        return "  ".join(parts)
+
+
+def wall_clock() -> float:
+    return _time.perf_counter()
