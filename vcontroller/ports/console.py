@@ -34,6 +34,8 @@ HELP = [
     "ramp CHANNEL VALUE TIME         ramp the command to VALUE over TIME s",
     "mode CHANNEL MODE               switch the control mode",
     "gains CHANNEL P=.. I=.. D=.. F=..  change the active mode's PIDF gains",
+    "autooffset SIGNAL               zero a sensor's reading (limited to half its full scale)",
+    "offset SIGNAL VALUE             set a sensor's offset",
     "limits                          every limit detector",
     "limit SIGNAL upper|lower VALUE [on|off]",
     "channels                        control channels and their modes",
@@ -170,6 +172,17 @@ class ConsoleCommands:
             k, _, v = item.partition("=")
             gains[k.upper()] = self._num(v, k)
         self.station.set_gains(args[0], **gains)
+        return []
+
+    def c_autooffset(self, args):
+        if len(args) != 1:
+            raise ValueError("usage: autooffset SIGNAL")
+        return [f"OK offset {_fmt(self.station.auto_offset(args[0]))}"]
+
+    def c_offset(self, args):
+        if len(args) != 2:
+            raise ValueError("usage: offset SIGNAL VALUE")
+        self.station.set_offset(args[0], self._num(args[1], "offset"))
         return []
 
     def c_limits(self, args):

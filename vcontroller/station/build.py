@@ -255,6 +255,8 @@ class _Builder:
             raise StationBuildError(self.problems, self.render_bags(), self.bags)
         order = self.dependency_order()
         source = self.generate(order, recorded)
+        if self.problems:  # found while generating (sensor ranges, offsets)
+            raise StationBuildError(self.problems, self.render_bags(), self.bags)
         layout = [ident for ident, _ in self.state]
         initial = [value for _, value in self.state]
         return StationProgram(cfg, self.signals, self.units, self.channels, order, layout,
@@ -456,8 +458,10 @@ class _Builder:
         for hname in helpers:
             e(1, f"{hname} = _H{hname}")
             self.ns[f"_H{hname}"] = self.ns[hname]
-        for i, (ident, _) in enumerate(self.state):
-            e(1, f"{ident} = _S[{i}]")
+        names = [ident for ident, _ in self.state]
+        for i in range(0, len(names), 64):  # unpacking is one C loop, not one load per name
+            chunk = names[i : i + 64]
+            e(1, f"{', '.join(chunk)}, = _S[{i}:{i + len(chunk)}]")
         e(1, "_k = _k0")
         e(1, "for _k in range(_k0, _k0 + _n):")
         t = 2
@@ -488,8 +492,9 @@ class _Builder:
         e(t + 1, "break")
         e(1, "else:")
         e(2, "_k = _k0 + _n")
-        for i, (ident, _) in enumerate(self.state):
-            e(1, f"_S[{i}] = {ident}")
+        for i in range(0, len(names), 64):
+            chunk = names[i : i + 64]
+            e(1, f"_S[{i}:{i + len(chunk)}] = ({', '.join(chunk)},)")
         e(1, "return _k, _roff")
         return "\n".join(self.lines) + "\n"
 
@@ -700,6 +705,9 @@ class _Builder:
                 self.problems.append(f"{self.where(f'{s.key}.bits')}: an ADC needs a finite "
                                      "range (give 'range' or the signal's fullscale)")
             lsb = (hi - lo) / (1 << s.bits)
+        if math.isfinite(lo) and math.isfinite(hi) and abs(s.offset) > (hi - lo) / 4.0:
+            self.problems.append(f"{self.where(f'{s.key}.offset')}: {s.offset:g} is beyond half "
+                                 f"the full scale (+-{(hi - lo) / 4.0:g}); the 793 refuses it")
         src = sg[s.input]
         expr = src if s.gain == 1.0 else f"({src} * {_lit(s.gain)})"
         e(t, f"_x = {expr}")

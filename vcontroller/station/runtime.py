@@ -444,6 +444,42 @@ class StationRuntime:
         self.set(p + "sps", step)
         self.set(p + "spt", value)
 
+    def auto_offset(self, signal: str) -> float:
+        """Auto Offset: zero a conditioner's reading without moving its electrical zero.
+
+        The offset is limited to half the conditioner's full-scale range, as on the 793, and
+        shrinks the usable range on one side.  Returns the new offset.
+        """
+        for i, s in enumerate(self.cfg.sensors):
+            if s.signal == signal:
+                sig = self.program.signals[signal]
+                lo, hi = s.range if s.range is not None else (sig.min, sig.max)
+                offset = self.value(signal) + self.get(f"x{i}_off")
+                limit = (hi - lo) / 4.0  # half of the half-span full scale
+                if not math.isfinite(offset) or abs(offset) > limit:
+                    raise StationError(f'auto offset of "{signal}" would be {offset:g}, beyond '
+                                       f"half its full scale (+-{limit:g})")
+                self.set(f"x{i}_off", offset)
+                self.set(self._signal_ident[signal], self.value(signal) - (
+                    offset - self.get(f"x{i}_off")))
+                self.log(f'auto offset "{signal}": offset {offset:g}')
+                return offset
+        raise StationError(f'"{signal}" is not a conditioned sensor signal; auto offset applies '
+                           "to [[sensors]]")
+
+    def set_offset(self, signal: str, offset: float) -> None:
+        for i, s in enumerate(self.cfg.sensors):
+            if s.signal == signal:
+                sig = self.program.signals[signal]
+                lo, hi = s.range if s.range is not None else (sig.min, sig.max)
+                limit = (hi - lo) / 4.0
+                if not abs(offset) <= limit:
+                    raise StationError(f"offset {offset:g} is beyond half the full scale of "
+                                       f'"{signal}" (+-{limit:g})')
+                self.set(f"x{i}_off", float(offset))
+                return
+        raise StationError(f'"{signal}" is not a conditioned sensor signal')
+
     def limits(self) -> Sequence[LimitInfo]:
         out = []
         for i, lim in enumerate(self.cfg.limits):
