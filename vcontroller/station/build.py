@@ -304,6 +304,7 @@ class _Builder:
                 self.problems.append(f"{self.where(f'{c.key}.script')}: {c.script} cannot be read")
         # pass 1: what does each script write? (any name allowed)
         writes_by_unit: list[list[str]] = []
+        docs_by_unit: list[list] = []
         params_by_unit: list[dict] = []
         for j, c in enumerate(cfg.calculated):
             params: dict[str, Any] = {}
@@ -318,15 +319,18 @@ class _Builder:
             params_by_unit.append(params)
             if texts[j] is None:
                 writes_by_unit.append([])
+                docs_by_unit.append([])
                 continue
             first = compile_source(texts[j], str(c.script), params=params,
                                    rate=cfg.system_rate, prefix=f"u{j}_")
             writes_by_unit.append(list(first.unit.writes) if first.unit else [])
+            docs_by_unit.append([d for d in first.pragmas.signals if d.direction == "output"])
             if first.unit is None:
                 self.bags.append(first.bag)
                 self.problems.append(f"{self.where(f'{c.key}')}: {c.script.name} has errors")
         # station names of every calc output, so each script can see the others' signals
         for j, c in enumerate(cfg.calculated):
+            docs = {d.name: d for d in docs_by_unit[j]}
             for w in writes_by_unit[j]:
                 station_name = c.bind.get(w, w)
                 if not isinstance(station_name, str):
@@ -335,7 +339,12 @@ class _Builder:
                     continue
                 if c.outputs is not None and station_name not in c.outputs:
                     continue  # reported by the compiler in pass 2
-                self.add_signal(station_name, f'calculated signal "{c.name}"')
+                existed = station_name in self.signals
+                sig = self.add_signal(station_name, f'calculated signal "{c.name}"')
+                doc = docs.get(w)
+                if not existed and doc is not None and doc.unit:  # the script's @output unit
+                    sig.unit = doc.unit
+                    sig.dimension = dimension_of(doc.unit)
         # pass 2: compile against the station's signals
         for j, c in enumerate(cfg.calculated):
             if texts[j] is None:
@@ -766,6 +775,20 @@ class _Builder:
             e(t + 1, f"{p}t{side} = True")
             self.gen_action(t + 1, action, sg)
             e(t + 1, f"_ev.append(({EV_LIMIT}, {i}, {1 if side == 'u' else -1}, _k))")
+
+
+def dimension_of(unit: str) -> str:
+    """The dimension a documented unit belongs to ("kN" -> "Force"), for recordings/plots."""
+    from vcontroller import units
+
+    for dim in ("Length", "Force", "Velocity", "Acceleration", "Pressure", "Stress", "Time",
+                "Angle", "Stiffness", "Voltage", "Frequency"):
+        try:
+            if units.is_valid(dim, unit):
+                return dim
+        except (ValueError, KeyError):
+            continue
+    return "Unitless"
 
 
 def build_station(cfg: StationConfig) -> StationProgram:

@@ -1,0 +1,221 @@
+#!/usr/bin/env python3
+"""The main job: check everything, run the calculation examples, run a station, rehearse.
+
+1. `vcontroller check` every calculation script in calcs/ and every station in stations/.
+2. Run the 793 manual's example calculations with `vcontroller calc` and show their results.
+3. Run stations/uniaxial.toml for 10 s in the fast clock, record it, and plot it.
+4. Rehearse a hybrid simulation: the same OpenSees one-storey model (examples/hybrid_sdof.py,
+   El Centro x 0.4) against an ideal virtual test system and against the uniaxial station,
+   each compared with the elastic reference, so the station's delay, friction and noise show.
+
+Everything goes to out/ (recording, plots, hybrid histories).  Exit status 0 when every step
+worked.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT = ROOT / "out"
+PY = sys.executable
+VC = [PY, "-m", "vcontroller"]
+
+
+def step(title: str) -> None:
+    print(f"\n=== {title}", flush=True)
+
+
+def sh(cmd: list[str], **kw) -> subprocess.CompletedProcess:
+    return subprocess.run(cmd, cwd=ROOT, text=True, **kw)
+
+
+def check_all() -> None:
+    step("check every calculation script and station file")
+    files = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "calcs").rglob("*.calc"))
+    files += sorted(str(p.relative_to(ROOT)) for p in (ROOT / "stations").glob("*.toml"))
+    proc = sh([*VC, "check", "-q", *files], capture_output=True)
+    if proc.stdout or proc.stderr:
+        print(proc.stdout + proc.stderr)
+    if proc.returncode:
+        raise SystemExit("check failed")
+    print(f"{len(files)} files checked: no errors")
+
+
+def run_calc(script: str, ticks: int, *extra: str, every: int = 1) -> list[list[str]]:
+    proc = sh([*VC, "calc", script, "--ticks", str(ticks), "--every", str(every), *extra],
+              capture_output=True)
+    if proc.returncode:
+        print(proc.stderr)
+        raise SystemExit(f"vcontroller calc {script} failed")
+    return [line.split(",") for line in proc.stdout.splitlines()]
+
+
+def calc_examples() -> None:
+    step("the 793 manual's example calculations (vcontroller calc)")
+    rows = run_calc("calcs/examples/stress.calc", 1, "--input", "Axial Force=10")
+    print(f"stress: 10 kN on 100 mm^2 -> Axial Stress = {rows[1][2]} kN/mm^2")
+    rows = run_calc("calcs/examples/strain_average.calc", 1, "--input", "Strain1=0.0010",
+                    "--input", "Strain2=0.0014")
+    print(f"strain average of 0.0010 and 0.0014 -> {rows[1][2]}")
+    step_csv = OUT / "step.csv"
+    step_csv.write_text("Aux Input A\n0\n0\n1\n")
+    rows = run_calc("calcs/examples/running_average.calc", 8, "--rate", "2048",
+                    "--inputs", str(step_csv))
+    print("running average of a unit step at tick 2: "
+          + ", ".join(f"{float(r[2]):g}" for r in rows[1:]))
+    spike = OUT / "spike.csv"
+    spike.write_text("Aux Input A\n0\n0\n0\n5\n0\n0\n0\n")
+    rows = run_calc("calcs/examples/spike_filter.calc", 7, "--inputs", str(spike))
+    print("spike filter, input 0 0 0 5 0 0 0 -> " + " ".join(f"{float(r[2]):g}" for r in rows[1:]))
+    count = OUT / "count.csv"
+    count.write_text("Channel 1 Integer Count\n" + "0\n" * 20 + "1\n" * 60)
+    rows = run_calc("calcs/examples/segment_pulse.calc", 80, "--rate", "1024",
+                    "--inputs", str(count), "--param", "pulseTime=0.02")
+    on = [int(r[0]) for r in rows[1:] if float(r[2]) == 1.0]
+    print(f"segment pulse: the count changes at tick 20; Digital Output 2 is 1 on ticks "
+          f"{on[0]}..{on[-1]} ({(on[-1] - on[0] + 1) / 1024 * 1000:.1f} ms)")
+    rows = run_calc("calcs/reference.calc", 2048, every=256)
+    print("reference benchmark script (a whole servo loop at 1024 Hz), every 0.25 s:")
+    for r in rows[1:]:
+        print(f"  t = {float(r[1]):5.2f} s  command {float(r[2]):+8.4f} mm  displacement "
+              f"{float(r[4]):+8.4f} mm  force {float(r[5]):+8.4f} kN")
+
+
+def station_run() -> None:
+    step("stations/uniaxial.toml: 10 s in the fast clock, recorded and plotted")
+    rec = OUT / "uniaxial.h5"
+    proc = sh([*VC, "run", "stations/uniaxial.toml", "--clock", "fast", "--no-ports",
+               "--duration", "10", "--record", str(rec), "-q", "--summary-json",
+               str(OUT / "uniaxial-summary.json")], capture_output=True)
+    print(proc.stderr.strip())
+    if proc.returncode:
+        raise SystemExit("vcontroller run failed")
+    proc = sh([*VC, "plot", str(rec), "--signals", "Ch 1 Command", "Ch 1 Displacement",
+               "Ch 1 Force", "Swivel Friction", "--xy", "Ch 1 Displacement,Ch 1 Force",
+               "--out", str(OUT)], capture_output=True)
+    print(proc.stdout.strip() or proc.stderr.strip())
+    if proc.returncode:
+        raise SystemExit("vcontroller plot failed")
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def hybrid(station: str, sets: list[str], name: str) -> dict:
+    """Run the hybrid model against a station; stop it if the station holds the test."""
+    import threading
+
+    port = _free_port()
+    overrides = [arg for s in sets for arg in ("--set", s)]
+    server = subprocess.Popen([*VC, "run", station, "--clock", "fast", "-q", "--port",
+                               str(port), *overrides],
+                              cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True)
+    log: list[str] = []
+    reader = threading.Thread(target=lambda: log.extend(iter(server.stderr.readline, "")),
+                              daemon=True)
+    reader.start()
+    try:
+        line = server.stdout.readline()  # "listening genericclient PORT": ready for clients
+        if not line.startswith("listening"):
+            time.sleep(0.5)
+            raise SystemExit(f"{station} did not start: {''.join(log)}")
+        out = OUT / f"hybrid-{name}.json"
+        t0 = time.perf_counter()
+        client = subprocess.Popen([PY, "examples/hybrid_sdof.py", "--port", str(port), "--out",
+                                   str(out)], cwd=ROOT, text=True, stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE)
+        trip = None
+        while client.poll() is None:  # a held station never answers: watch its log
+            trip = next((m for m in log if "->" in m and "limit" in m), None)
+            if trip is not None or time.perf_counter() - t0 > 600:
+                client.kill()
+                break
+            time.sleep(0.05)
+        client.wait()
+        wall = time.perf_counter() - t0
+        if trip is not None:
+            return {"trip": trip.strip().removeprefix("vcontroller: "), "wall_s": wall}
+        if client.returncode:
+            raise SystemExit(f"hybrid model against {station} failed:\n"
+                             f"{client.stderr.read()}")
+        data = json.loads(out.read_text())
+        data["wall_s"] = wall
+        return data
+    finally:
+        server.terminate()
+        try:
+            server.wait(10)
+        except subprocess.TimeoutExpired:
+            server.kill()
+
+
+def rehearsal() -> None:
+    step("hybrid rehearsal: OpenSees one-storey model, El Centro x 0.4")
+    ref_file = OUT / "hybrid-reference.json"
+    proc = sh([PY, "examples/hybrid_sdof.py", "--reference", "--out", str(ref_file)],
+              capture_output=True, timeout=600)
+    if proc.returncode:
+        raise SystemExit(f"reference model failed:\n{proc.stderr}")
+    ref = json.loads(ref_file.read_text())
+    runs = {
+        "ideal": hybrid("stations/ideal.toml", ["specimen.stiffness=[[1.19]]"], "ideal"),
+        "uniaxial": hybrid("stations/uniaxial.toml", [], "uniaxial"),
+    }
+    peak_ref = max(abs(v) for v in ref["disp"])
+    print(f"{'':10s} {'peak disp mm':>13s} {'peak force kN':>14s} {'max |d - d_ref|':>16s} "
+          f"{'wall s':>7s}")
+    print(f"{'reference':10s} {peak_ref:13.3f} {max(abs(v) for v in ref['force']):14.3f} "
+          f"{0.0:16.3e} {'':>7s}")
+    for name, run in runs.items():
+        if "trip" in run:
+            print(f"{name:10s} the station stopped the test: {run['trip']}")
+            continue
+        n = len(run["disp"])
+        err = max(abs(a - b) for a, b in zip(run["disp"], ref["disp"][:n], strict=True))
+        print(f"{name:10s} {max(abs(v) for v in run['disp']):13.3f} "
+              f"{max(abs(v) for v in run['force']):14.3f} {err:16.3e} {run['wall_s']:7.2f}")
+    if "trip" in runs["ideal"]:
+        raise SystemExit("the ideal station should never trip")
+    ideal_err = max(abs(a - b) for a, b in zip(runs["ideal"]["disp"], ref["disp"], strict=True))
+    if not ideal_err <= 1e-9 * peak_ref:
+        raise SystemExit(f"the ideal station should reproduce the reference (error {ideal_err})")
+    print("\nThe ideal station reproduces the elastic model exactly: the model and its "
+          "communication are right.")
+    uni = runs["uniaxial"]
+    if "trip" in uni:
+        print("Against the uniaxial station the same test goes unstable: the servo loop's lag "
+              "acts as negative damping\n(zeta_eff ~ zeta - w*tau/2 < 0 when the specimen "
+              "carries all the stiffness), the response grows\nuntil the error detector holds "
+              "the test -- found in a rehearsal, before the specimen is on the rig.")
+    else:
+        amp = max(abs(v) for v in uni["disp"]) / peak_ref
+        print(f"The uniaxial station's delay, swivel friction and noise change the peak response "
+              f"by {(amp - 1) * 100:+.1f} %.")
+
+
+def main() -> int:
+    OUT.mkdir(exist_ok=True)
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    t0 = time.perf_counter()
+    check_all()
+    calc_examples()
+    station_run()
+    rehearsal()
+    print(f"\nAll done in {time.perf_counter() - t0:.1f} s; results in {OUT.relative_to(ROOT)}/")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
