@@ -152,9 +152,7 @@ def resolve_reference(cfg: StationConfig, ref: str) -> float | tuple[float, ...]
                 raise KeyError(f"{ref}: the matrix is larger than {pad}x{pad}")
             rows = [list(r) + [0.0] * (pad - len(r)) for r in rows]
             rows += [[0.0] * pad for _ in range(pad - len(rows))]
-        flat = [float(x) for r in rows for x in r] if rows is not node or pad else [
-            float(x) for x in node]
-        return tuple(flat)
+        return tuple(float(x) for r in rows for x in r)
     return float(node)
 
 

@@ -92,6 +92,11 @@ class StationControl(Protocol):
         """"run", "hold" or "stop"."""
         ...
 
+    def set_program_state(self, state: str) -> None:
+        """Run, hold or stop the program (command generators and ramps); StationError when
+        the station is interlocked and ``run`` is asked for."""
+        ...
+
     def ramp(self, targets: Mapping[str, float], ramp_time: float) -> int:
         """Ramp each named control channel's command to its target over ramp_time s.
 
@@ -101,7 +106,15 @@ class StationControl(Protocol):
 
     def ramp_done(self, ramp_id: int) -> bool: ...
 
-    def set_setpoint(self, channel: str, value: float) -> None: ...
+    def set_setpoint(self, channel: str, value: float, ramp_time: float = 0.0) -> None: ...
+
+    def set_gains(self, channel: str, **gains: float) -> None:
+        """Change the active mode's P, I, D, F gains."""
+        ...
+
+    def auto_offset(self, signal: str) -> float:
+        """Zero a sensor's reading (limited to half its full scale); returns the offset."""
+        ...
 
     def limits(self) -> Sequence[LimitInfo]: ...
 
