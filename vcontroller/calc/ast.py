@@ -20,7 +20,7 @@ class Node:
 # ---------- expressions ----------
 @dataclass(slots=True, eq=False)
 class Expr(Node):
-    pass
+    """An expression; its type is found by the checker."""
 
 
 @dataclass(slots=True, eq=False)
@@ -78,7 +78,7 @@ class Ternary(Expr):
 # ---------- statements ----------
 @dataclass(slots=True, eq=False)
 class Stmt(Node):
-    pass
+    """A statement or declaration."""
 
 
 @dataclass(slots=True, eq=False)
@@ -135,17 +135,17 @@ class For(Stmt):
 
 @dataclass(slots=True, eq=False)
 class Break(Stmt):
-    pass
+    """``break;``"""
 
 
 @dataclass(slots=True, eq=False)
 class Continue(Stmt):
-    pass
+    """``continue;``"""
 
 
 @dataclass(slots=True, eq=False)
 class Empty(Stmt):
-    pass
+    """A lone ``;``."""
 
 
 @dataclass(slots=True, eq=False)

@@ -11,7 +11,7 @@ CHUNK = 1 << 16
 
 
 class UsageError(Exception):
-    pass
+    """A bad command-line argument: reported in one line, exit status 2."""
 
 
 def parse_assignment(text: str, what: str) -> tuple[str, str]:

@@ -322,8 +322,6 @@ class StationRuntime:
             per_tick = (h.low_pressure if now < h.low_pressure else 1.0 - h.low_pressure) / (
                 h.turn_on_time * self.system_rate)
             self.set("h_step", per_tick)
-        if self.get("h_run") == STOP and not self._causes:
-            pass  # the program stays stopped until run() is asked for
 
     def interlocks(self) -> list[str]:
         return list(self._causes) if self.get("h_ilk") else []
