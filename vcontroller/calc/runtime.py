@@ -126,11 +126,13 @@ def c_fmod(x: float, y: float) -> float:
 
 
 def c_floor(x: float) -> float:
-    return float(math.floor(x)) if x - x == 0.0 else x
+    # the result has x's sign, as in C: floor(-0.0) is -0.0
+    return math.copysign(math.floor(x), x) if x - x == 0.0 else x
 
 
 def c_ceil(x: float) -> float:
-    return float(math.ceil(x)) if x - x == 0.0 else x
+    # ceil(-0.5) is -0.0 in C
+    return math.copysign(math.ceil(x), x) if x - x == 0.0 else x
 
 
 def c_quantize(x: float, lsb: float) -> float:
@@ -161,7 +163,7 @@ class NoiseSource:
     One stream per call site keeps a script's noise unchanged when another site is added.
     """
 
-    BLOCK = 4096
+    BLOCK = 256  # a refill costs ~10 µs: small enough for a 4096 Hz tick (244 µs)
 
     def __init__(self, seed: int, key: tuple[int, ...]):
         import numpy as np  # lazy: `vcontroller check` must not pay for numpy
@@ -190,6 +192,7 @@ def helper_namespace() -> dict[str, object]:
         "_floor": math.floor,
         "_ceil": math.ceil,
         "_fabs": math.fabs,
+        "_copysign": math.copysign,
         "_round": round,
         "_float": float,
         "_int": int,

@@ -106,6 +106,7 @@ def run_fast(
     flag = _StopFlag()
     previous = _install_stop_handlers(flag)
     rate = runtime.system_rate
+    start_tick = runtime.tick
     end_tick = None if duration is None else runtime.tick + round(duration * rate)
     gc.collect()
     gc.freeze()
@@ -137,7 +138,7 @@ def run_fast(
         if status is not None:
             status.done()
     wall = time.perf_counter() - t0
-    return RunResult(runtime.tick, wall, runtime.time(), flag.reason,
+    return RunResult(runtime.tick - start_tick, wall, runtime.time(), flag.reason,
                      faults=[f.message for f in runtime.faults])
 
 
@@ -157,10 +158,18 @@ def run_realtime(
     end = None if duration is None else round(duration * rate)
     gc.collect()
     gc.freeze()
+    # Tick 0 runs first and the schedule starts after it: a script's load-time work (a matrix
+    # exponential computed on its first tick, say) must not count as a late tick.
+    runtime.run(1)
+    done = 1
     clock.start()
-    wait, deadline, add = clock.wait, clock.deadline, clock.stats.add
+    wait, add = clock.wait, clock.stats.add
+    add(0)  # tick 0 starts the schedule: on time by definition
     period = clock.period_ns
-    done = 0
+
+    def deadline(k: int) -> int:
+        return clock.deadline(k - 1)
+
     t0 = time.perf_counter()
     try:
         while not flag.reason:

@@ -167,15 +167,16 @@ class _Builder:
         self.lines: list[str] = []
 
     # ----- signals
-    def add_signal(self, name: str, producer: str, **meta) -> Signal:
+    def add_signal(self, name: str, producer: str, key: str = "", **meta) -> Signal:
         sig = self.signals.get(name)
         if sig is None:
             sig = Signal(name, f"g{len(self.signals)}", **meta)
             self.signals[name] = sig
         if producer:
             if sig.producer and sig.producer != producer:
-                self.problems.append(f'signal "{name}" is produced by both {sig.producer} and '
-                                     f"{producer}")
+                where = self.where(key) if key else str(self.cfg.path)
+                self.problems.append(f'{where}: signal "{name}" is produced by both '
+                                     f"{sig.producer} and {producer}")
             sig.producer = producer
         return sig
 
@@ -189,7 +190,8 @@ class _Builder:
         for name in STATION_SIGNALS:
             dims = {"Time": ("Time", "s"), "System Tick Count": ("Unitless", "")}
             d, u = dims.get(name, ("Unitless", ""))
-            self.add_signal(name, "station", dimension=d, unit=u)
+            self.add_signal(name, "station", dimension=d, unit=u,
+                            value=1.0 if name == "Run/Stop" else 0.0)
         for s in cfg.signals:
             sig = self.add_signal(s.name, "")
             sig.dimension, sig.unit, sig.min, sig.max, sig.value = (
@@ -204,14 +206,15 @@ class _Builder:
                                 (ch.output, {"dimension": "Voltage", "unit": "V",
                                              "min": -10.0, "max": 10.0})):
                 existed = name in self.signals
-                sig = self.add_signal(name, f"control channel \"{ch.name}\"")
+                sig = self.add_signal(name, f"control channel \"{ch.name}\"",
+                                      f"channels[{i}].name")
                 if not existed:
                     for k, val in extra.items():
                         setattr(sig, k, val)
             self.channels.append(ChannelInfo(i, ch, f"c{i}_", [m.feedback for m in ch.modes]))
         for s in cfg.sensors:
             existed = s.signal in self.signals
-            sig = self.add_signal(s.signal, f"sensor {s.key}")
+            sig = self.add_signal(s.signal, f"sensor {s.key}", f"{s.key}.signal")
             if not existed and s.range is not None:
                 sig.min, sig.max = s.range
         self.units = self.compile_units()
@@ -236,13 +239,14 @@ class _Builder:
         sp = cfg.specimen
         for j, name in enumerate(sp.channels):
             if name not in [c.name for c in cfg.channels]:
-                self.problems.append(f'{self.where(f"specimen.channels[{j}]")}: no control channel '
-                                     f'"{name}"')
+                self.problems.append(f'{self.where(f"specimen.channels[{j}]")}: no control '
+                                     f'channel "{name}"{self.channel_hint(name)}')
         for p in cfg.ports:
             for j, d in enumerate(p.dofs):
                 if d.channel not in [c.name for c in cfg.channels]:
-                    self.problems.append(f'{self.where(f"{p.key}.dofs[{j}].channel")}: no control '
-                                         f'channel "{d.channel}"')
+                    self.problems.append(f'{self.where(f"{p.key}.dofs[{j}].channel")}: no '
+                                         f'control channel "{d.channel}"'
+                                         f"{self.channel_hint(d.channel)}")
                 for k in ("displacement", "force"):
                     sig = getattr(d, k)
                     if sig not in self.signals:
@@ -270,11 +274,16 @@ class _Builder:
                                                                  else ""))
         return f"{self.cfg.path}:{line}: {key}" if line else f"{self.cfg.path}: {key}"
 
-    def hint(self, name: str) -> str:
+    def hint(self, name: str, options=None) -> str:
         import difflib
 
-        close = difflib.get_close_matches(name, list(self.signals), n=1, cutoff=0.75)
+        pool = list(self.signals) if options is None else list(options)
+        same_letters = [p for p in pool if p.lower() == name.lower()]  # names are case-sensitive
+        close = same_letters or difflib.get_close_matches(name, pool, n=1, cutoff=0.6)
         return f' (did you mean "{close[0]}"?)' if close else ""
+
+    def channel_hint(self, name: str) -> str:
+        return self.hint(name, [c.name for c in self.cfg.channels])
 
     def render_bags(self) -> str:
         return "\n".join(b.render() for b in self.bags if b.items)
@@ -285,7 +294,7 @@ class _Builder:
             return [n for n, s in self.signals.items() if n != "Time" and not s.private]
         missing = [n for n in rec if n not in self.signals]
         for n in missing:
-            self.problems.append(f'{self.cfg.path}: record.signals: no signal "{n}"'
+            self.problems.append(f'{self.where("record.signals")}: no signal "{n}"'
                                  f"{self.hint(n)}")
         return [n for n in rec if n in self.signals and n != "Time"]
 
@@ -326,6 +335,7 @@ class _Builder:
             if first.unit is None:
                 self.bags.append(first.bag)
                 self.problems.append(f"{self.where(f'{c.key}')}: {c.script.name} has errors")
+                texts[j] = None  # reported once; pass 2 would report the same again
         # station names of every calc output, so each script can see the others' signals
         for j, c in enumerate(cfg.calculated):
             docs = {d.name: d for d in docs_by_unit[j]}
@@ -338,7 +348,8 @@ class _Builder:
                 if c.outputs is not None and station_name not in c.outputs:
                     continue  # reported by the compiler in pass 2
                 existed = station_name in self.signals
-                sig = self.add_signal(station_name, f'calculated signal "{c.name}"')
+                sig = self.add_signal(station_name, f'calculated signal "{c.name}"',
+                                      f"{c.key}.script")
                 doc = docs.get(w)
                 if not existed and doc is not None and doc.unit:  # the script's @output unit
                     sig.unit = doc.unit
@@ -429,6 +440,8 @@ class _Builder:
         self.state_var("h_p", 0.0)  # HSM pressure fraction reached
         self.state_var("h_goal", 0.0)  # fraction requested
         self.state_var("h_step", 1.0)  # rise per tick
+        self.state_var("h_next", 0.0)  # then this goal (off -> low -> high in one request)
+        self.state_var("h_nstep", 1.0)
         self.state_var("h_ilk", False)  # interlock latched
         self.state_var("h_run", RUN)  # program state
         for ch in self.channels:
@@ -522,7 +535,7 @@ class _Builder:
         e(t, f"{sg['Hold']} = 0.0")
         if action == "program stop":
             return
-        e(t, "h_p = h_goal = 0.0")
+        e(t, "h_p = h_goal = h_next = 0.0")
         e(t, f"{sg['HSM Pressure']} = {sg['HSM On']} = {sg['HSM High']} = 0.0")
         if action == "interlock":
             e(t, "h_ilk = True")
@@ -537,6 +550,10 @@ class _Builder:
         e(t + 2, "if h_p >= h_goal:")
         e(t + 3, "h_p = h_goal")
         e(t + 3, f"_ev.append(({EV_HSM}, 0, 0, _k))")
+        e(t + 3, "if h_next > h_goal:")
+        e(t + 4, "h_goal = h_next")
+        e(t + 4, "h_step = h_nstep")
+        e(t + 4, "h_next = 0.0")
         e(t + 1, "else:")
         e(t + 2, "h_p = h_goal")
         e(t + 2, f"_ev.append(({EV_HSM}, 0, 0, _k))")
@@ -645,15 +662,14 @@ class _Builder:
         e(t + 3, f"{p}gt += 1.0")
         e(t + 1, f"elif {p}src == {SRC_TABLE}:")
         e(t + 2, f"_ntt = len({p}tt)")
+        e(t + 2, f"if {p}trep and _ntt > 1 and {p}gt >= {p}tt[-1]:")
+        e(t + 3, f"{p}gt -= {p}tt[-1] - {p}tt[0]")
+        e(t + 3, f"{p}ti = 0")
         e(t + 2, f"while {p}ti + 1 < _ntt and {p}gt >= {p}tt[{p}ti + 1]:")
         e(t + 3, f"{p}ti += 1")
         e(t + 2, f"if {p}ti + 1 >= _ntt:")
         e(t + 3, f"{p}prog = {p}tv[-1]")
-        e(t + 3, f"if {p}trep and _ntt > 1:")
-        e(t + 4, f"{p}gt = {p}tt[0]")
-        e(t + 4, f"{p}ti = 0")
-        e(t + 3, "else:")
-        e(t + 4, f"{p}src = {SRC_HOLD}")
+        e(t + 3, f"{p}src = {SRC_HOLD}")
         e(t + 2, "else:")
         e(t + 3, f"_t0 = {p}tt[{p}ti]")
         e(t + 3, f"_v0 = {p}tv[{p}ti]")
@@ -719,7 +735,7 @@ class _Builder:
         expr = src if s.gain == 1.0 else f"({src} * {_lit(s.gain)})"
         e(t, f"_x = {expr}")
         if s.noise > 0:
-            e(t, f"if {p}ni >= 4096:")
+            e(t, f"if {p}ni >= {NoiseSource.BLOCK}:")
             e(t + 1, f"{p}nb = {p}g.block()")
             e(t + 1, f"{p}ni = 0")
             e(t, f"_x += {p}nb[{p}ni] * {_lit(s.noise)}")

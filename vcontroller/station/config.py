@@ -717,9 +717,9 @@ def _build(raw: dict, path: Path, text: str, v: _Validator) -> StationConfig:
         key = f"limits[{i}]"
         action = lim.get("action", "interlock")
         ua, la = lim.get("upper_action", action), lim.get("lower_action", action)
-        for k, a in (("action", action), ("upper_action", ua), ("lower_action", la)):
-            if a not in ACTIONS:
-                v.error(f"{key}.{k}", f'unknown action "{a}"; actions: {", ".join(ACTIONS)}')
+        for k in ("action", "upper_action", "lower_action"):  # each given value once
+            if k in lim and lim[k] not in ACTIONS:
+                v.error(f"{key}.{k}", f'unknown action "{lim[k]}"; actions: {", ".join(ACTIONS)}')
         up = float(lim["upper"]) if "upper" in lim else None
         lo = float(lim["lower"]) if "lower" in lim else None
         if up is None and lo is None:

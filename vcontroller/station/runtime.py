@@ -310,18 +310,28 @@ class StationRuntime:
             raise StationError(INVALID_FEEDBACK_MESSAGE + " (" + ", ".join(
                 self.invalid_feedbacks()) + ")")
         h = self.cfg.hydraulics
-        goal = 1.0 if state == "high" else h.low_pressure
+        low = h.low_pressure
+        goal = 1.0 if state == "high" else low
         now = self.get("h_p")
+        self.set("h_next", 0.0)
         if goal == now:
+            self.set("h_goal", goal)
             return
-        self.set("h_goal", goal)
         if h.turn_on_time <= 0 or goal < now:
+            self.set("h_goal", goal)
             self.set("h_step", math.inf)
+            return
+        # off -> low and low -> high each take the turn-on time, as the HSM's two stages
+        ticks = h.turn_on_time * self.system_rate
+        if now < low:
+            self.set("h_goal", low)
+            self.set("h_step", low / ticks)
+            if goal > low:
+                self.set("h_next", goal)
+                self.set("h_nstep", (1.0 - low) / ticks)
         else:
-            # off -> low and low -> high each take the turn-on time
-            per_tick = (h.low_pressure if now < h.low_pressure else 1.0 - h.low_pressure) / (
-                h.turn_on_time * self.system_rate)
-            self.set("h_step", per_tick)
+            self.set("h_goal", goal)
+            self.set("h_step", (1.0 - low) / ticks)
 
     def interlocks(self) -> list[str]:
         return list(self._causes) if self.get("h_ilk") else []
@@ -336,26 +346,30 @@ class StationRuntime:
             if not self.get(u.prefix + "on"):
                 self.set(u.prefix + "on", True)
                 self.log(f'calculated signal "{u.name}" restarted by reset')
-        remaining = []
+        remaining: list[str] = []
+        blocking: list[str] = []  # limits whose action is an interlock and still beyond
         for i, lim in enumerate(self.cfg.limits):
             p = f"l{i}_"
             v = self.value(lim.signal)
-            for side, bound_key, op in (("u", "up", lambda a, b: a > b),
-                                        ("l", "lo", lambda a, b: a < b)):
-                if self.get(p + "t" + side):
-                    if op(v, self.get(p + bound_key)):
-                        remaining.append(f'limit {lim.key}: "{lim.signal}" = {v:g} is still '
-                                         f"beyond its {'upper' if side == 'u' else 'lower'} limit")
-                    else:
-                        self.set(p + "t" + side, False)
-        interlock_limits = [r for r in remaining if "->" not in r]
+            for side, action, beyond in (("u", lim.upper_action, v > self.get(p + "up")),
+                                         ("l", lim.lower_action, v < self.get(p + "lo"))):
+                if not self.get(p + "t" + side):
+                    continue
+                if beyond:
+                    text = (f'limit {lim.key}: "{lim.signal}" = {v:g} is still beyond its '
+                            f"{'upper' if side == 'u' else 'lower'} limit ({action})")
+                    remaining.append(text)
+                    if action == "interlock":
+                        blocking.append(text)
+                else:
+                    self.set(p + "t" + side, False)
         if self.get("h_ilk"):
-            if not interlock_limits:
+            if not blocking:
                 self.set("h_ilk", False)
                 self.set(self._signal_ident["Interlock"], 0.0)
                 self._causes = []
             else:
-                self._causes = remaining
+                self._causes = blocking
         return remaining
 
     def program_state(self) -> str:
@@ -457,9 +471,10 @@ class StationRuntime:
                 if not math.isfinite(offset) or abs(offset) > limit:
                     raise StationError(f'auto offset of "{signal}" would be {offset:g}, beyond '
                                        f"half its full scale (+-{limit:g})")
+                old = self.get(f"x{i}_off")
                 self.set(f"x{i}_off", offset)
-                self.set(self._signal_ident[signal], self.value(signal) - (
-                    offset - self.get(f"x{i}_off")))
+                # the reading changes now, not only at the next tick
+                self.set(self._signal_ident[signal], self.value(signal) - (offset - old))
                 self.log(f'auto offset "{signal}": offset {offset:g}')
                 return offset
         raise StationError(f'"{signal}" is not a conditioned sensor signal; auto offset applies '
