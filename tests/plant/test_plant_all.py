@@ -14,14 +14,14 @@ from plant_helpers import PLANT, RATES, ROOT, compile_plant, run
 SCRIPTS = sorted(p.stem for p in PLANT.glob("*.calc"))
 EXPECTED = {
     "actuator", "delay_filter", "friction_coulomb", "friction_lugre", "ideal_actuator",
-    "rths_benchmark_plant", "sensor", "servovalve", "specimen_boucwen", "specimen_linear",
+    "load_cell", "rths_benchmark_plant", "sensor", "servovalve", "specimen_boucwen", "specimen_linear",
     "specimen_spring",
 }  # fmt: skip
 # a busy, plausible range for each input (system units)
 SCALE = {
     "Valve Command": 12.0, "Supply Pressure": 1.0, "Load Pressure": 15.0, "Flow": 5e6,
     "Specimen Force": 200.0, "Velocity": 200.0, "Displacement": 20.0, "Command": 50.0,
-    "True": 300.0,
+    "True": 300.0, "Friction Force": 5.0,
 }  # fmt: skip
 
 
