@@ -20,8 +20,17 @@ forever if its server dies (§5.8), so callers need a watchdog (e.g. ``subproces
 
 Analyses: ``newmark`` (Newmark ½ ¼ + Newton, Trig ground motion, mass-proportional damping,
 as §2.6), ``explicit`` (NewmarkExplicit 0.5 + Linear), ``static`` (LoadControl with a sine
-load pattern, Newton).  Every step records node 2's displacements and the element's global
-resisting forces (``eleResponse 'forces'``, one extra getForce per step, as in §2.6).
+load pattern, Newton), ``newmark-linear`` (Newmark ½ ¼ with the Linear algorithm: one solve
+per step with the tangent, no iterations, so noisy forces need no convergence test; the
+recorded force is read right after the trial that moves to the new step).  Every step
+records node 2's displacements and the element's global resisting forces (``eleResponse
+'forces'``, one extra getForce per step, as in §2.6).
+
+Options for a model in other units or against a real plant (defaults give the §2.6 model):
+``--mass`` scales the nodal masses, ``--scale`` the ground motion (or the static load), e.g.
+``--scale 1000`` for a model in mm (the motion is 0.3 g with g = 9.81); ``--alpha-m`` is the
+Rayleigh mass-proportional factor; ``--tol``/``--max-iter`` set the Newton convergence test
+(NormDispIncr), which must allow for measurement noise against a station with sensors.
 """
 
 from __future__ import annotations
@@ -61,7 +70,7 @@ def build_model(ops: Any, args: argparse.Namespace, k: list[list[float]]) -> dic
         ops.node(2, 1.0, 0.0)
         ops.fix(1, 1, 1)
         ops.fix(2, 0, 1)
-        ops.mass(2, 1.0, 0.0)
+        ops.mass(2, args.mass, 0.0)
         free, ndf = [1], 2
         gc_nodes: list[Any] = ["-node", 1, 2, "-dof", 1, "-dof", 1]
     elif ndof == 1:
@@ -69,7 +78,7 @@ def build_model(ops: Any, args: argparse.Namespace, k: list[list[float]]) -> dic
         ops.node(1, 0.0)
         ops.node(2, 0.0)
         ops.fix(1, 1)
-        ops.mass(2, 1.0)
+        ops.mass(2, args.mass)
         free, ndf = [1], 1
         gc_nodes = ["-node", 2, "-dof", 1]
     elif ndof == 6:
@@ -77,7 +86,7 @@ def build_model(ops: Any, args: argparse.Namespace, k: list[list[float]]) -> dic
         ops.node(1, 0.0, 0.0, 0.0)
         ops.node(2, 0.0, 0.0, 0.0)
         ops.fix(1, 1, 1, 1, 1, 1, 1)
-        ops.mass(2, 1.0, 1.0, 1.0, 0.5, 0.5, 0.5)
+        ops.mass(2, *(args.mass * m for m in (1.0, 1.0, 1.0, 0.5, 0.5, 0.5)))
         free, ndf = [1, 2, 3, 4, 5, 6], 6
         gc_nodes = ["-node", 2, "-dof", 1, 2, 3, 4, 5, 6]
     else:
@@ -117,16 +126,16 @@ def define_loading(ops: Any, args: argparse.Namespace) -> None:
     """Ground motion for the transient analyses, a sine nodal load for the static one."""
     period = 0.8  # 1.25 Hz
     if args.analysis == "static":
-        ops.timeSeries("Trig", 1, 0.0, 1.0e6, period, "-factor", 1.0)
+        ops.timeSeries("Trig", 1, 0.0, 1.0e6, period, "-factor", args.scale)
         ops.pattern("Plain", 1, 1)
         loads = {1: [1.0], 2: [1.0, 0.0], 6: [1.0, -0.5, 0.8, 0.2, -0.1, 0.3]}[args.ndof]
         ops.load(2, *loads)
         return
     dirs = {1: [(1, 0.3)], 2: [(1, 0.3)], 6: [(1, 0.3), (2, 0.2), (3, -0.1)]}[args.ndof]
     for tag, (direction, amp) in enumerate(dirs, start=1):
-        ops.timeSeries("Trig", tag, 0.0, 2.0, period, "-factor", amp * G)
+        ops.timeSeries("Trig", tag, 0.0, 2.0, period, "-factor", amp * G * args.scale)
         ops.pattern("UniformExcitation", tag, direction, "-accel", tag)
-    ops.rayleigh(ALPHA_M, 0.0, 0.0, 0.0)
+    ops.rayleigh(args.alpha_m, 0.0, 0.0, 0.0)
 
 
 def define_analysis(ops: Any, args: argparse.Namespace) -> None:
@@ -134,8 +143,12 @@ def define_analysis(ops: Any, args: argparse.Namespace) -> None:
     ops.numberer("Plain")
     ops.system("FullGeneral")  # K may be non-symmetric
     if args.analysis == "newmark":
-        ops.test("NormDispIncr", 1.0e-10, 20)
+        ops.test("NormDispIncr", args.tol, args.max_iter)
         ops.algorithm("Newton")
+        ops.integrator("Newmark", 0.5, 0.25)
+        ops.analysis("Transient")
+    elif args.analysis == "newmark-linear":
+        ops.algorithm("Linear")
         ops.integrator("Newmark", 0.5, 0.25)
         ops.analysis("Transient")
     elif args.analysis == "explicit":
@@ -143,7 +156,7 @@ def define_analysis(ops: Any, args: argparse.Namespace) -> None:
         ops.integrator("NewmarkExplicit", 0.5)
         ops.analysis("Transient")
     elif args.analysis == "static":
-        ops.test("NormDispIncr", 1.0e-10, 20)
+        ops.test("NormDispIncr", args.tol, args.max_iter)
         ops.algorithm("Newton")
         ops.integrator("LoadControl", DT)
         ops.analysis("Static")
@@ -188,6 +201,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         "disp": disp,
         "force": force,
         "wall_s": wall,
+        "mass": args.mass,
+        "scale": args.scale,
     }
 
 
@@ -198,10 +213,32 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--udp", action="store_true", help="genericClient -udp")
     parser.add_argument("--data-size", type=int, default=0, help="genericClient -dataSize")
     parser.add_argument("--ndof", type=int, choices=(1, 2, 6), default=2)
-    parser.add_argument("--analysis", choices=("newmark", "explicit", "static"), default="newmark")
+    parser.add_argument(
+        "--analysis", choices=("newmark", "explicit", "static", "newmark-linear"), default="newmark"
+    )
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--k-json", default="", help="n×n stiffness, list of rows")
     parser.add_argument("--reference", action="store_true", help="elastic elements, no server")
+    parser.add_argument("--mass", type=float, default=1.0, help="nodal mass factor (default 1)")
+    parser.add_argument(
+        "--scale",
+        type=float,
+        default=1.0,
+        help="ground motion (static: load) factor, e.g. 1000 for mm (default 1)",
+    )
+    parser.add_argument(
+        "--alpha-m",
+        type=float,
+        default=ALPHA_M,
+        help=f"Rayleigh mass-proportional damping factor (default {ALPHA_M})",
+    )
+    parser.add_argument(
+        "--tol",
+        type=float,
+        default=1.0e-10,
+        help="Newton test NormDispIncr tolerance (default 1e-10)",
+    )
+    parser.add_argument("--max-iter", type=int, default=20, help="Newton iterations (default 20)")
     parser.add_argument("--out", type=Path, required=True, help="result JSON file")
     args = parser.parse_args(argv)
     if not args.reference and args.port is None:

@@ -65,7 +65,7 @@ def load_runtime(station: str, overrides: list[str], seed: int | None, log=None)
     return StationRuntime(program, log=log)
 
 
-def start_recording(runtime, path: str):
+def start_recording(runtime, path: str, fast: bool = False):
     """Spawn the HDF5 writer and attach a preallocated block buffer to the station."""
     import numpy as np
 
@@ -82,8 +82,10 @@ def start_recording(runtime, path: str):
         "station_path": str(prog.cfg.path),
         "seed": prog.cfg.seed,
     }
+    # the fast clock waits for the writer (every row kept, runs reproducible); real time never
+    # waits for a disk and drops a block instead (counted and reported)
     recorder = Recorder(path, meta, runtime.system_rate, decimation=runtime.every,
-                        attrs=attrs, overwrite=True)
+                        attrs=attrs, overwrite=True, on_full="wait" if fast else "drop")
     recorder.start()
     cols = 1 + len(names)
     rows = recorder.slot_rows
@@ -131,6 +133,9 @@ def open_services(runtime, args: argparse.Namespace):
         if console == "pty":
             sys.stdout.write(f"console pty {con.name}\n")
             sys.stdout.flush()
+        elif con.port is not None:  # tcp:PORT; with tcp:0 this is the port the OS chose
+            sys.stdout.write(f"console tcp {con.port}\n")
+            sys.stdout.flush()
     for p in ports:
         sys.stdout.write(f"listening {p.cfg.protocol} {p.port}\n")
     sys.stdout.flush()
@@ -157,7 +162,7 @@ def run(args: argparse.Namespace) -> int:
     recorder = None
     if args.record:
         try:
-            recorder = start_recording(runtime, args.record)
+            recorder = start_recording(runtime, args.record, fast=args.clock == "fast")
         except Exception as exc:
             sys.stderr.write(f"vcontroller run: cannot record to {args.record}: {exc}\n")
             return 1

@@ -14,6 +14,7 @@ on.  The station keeps serving after a client ends (DIE or disconnect).
 
 from __future__ import annotations
 
+import math
 import selectors
 from collections import deque
 from collections.abc import Callable, Sequence
@@ -72,8 +73,15 @@ class _Client:
         self.send = send
         self.close = close
         self.queue: deque = deque()
-        self.ramp: int | None = None  # id of the ramp this client's last trial started
+        self.ramp: int | None = None  # the ramp this client's last trial started, until done
         self.dofs: list[DofCfg] = []
+        # per-DOF lookups fixed at setup, so the per-message path does no attribute walks
+        self.channels: list[str] = []
+        self.names: list[str] = []  # displacement signals, then force signals
+        self.length_factors: list[float] = []
+        self.force_factors: list[float] = []
+        self.unit = True  # every factor is 1: values pass through unconverted
+        self.zeros: tuple[float, ...] = ()
         self.last_trial: Trial | None = None
         self.died = False
         self.closed = False
@@ -99,14 +107,18 @@ class _Client:
         self.pump()
 
     def pump(self) -> bool:
-        """Handle queued events in order; returns True while a query waits for a ramp."""
+        """Handle queued events in order; returns True while a query waits for a ramp (the
+        port's poll then pumps this client again after every cycle)."""
         port = self.port
         station = port.station
         while self.queue and not self.closed:
             ev = self.queue[0]
             if isinstance(ev, Query):
-                if self.ramp is not None and not station.ramp_done(self.ramp):
-                    return True
+                if self.ramp is not None:
+                    if not station.ramp_done(self.ramp):
+                        port.waiting[self] = None
+                        return True
+                    self.ramp = None  # done (or superseded): later queries need not ask
                 try:
                     out = self.answer(ev)
                 except StationError as exc:
@@ -129,6 +141,7 @@ class _Client:
                     port.log(f"{port.label}: {self.peer} ended the session (DIE)")
                 self.died = True
             self.queue.popleft()
+        port.waiting.pop(self, None)
         return False
 
     def setup(self, ev: Setup) -> bool:
@@ -139,7 +152,13 @@ class _Client:
             want = limit if limit is not None else len(port.cfg.dofs)
             self.close(f"the client has {n} DOF{'s' if n != 1 else ''}; this port maps {want}")
             return False
-        self.dofs = port.cfg.dofs[:n]
+        self.dofs = dofs = port.cfg.dofs[:n]
+        self.channels = [d.channel for d in dofs]
+        self.names = [d.displacement for d in dofs] + [d.force for d in dofs]
+        self.length_factors = [d.length_factor for d in dofs]
+        self.force_factors = [d.force_factor for d in dofs]
+        self.unit = all(f == 1.0 for f in self.length_factors + self.force_factors)
+        self.zeros = (0.0,) * n
         port.log(f"{port.label}: {self.peer}: {n} DOF{'s' if n != 1 else ''} -> "
                  + ", ".join(f'"{d.channel}"' for d in self.dofs)
                  + f" (dataSize {ev.data_size})")
@@ -147,15 +166,26 @@ class _Client:
 
     def trial(self, ev: Trial) -> None:
         self.last_trial = ev
-        if ev.disp is None or not self.dofs:
+        disp = ev.disp
+        if disp is None or not self.dofs:
+            return
+        if self.unit:
+            targets = dict(zip(self.channels, disp, strict=False))
+        else:
+            targets = {c: v * f for c, v, f in zip(self.channels, disp, self.length_factors,
+                                                   strict=False)}
+        if not all(map(math.isfinite, targets.values())):
+            # an infinite command is a valid double on the wire, but the ramp away from it
+            # goes through inf - inf = NaN: INVALID feedback, interlock, every client stuck
+            channel, target = next((c, v) for c, v in targets.items() if not math.isfinite(v))
+            self.close(f'trial refused: displacement {target!r} for "{channel}" is not a '
+                       "finite number")
             return
         state = self.port.station.program_state()
         if state != "run" and self.port.held_warning != state:
             self.port.held_warning = state
             self.port.log(f"{self.port.label}: {self.peer}: trial waits: the program is {state} "
                           "(reset and run to go on)")
-        targets = {d.channel: v * d.length_factor for d, v in zip(self.dofs, ev.disp,
-                                                                    strict=False)}
         try:
             self.ramp = self.port.station.ramp(targets, self.port.cfg.ramp_time)
         except StationError as exc:
@@ -164,19 +194,22 @@ class _Client:
     def answer(self, q: Query) -> bytes:
         station = self.port.station
         if q.kind in MATRIX_KINDS:
-            # model force_i per model length_j = station value * lf_j / ff_i
-            mats = station.matrix(q.kind, [d.channel for d in self.dofs])
-            matrix = [[mats[i][j] * dj.length_factor / di.force_factor
-                       for j, dj in enumerate(self.dofs)] for i, di in enumerate(self.dofs)]
-            return self.session.answer(q, matrix=matrix)
-        names = [d.displacement for d in self.dofs] + [d.force for d in self.dofs]
-        values = station.read(names)
-        n = len(self.dofs)
-        disp = [values[i] / self.dofs[i].length_factor for i in range(n)]
-        force = [values[n + i] / self.dofs[i].force_factor for i in range(n)]
+            mats = station.matrix(q.kind, self.channels)
+            if not self.unit:  # model force_i per model length_j = station value * lf_j / ff_i
+                lf, ff = self.length_factors, self.force_factors
+                mats = [[v * lf[j] / ff[i] for j, v in enumerate(row)]
+                        for i, row in enumerate(mats)]
+            return self.session.answer(q, matrix=mats)
+        values = station.read(self.names)
+        n = len(self.channels)
+        if self.unit:
+            disp, force = values[:n], values[n:]
+        else:
+            disp = [v / f for v, f in zip(values[:n], self.length_factors, strict=True)]
+            force = [v / f for v, f in zip(values[n:], self.force_factors, strict=True)]
         t = self.last_trial
-        vel = list(t.vel) if t is not None and t.vel is not None else [0.0] * n
-        acc = list(t.accel) if t is not None and t.accel is not None else [0.0] * n
+        vel = t.vel if t is not None and t.vel is not None else self.zeros
+        acc = t.accel if t is not None and t.accel is not None else self.zeros
         return self.session.answer(q, measured=Measured(disp, force, vel, acc, station.time()))
 
 
@@ -189,6 +222,7 @@ class HybridPort:
         self.cfg = cfg
         self.log = log
         self.clients: dict[object, _Client] = {}
+        self.waiting: dict[_Client, None] = {}  # clients with a query waiting for a ramp
         self.commits = 0
         self.connections = 0
         self.held_warning = ""
@@ -231,6 +265,7 @@ class HybridPort:
             client = holder["c"]
             client.closed = True
             self.clients.pop(conn, None)
+            self.waiting.pop(client, None)
             pending = client.session.buffered
             if reason == "peer closed the connection":
                 if pending:
@@ -281,6 +316,7 @@ class HybridPort:
             c = self.clients.pop(addr, None)
             if c is not None:
                 c.closed = True
+                self.waiting.pop(c, None)
             self.log(f"{self.label}: {peer} dropped: {reason}; channels hold their last command")
 
         self.connections += 1
@@ -292,9 +328,12 @@ class HybridPort:
     def poll(self) -> bool:
         """Answer queries whose ramps have finished. Waiting for ticks is the runner's job
         (it asks the station for pending_ticks), so this never reports busy."""
-        for client in list(self.clients.values()):
-            if client.queue:
-                client.pump()
+        if self.waiting:
+            for client in list(self.waiting):
+                if client.closed:
+                    self.waiting.pop(client, None)
+                else:
+                    client.pump()
         return False
 
 

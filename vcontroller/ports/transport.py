@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import select
 import selectors
 import socket
 import sys
@@ -58,36 +59,99 @@ def udp_socket(bind: str, port: int) -> socket.socket:
     return sock
 
 
+_EPOLLIN = getattr(select, "EPOLLIN", 1)
+_EPOLLOUT = getattr(select, "EPOLLOUT", 4)
+
+
+def _fileno(fileobj) -> int:
+    return fileobj if isinstance(fileobj, int) else fileobj.fileno()
+
+
 class Hub:
-    """One selector for every port; the runner's single service."""
+    """One selector for every port; the runner's single service.
+
+    Handlers get a ``selectors.EVENT_READ | EVENT_WRITE`` mask.  On Linux the hub drives an
+    ``epoll`` object directly: every message costs one wake-up, and the ``selectors``
+    wrapper's key objects and lists cost about 2 µs of each (measured with tools/bench_ports.py);
+    elsewhere it uses ``selectors.DefaultSelector``.
+    """
 
     def __init__(self, log: Callable[[str], None] | None = None):
-        self.selector = selectors.DefaultSelector()
         self.log = log or log_stderr
         self.pollers: list[Callable[[], bool]] = []  # called every cycle; True = work pending
         self.closers: list[Callable[[], None]] = []
+        epoll = getattr(select, "epoll", None)
+        self._epoll = epoll() if epoll is not None else None
+        self.selector = None if self._epoll is not None else selectors.DefaultSelector()
+        self._handlers: dict[int, tuple[int, Callable[[int], None]]] = {}  # fd -> (events, h)
+        self._fd_of: dict[object, int] = {}  # file object -> fd (a closed socket has none)
+
+    @staticmethod
+    def _epoll_mask(events: int) -> int:
+        return ((_EPOLLIN if events & selectors.EVENT_READ else 0)
+                | (_EPOLLOUT if events & selectors.EVENT_WRITE else 0))
 
     def register(self, fileobj, events: int, handler: Callable[[int], None]) -> None:
-        self.selector.register(fileobj, events, handler)
+        if self._epoll is None:
+            self.selector.register(fileobj, events, handler)  # type: ignore[union-attr]
+            return
+        fd = _fileno(fileobj)
+        self._epoll.register(fd, self._epoll_mask(events))
+        self._handlers[fd] = (events, handler)
+        self._fd_of[fileobj] = fd
 
     def modify(self, fileobj, events: int, handler: Callable[[int], None]) -> None:
-        self.selector.modify(fileobj, events, handler)
+        if self._epoll is None:
+            self.selector.modify(fileobj, events, handler)  # type: ignore[union-attr]
+            return
+        fd = self._fd_of[fileobj]
+        self._epoll.modify(fd, self._epoll_mask(events))
+        self._handlers[fd] = (events, handler)
 
     def unregister(self, fileobj) -> None:
-        with contextlib.suppress(KeyError, ValueError):
-            self.selector.unregister(fileobj)
+        if self._epoll is None:
+            with contextlib.suppress(KeyError, ValueError):
+                self.selector.unregister(fileobj)  # type: ignore[union-attr]
+            return
+        fd = self._fd_of.pop(fileobj, None)
+        if fd is None:
+            return
+        self._handlers.pop(fd, None)
+        with contextlib.suppress(OSError, ValueError):  # already gone with its last close
+            self._epoll.unregister(fd)
 
     def service(self, timeout: float) -> None:
         """Answer what is ready; wait up to ``timeout`` s for network activity."""
         busy = False
         for poll in self.pollers:
             busy |= poll()
-        try:
-            ready = self.selector.select(0.0 if busy else timeout)
-        except InterruptedError:
-            ready = []
-        for key, mask in ready:
-            key.data(mask)
+        if busy:
+            timeout = 0.0
+        if self._epoll is None:
+            try:
+                ready = self.selector.select(timeout)  # type: ignore[union-attr]
+            except InterruptedError:
+                ready = []
+            for key, mask in ready:
+                key.data(mask)
+        else:
+            try:
+                ready = self._epoll.poll(timeout)
+            except InterruptedError:
+                ready = []
+            handlers = self._handlers
+            for fd, ev in ready:
+                entry = handlers.get(fd)  # None: unregistered by an earlier handler
+                if entry is None:
+                    continue
+                mask = 0  # as selectors.EpollSelector maps it (HUP/ERR wake both sides)
+                if ev & ~_EPOLLIN:
+                    mask |= selectors.EVENT_WRITE
+                if ev & ~_EPOLLOUT:
+                    mask |= selectors.EVENT_READ
+                mask &= entry[0]
+                if mask:
+                    entry[1](mask)
         if ready:
             for poll in self.pollers:
                 poll()
@@ -96,7 +160,10 @@ class Hub:
         for close in self.closers:
             with contextlib.suppress(OSError):
                 close()
-        self.selector.close()
+        if self._epoll is not None:
+            self._epoll.close()
+        else:
+            self.selector.close()  # type: ignore[union-attr]
 
 
 class TcpConnection:
@@ -134,7 +201,11 @@ class TcpConnection:
         except OSError as exc:
             self.close(f"receive failed: {exc.strerror or exc}")
             return
-        quickack(self.sock)
+        if _QUICKACK is not None:  # quickack() inlined, and no context manager: hot path
+            try:  # noqa: SIM105
+                self.sock.setsockopt(socket.IPPROTO_TCP, _QUICKACK, 1)
+            except OSError:
+                pass
         if not data:
             self.close("peer closed the connection")
             return
@@ -143,11 +214,28 @@ class TcpConnection:
     def send(self, data: bytes) -> None:
         if self.closed or not data:
             return
+        if not self.out:  # the usual case: straight to the socket, no copy into the buffer
+            try:
+                n = self.sock.send(data)
+            except (BlockingIOError, InterruptedError):
+                n = 0
+            except OSError as exc:
+                self._send_failed(exc)
+                return
+            if n == len(data):
+                return
+            data = memoryview(data)[n:]
         self.out += data
         if len(self.out) > MAX_PENDING_OUT:
             self.close(f"client is not reading its replies ({len(self.out)} bytes queued)")
             return
         self.flush()
+
+    def _send_failed(self, exc: OSError) -> None:
+        if exc.errno in (errno.EPIPE, errno.ECONNRESET):
+            self.close("peer went away while we were sending")
+        else:
+            self.close(f"send failed: {exc.strerror or exc}")
 
     def flush(self) -> None:
         while self.out and not self.closed:
@@ -156,10 +244,7 @@ class TcpConnection:
             except (BlockingIOError, InterruptedError):
                 n = 0
             except OSError as exc:
-                if exc.errno in (errno.EPIPE, errno.ECONNRESET):
-                    self.close("peer went away while we were sending")
-                else:
-                    self.close(f"send failed: {exc.strerror or exc}")
+                self._send_failed(exc)
                 return
             if n == 0:
                 break

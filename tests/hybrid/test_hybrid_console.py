@@ -1,0 +1,248 @@
+"""issue #4 §6: the station console, over a real pty and over TCP.
+
+``vcontroller run … --console pty`` creates a pseudo-terminal and prints ``console pty
+/dev/pts/N``; pyserial opens it as a serial port, as a handset, miniterm or a LabVIEW VISA
+client would.  ``--console tcp:0`` serves the same commands on a free TCP port and prints
+``console tcp PORT``.  Every command is checked for its real effect on the running station:
+hydraulics (HSM Pressure), interlocks and reset, setpoints, ramps, control modes, limits,
+auto offset, and the replies to bad commands.
+
+The pty test runs stations/uniaxial.toml on the real-time clock (``--strategy sleep``): a
+setpoint or a hydraulic pressure change then happens over wall-clock ticks, as on a real
+controller, and the test polls for it without any assertion on wall time.  The TCP test runs
+stations/ideal.toml on the fast clock, where values are exact.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections.abc import Iterator
+
+import pytest
+import serial
+from hybrid_helpers import IDEAL, UNIAXIAL, ConsoleLink, Station, matvec
+
+STATUS = re.compile(
+    r"time (\S+) s  HSM (off|low|high)  program (run|hold|stop)  interlock (yes|no)$"
+)
+
+
+def status(con: ConsoleLink) -> dict[str, str]:
+    out = con.ok("status")
+    m = STATUS.match(out[0])
+    assert m, out
+    lines = {"time": m.group(1), "hsm": m.group(2), "program": m.group(3), "interlock": m.group(4)}
+    for line in out[1:-1]:
+        ch = re.match(r'channel "(.+?)" mode (\S+): command (\S+) feedback "(.+?)" (\S+)', line)
+        assert ch, line
+        lines[ch.group(1)] = ch.group(2)
+    return lines
+
+
+def wait_status(con: ConsoleLink, key: str, value: str, timeout: float = 60.0) -> dict:
+    import time
+
+    deadline = time.monotonic() + timeout
+    st = status(con)
+    while st[key] != value and time.monotonic() < deadline:
+        time.sleep(0.02)
+        st = status(con)
+    assert st[key] == value, st
+    return st
+
+
+@pytest.fixture(scope="module")
+def pty_station() -> Iterator[Station]:
+    st = Station(
+        UNIAXIAL,
+        "--no-ports",
+        "--console",
+        "pty",
+        "--strategy",
+        "sleep",
+        clock="realtime",
+        port=None,
+        wait_for=("console pty",),
+    )
+    yield st
+    st.stop()
+
+
+@pytest.fixture
+def pty(pty_station: Station) -> Iterator[ConsoleLink]:
+    assert re.fullmatch(r"/dev/pts/\d+", pty_station.console_pty), pty_station.console_pty
+    port = serial.Serial(pty_station.console_pty, baudrate=115200, timeout=30.0)
+    link = ConsoleLink.serial(port)
+    yield link
+    link.close()
+
+
+def test_pty_console_reads_the_station(pty_station: Station, pty: ConsoleLink) -> None:
+    pty_station.wait_log(rf"console: pty {re.escape(pty_station.console_pty)}$")
+    assert pty.wait_read("HSM Pressure", lambda p: p == 1.0) == 1.0  # start-up: off->low->high
+    st = wait_status(pty, "hsm", "high")
+    assert st["program"] == "run" and st["interlock"] == "no" and st["Ch 1"] == "Displacement"
+    signals = pty.ok("signals")
+    assert any(re.fullmatch(r'"Ch 1 Displacement" \S+ mm \[-250, 250\] ok', s) for s in signals)
+    assert any(re.fullmatch(r'"Ch 1 Force" \S+ kN \[-500, 500\] ok', s) for s in signals)
+    assert any(s.startswith('"HSM Pressure" 1.0 ') for s in signals)
+    t1 = float(status(pty)["time"])
+    t2 = pty.wait_read("Time", lambda t: t > t1)  # real time: the station ticks by itself
+    assert t2 > t1
+    help_text = "\n".join(pty.ok("help"))
+    for cmd in (
+        "status",
+        "signals",
+        "read",
+        "hsm",
+        "reset",
+        "setpoint",
+        "mode",
+        "limits",
+        "autooffset",
+    ):
+        assert cmd in help_text
+    assert pty.ok("channels")[0] == (
+        '"Ch 1" active Displacement: Displacement <- "Ch 1 Displacement", Force <- "Ch 1 Force"'
+    )
+    for bad, why in [
+        ("frobnicate", "unknown command 'frobnicate'"),
+        ('read "No Such Signal"', 'no signal "No Such Signal"'),
+        ('setpoint "Ch 1" abc', "'abc' is not a number"),
+        ("hsm medium", "HSM state must be off, low or high"),
+        ('mode "Ch 1" Velocity', 'has no control mode "Velocity"'),
+        ('read "unterminated', "cannot read the line"),
+    ]:
+        out = pty.cmd(bad)
+        assert out[-1].startswith("ERR") and why in out[-1], (bad, out)
+
+
+def test_pty_console_commands_act_on_the_station(pty_station: Station, pty: ConsoleLink) -> None:
+    pty.wait_read("HSM Pressure", lambda p: p == 1.0)
+    # take the channel over from its cyclic command, then a setpoint moves the command
+    assert re.fullmatch(r"OK ramp \d+", pty.ok('ramp "Ch 1" 0 0.5')[0])
+    pty.wait_read("Ch 1 Command", lambda c: c == 0.0)
+    pty.ok('setpoint "Ch 1" 2.0 1.0')
+    pty.wait_read("Ch 1 Command", lambda c: c == 2.0)  # exactly: setpoint + held ramp (0)
+    pty.wait_read("Ch 1 Displacement", lambda x: abs(x - 2.0) < 0.05)  # the servo follows
+    assert abs(pty.read("Ch 1 Error")[0]) < 0.05
+
+    # auto offset: the force reading is zeroed (within the 50 N noise)
+    force = pty.read("Ch 1 Force")[0]
+    assert force > 1.0  # 1.19 kN/mm at 2 mm
+    m = re.fullmatch(r"OK offset (\S+)", pty.ok('autooffset "Ch 1 Force"')[0])
+    assert m and abs(float(m.group(1)) - force) < 0.5
+    pty.wait_read("Ch 1 Force", lambda f: abs(f) < 0.3)
+    out = pty.cmd('autooffset "Ch 1 Command"')
+    assert out[-1].startswith("ERR") and "not a conditioned sensor" in out[-1]
+    pty.ok('offset "Ch 1 Force" 0.0')
+
+    # limits: list them, then one that trips interlocks the station and drops the HSM
+    limits = pty.ok("limits")
+    assert '"Ch 1 Displacement" upper 240 interlock on' in limits
+    assert '"Ch 1 Force" lower -450 station power off on' in limits
+    assert '"Ch 1 Error" upper 5 program hold on' in limits
+    pty.ok('limit "Ch 1 Displacement" upper 1.0')
+    st = wait_status(pty, "interlock", "yes")
+    pty.wait_read("HSM Pressure", lambda p: p == 0.0)
+    assert st["program"] == "stop"
+    cause = pty.ok("interlocks")
+    # (the cause quotes the station file's limit, 240, not the 1.0 set here: reported)
+    assert any('"Ch 1 Displacement" crossed its upper limit' in c for c in cause), cause
+    out = pty.cmd("reset")  # still beyond the limit: stays latched
+    assert out[-1].startswith("ERR still latched") and "still beyond its upper limit" in out[-1]
+    out = pty.cmd("hsm low")
+    assert out[-1].startswith("ERR") and "interlocked" in out[-1]
+    pty.ok('limit "Ch 1 Displacement" upper 240')
+    assert pty.ok("reset") == ["OK interlock reset"]
+    assert status(pty)["interlock"] == "no"
+    assert '"Ch 1 Displacement" upper 240 interlock on' in pty.ok("limits")
+
+    # hydraulics: low, high, off, and back (turn-on time 0.5 s per stage)
+    assert pty.ok("hsm low")[0].startswith("OK HSM low requested")
+    assert pty.wait_read("HSM Pressure", lambda p: p == 0.3) == 0.3
+    wait_status(pty, "hsm", "low")
+    pty.ok("hsm high")
+    pty.wait_read("HSM Pressure", lambda p: p == 1.0)
+    wait_status(pty, "hsm", "high")
+    pty.ok("hsm off")
+    pty.wait_read("HSM Pressure", lambda p: p == 0.0)
+    wait_status(pty, "hsm", "off")
+    pty.ok("hsm low")
+    pty.wait_read("HSM Pressure", lambda p: p == 0.3)
+    pty.ok("hsm high")
+    pty.wait_read("HSM Pressure", lambda p: p == 1.0)
+    pty.ok("run")
+    assert status(pty)["program"] == "run"
+
+    # control mode: bumpless switch to force control (the command jumps to the force it
+    # measures at that moment, and stays there) and back
+    mark = pty_station.mark()
+    pty.ok('mode "Ch 1" Force')
+    assert status(pty)["Ch 1"] == "Force"
+    assert pty.ok("channels")[0].startswith('"Ch 1" active Force:')
+    line = pty_station.wait_log(
+        r'control channel "Ch 1": control mode Force \(command ', since=mark
+    )[0]
+    m = re.search(r"-> (\S+), its feedback\)", line)
+    assert m, line
+    assert pty.read("Ch 1 Command")[0] == pytest.approx(float(m.group(1)), rel=1e-5, abs=1e-5)
+    pty.ok('mode "Ch 1" Displacement')
+    assert status(pty)["Ch 1"] == "Displacement"
+    pty.wait_read("Ch 1 Displacement", lambda x: abs(x - pty.read("Ch 1 Command")[0]) < 0.1)
+    pty_station.wait_log(r'limit .*"Ch 1 Displacement" crossed its upper limit .*-> interlock')
+    assert pty_station.alive()
+
+
+K = [[40.0, -10.0], [5.0, 25.0]]
+
+
+def test_tcp_console_on_the_fast_clock() -> None:
+    """tcp:0 prints the chosen port; on the ideal station every effect is exact."""
+    with Station(
+        IDEAL,
+        "--no-ports",
+        "--console",
+        "tcp:0",
+        port=None,
+        sets=[f"specimen.stiffness={json.dumps(K)}"],
+        wait_for=("console tcp",),
+    ) as st:
+        assert st.console_tcp
+        st.wait_log(rf"console: listening on 127\.0\.0\.1:{st.console_tcp}$")
+        con = ConsoleLink.tcp(st.console_tcp)
+        s = status(con)
+        assert (s["hsm"], s["program"], s["interlock"]) == ("high", "run", "no")
+        assert [s[f"DOF {i}"] for i in range(1, 7)] == ["Displacement"] * 6
+        assert con.ok('ramp "DOF 1" 3.5 0.1')[0].startswith("OK ramp ")
+        assert con.ok('ramp "DOF 2" -1.25 0.05')[0].startswith("OK ramp ")
+        d = con.read("DOF 1 Displacement", "DOF 2 Displacement")
+        assert d == [3.5, -1.25]  # the fast clock ran exactly the ticks the ramps needed
+        assert con.read("DOF 1 Force", "DOF 2 Force") == matvec(K, d)
+        ticks = con.read("System Tick Count")[0]
+        assert 102 + 51 <= ticks <= 102 + 51 + 2  # only the demanded time passed (+ start-up)
+        con.ok("hsm off")
+        assert con.read("HSM Pressure") == [0.0]
+        assert status(con)["hsm"] == "off"
+        con.ok("hsm low")
+        assert con.read("HSM Pressure") == [0.3]
+        con.ok("hsm high")
+        assert con.read("HSM Pressure") == [1.0]
+        assert con.ok("limits") == ["none", "OK"]
+        assert con.ok("reset") == ["OK interlock reset"]
+        out = con.cmd('autooffset "DOF 1 Force"')
+        assert out[-1].startswith("ERR") and "not a conditioned sensor" in out[-1]
+        con.ok('mode "DOF 1" Displacement')
+        out = con.cmd('mode "DOF 1" Force')
+        assert out[-1].startswith("ERR") and 'has no control mode "Force"' in out[-1]
+        mark = st.mark()
+        con.send(b"x" * 5000)  # no end of line in sight: that client is dropped
+        st.wait_log(r"console: 127\.0\.0\.1:\d+ closed: line longer than 4096 bytes$", since=mark)
+        con.close()
+        con = ConsoleLink.tcp(st.console_tcp)  # the console keeps serving
+        assert con.read("DOF 1 Command") == [3.5]
+        assert con.cmd("quit") == ["OK bye"]
+        con.close()
+        st.wait_log(r"console: 127\.0\.0\.1:\d+ closed: quit")
+        assert st.alive()
