@@ -14,8 +14,8 @@ from plant_helpers import PLANT, RATES, ROOT, compile_plant, run
 SCRIPTS = sorted(p.stem for p in PLANT.glob("*.calc"))
 EXPECTED = {
     "actuator", "delay_filter", "friction_coulomb", "friction_lugre", "ideal_actuator",
-    "load_cell", "rths_benchmark_plant", "sensor", "servovalve", "specimen_boucwen", "specimen_linear",
-    "specimen_spring",
+    "load_cell", "rths_benchmark_plant", "sensor", "servovalve", "specimen_boucwen",
+    "specimen_linear", "specimen_spring",
 }  # fmt: skip
 # a busy, plausible range for each input (system units)
 SCALE = {

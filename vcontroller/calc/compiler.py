@@ -14,6 +14,7 @@ needs the canonical value.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import re
 from collections.abc import Callable
@@ -22,6 +23,7 @@ from dataclasses import dataclass, field
 from vcontroller.calc import ast
 from vcontroller.calc.diagnostics import DiagnosticBag, Span
 from vcontroller.calc.runtime import (
+    NoiseSource,
     c_ceil,
     c_cosh,
     c_exp,
@@ -41,6 +43,14 @@ BUILTIN_SIGNALS = ("Time", "System Tick Count")
 DEFAULT_BUDGET = 100_000
 MAX_ARRAY = 1 << 20
 _UNROLL = 16
+# Nesting limits.  The compiler recurses over the tree and Python refuses generated code with
+# more than 200 nested brackets, 100 indentation levels or 20 nested loops/try blocks, so a
+# script beyond these gets a diagnostic instead of a RecursionError or a SyntaxError at load.
+MAX_EXPR_DEPTH = 100
+MAX_STMT_DEPTH = 64
+MAX_LOOP_DEPTH = 12
+MAX_INDENT = 80
+_SPILL = 40  # brackets in one generated expression before it is bound to a temporary
 
 
 # ---------------------------------------------------------------- host interface
@@ -214,8 +224,9 @@ _MATH1: dict[str, tuple[str, Callable[[float], float]]] = {
     "sinh": ("_c_sinh({x})", c_sinh),
     "cosh": ("_c_cosh({x})", c_cosh),
     "tanh": ("_tanh({x})", math.tanh),
-    "floor": ("(_float(_floor({t})) if ({t} := {x}) - {t} == 0.0 else {t})", c_floor),
-    "ceil": ("(_float(_ceil({t})) if ({t} := {x}) - {t} == 0.0 else {t})", c_ceil),
+    # copysign keeps C's sign of a zero result: floor(-0.0) and ceil(-0.5) are -0.0
+    "floor": ("(_copysign(_floor({t}), {t}) if ({t} := {x}) - {t} == 0.0 else {t})", c_floor),
+    "ceil": ("(_copysign(_ceil({t}), {t}) if ({t} := {x}) - {t} == 0.0 else {t})", c_ceil),
     "fabs": ("_fabs({x})", math.fabs),
 }
 _MATH2: dict[str, tuple[str, Callable[[float, float], float]]] = {
@@ -318,6 +329,8 @@ class _Compiler:
         self.param_arrays: dict[str, str] = {}
         self.nan_sites: dict[str, int] = {}  # output signal -> fault site of its NaN check
         self.stmt_span: Span | None = None
+        self.expr_depth = 0
+        self.stmt_depth = 0
 
     # ----- small helpers
     def tmp(self) -> str:
@@ -349,6 +362,7 @@ class _Compiler:
             hint = _suggest(name, self.ctx.signals)
             kind = "cannot assign unknown signal" if write else "unknown signal"
             self.bag.error(f'{kind} "{name}"{hint}', span)
+            return "_nan"  # keep checking the rest; nothing is generated with errors
         if write:
             if name in BUILTIN_SIGNALS:
                 self.bag.error(f'cannot assign built-in signal "{name}"', span)
@@ -379,7 +393,7 @@ class _Compiler:
     def canon(self, v: Val) -> Val:
         if v.type != "int" or v.wrapped:
             return v
-        return Val(f"((({v.code}) + 2147483648) & 4294967295) - 2147483648", "int", True)
+        return Val(f"(((({v.code}) + 2147483648) & 4294967295) - 2147483648)", "int", True)
 
     def as_real(self, v: Val) -> Val:
         if v.type == "real":
@@ -425,11 +439,40 @@ class _Compiler:
 
     # ----- expressions
     def expr(self, e: ast.Expr) -> Val:
-        v = getattr(self, "x_" + type(e).__name__)(e)
+        self.expr_depth += 1
+        try:
+            if self.expr_depth > MAX_EXPR_DEPTH:
+                self.bag.error(
+                    f"expression nested too deeply (more than {MAX_EXPR_DEPTH} levels); "
+                    "split it with variables",
+                    e.span,
+                )
+                raise _Abort
+            v = getattr(self, "x_" + type(e).__name__)(e)
+        finally:
+            self.expr_depth -= 1
         if v.type == "void":
             self.bag.error(f"{e.func}() does not return a value", e.span)  # type: ignore[attr-defined]
             raise _Abort
+        return self.bounded(v)
+
+    def bounded(self, v: Val) -> Val:
+        """Bind a deeply bracketed value to a temporary, within Python's bracket limit."""
+        if not v.simple and len(v.code) > 2 * _SPILL and _brackets(v.code) > _SPILL:
+            t = self.tmp()
+            self.pre.append((0, f"{t} = {v.code}"))
+            v = Val(t, v.type, v.wrapped, v.boolean, None, True)
         return v
+
+    def check_only(self, *es: ast.Expr | None) -> None:
+        """Compile expressions for their diagnostics only, after an error next to them."""
+        mark = len(self.pre)
+        for e in es:
+            if e is None:
+                continue
+            with contextlib.suppress(_Abort):
+                self.expr(e)
+        del self.pre[mark:]
 
     def x_Num(self, e: ast.Num) -> Val:
         return _lit(e.value, "int" if e.is_int else "real")
@@ -538,9 +581,26 @@ class _Compiler:
         op = e.op
         if op in ("&&", "||"):
             return self.logical(e)
-        a = self.expr(e.left)
-        b = self.expr(e.right)
-        return self.binary(op, a, b, e)
+        # a left-associative chain (a + b + c + ...) is walked in a loop, not recursively,
+        # so a long sum is not "nested too deeply"
+        chain = [e]
+        while isinstance(chain[-1].left, ast.Binary) and chain[-1].left.op not in ("&&", "||"):
+            chain.append(chain[-1].left)
+        chain.reverse()
+        rights = [n.right for n in chain]
+        try:
+            a = self.expr(chain[0].left)
+        except _Abort:
+            self.check_only(*rights)
+            raise
+        for k, node in enumerate(chain):
+            try:
+                b = self.expr(node.right)
+                a = self.bounded(self.binary(node.op, a, b, node))
+            except _Abort:
+                self.check_only(*rights[k + 1 :])
+                raise
+        return a
 
     def binary(self, op: str, a: Val, b: Val, e: ast.Binary | ast.Assign) -> Val:
         span = e.op_span
@@ -600,7 +660,11 @@ class _Compiler:
         return v, prep
 
     def logical(self, e: ast.Binary) -> Val:
-        a = self.expr(e.left)
+        try:
+            a = self.expr(e.left)
+        except _Abort:
+            self.check_only(e.right)
+            raise
         b, prep = self.guarded(e.right)
         if a.is_const and b.is_const and not prep:
             ta, tb = a.const != 0, b.const != 0
@@ -617,8 +681,16 @@ class _Compiler:
         return Val(t, "int", True, True, None, True)
 
     def x_Ternary(self, e: ast.Ternary) -> Val:
-        c = self.expr(e.cond)
-        a, prep_a = self.guarded(e.then)
+        try:
+            c = self.expr(e.cond)
+        except _Abort:
+            self.check_only(e.then, e.other)
+            raise
+        try:
+            a, prep_a = self.guarded(e.then)
+        except _Abort:
+            self.check_only(e.other)
+            raise
         b, prep_b = self.guarded(e.other)
         typ = "int" if a.type == b.type == "int" else "real"
         if typ == "real":
@@ -645,6 +717,7 @@ class _Compiler:
         if name not in _ARITY:
             hint = _suggest(name, _ARITY)
             self.bag.error(f"unknown function '{name}'{hint}", e.func_span)
+            self.check_only(*e.args)
             raise _Abort
         lo, hi = _ARITY[name]
         if not lo <= len(e.args) <= hi:
@@ -655,6 +728,7 @@ class _Compiler:
                 f"({len(e.args)} given); usage: {sig}",
                 e.func_span,
             )
+            self.check_only(*e.args)
             raise _Abort
         if name in _MATH1:
             return self.math1(name, e)
@@ -775,6 +849,10 @@ class _Compiler:
         x = self.expr(e.args[1])
         x = self.convert(x, typ, e.args[1].span, f"an element of '{e.args[0].name}'")
         if size <= 8:
+            if not x.simple:  # evaluate the argument before shifting: shift(h, h[1])
+                t = self.tmp()
+                self.pre.append((0, f"{t} = {x.code}"))
+                x = Val(t, x.type, simple=True)
             for k in range(size - 1, 0, -1):
                 self.pre.append((0, f"{ident}[{k}] = {ident}[{k - 1}]"))
             self.pre.append((0, f"{ident}[0] = {x.code}"))
@@ -811,6 +889,9 @@ class _Compiler:
                     terms = f"_float({terms})"
                 return Val(f"(({terms}) / {k}.0)" if fname == "avg" else f"({terms})", "real")
             return Val(f"_{fname}_n({ident}, {k})", "real")
+        if values is not None and not ident:  # a parameter array with a run-time n
+            ident = self.new_state(tuple(values), array=True, kind="p")
+            self.param_arrays[e.args[0].name] = ident
         return Val(f"_{fname}_n({ident}, {n.code})", "real")
 
     def b_avg(self, e: ast.Call) -> Val:
@@ -955,7 +1036,7 @@ class _Compiler:
         buf, pos = self.new_state([], kind="n"), self.new_state(1 << 30)  # buf is rebound
         r = self.tmp()
         self.pre += [
-            (0, f"if {pos} >= 4096:"),
+            (0, f"if {pos} >= {NoiseSource.BLOCK}:"),
             (1, f"{buf} = {src}.block()"),
             (1, f"{pos} = 0"),
             (0, f"{r} = {buf}[{pos}] * {sigma.code}"),
@@ -1014,10 +1095,17 @@ class _Compiler:
     # ----- statements
     def stmt(self, s: ast.Stmt) -> None:
         self.stmt_span = s.span
+        self.stmt_depth += 1
         try:
+            if self.stmt_depth > MAX_STMT_DEPTH:
+                self.bag.error(f"statements nested too deeply (more than {MAX_STMT_DEPTH} levels)",
+                               s.span)
+                return
             getattr(self, "s_" + type(s).__name__)(s)
         except _Abort:
             self.pre = []
+        finally:
+            self.stmt_depth -= 1
 
     def body(self, s: ast.Stmt | None) -> None:
         """Emit a nested statement (an if/loop body), never leaving the block empty."""
@@ -1123,9 +1211,11 @@ class _Compiler:
         sym = None if target.quoted else self.lookup(name)
         if sym is not None and sym.array:
             self.bag.error(f"cannot assign array '{name}' as a whole; assign elements", target.span)
+            self.check_only(s.value)
             return
         if sym is None and name in self.ctx.params:
             self.bag.error(f"cannot assign to calculation parameter '{name}'", target.span)
+            self.check_only(s.value)
             return
         if sym is not None:
             ident, typ, what = sym.ident, sym.type, f"'{name}'"
@@ -1144,11 +1234,16 @@ class _Compiler:
             self.nan_sites[name] = self.fault(s.span, f'NaN assigned to output signal "{name}"')
 
     def assign_element(self, s: ast.Assign, target: ast.Index) -> None:
-        ident, size, typ, _ = self.array_ref(target.target, writable=True)
+        try:
+            ident, size, typ, _ = self.array_ref(target.target, writable=True)
+        except _Abort:
+            self.check_only(target.index, s.value)
+            return
         idx = self.expr(target.index)
         if idx.type != "int":
             self.bag.error("array index must be an int; convert it with int(...)",
                            target.index.span)
+            self.check_only(s.value)
             return
         idx = self.canon(idx)
         what = f"an element of '{target.target.name}'"
@@ -1183,7 +1278,11 @@ class _Compiler:
         self.flush_pre()
 
     def s_If(self, s: ast.If) -> None:
-        c = self.expr(s.cond)
+        try:
+            c = self.expr(s.cond)
+        except _Abort:  # keep checking the branches
+            self.pre = []
+            c = _lit(1, "int")
         self.flush_pre()
         if c.is_const:  # still check both branches; emit only the one that runs
             self.emit("if True:" if c.const != 0 else "if False:")
@@ -1211,6 +1310,9 @@ class _Compiler:
     def loop(self, s: ast.While | ast.For, cond: ast.Expr | None, step: ast.Assign | None,
              body: ast.Stmt) -> None:
         self.has_loops = True
+        if len(self.loops) >= MAX_LOOP_DEPTH:
+            self.bag.error(f"loops nested too deeply (more than {MAX_LOOP_DEPTH} levels)", s.span)
+            return
         step_lines: list[tuple[int, str]] = []
         if step is not None:  # generate the step once, in isolation, to reuse at `continue`
             saved_lines, saved_indent = self.lines, self.indent
@@ -1223,7 +1325,11 @@ class _Compiler:
         self.indent += 1
         self.budget_check(s.span, 1 + _count(body))
         if cond is not None:
-            c = self.expr(cond)
+            try:
+                c = self.expr(cond)
+            except _Abort:  # keep checking the body
+                self.pre = []
+                c = _lit(1, "int")
             self.flush_pre()
             if c.is_const:
                 if c.const == 0:
@@ -1272,6 +1378,10 @@ class _Compiler:
             self.stmt(s)
         self.stmt_span = None
         self.nan_check()
+        for indent, _code, span in self.lines:
+            if indent > MAX_INDENT:
+                self.bag.error("statements and conditions nested too deeply", span or Span.at(1, 1))
+                break
 
     def nan_check(self) -> None:
         """Fault when a real-valued output holds NaN after the script (one test in the
@@ -1303,6 +1413,19 @@ class _Compiler:
             elif isinstance(child, ast.Stmt) and self.has_loops_in(child):
                 return True
         return False
+
+
+def _brackets(code: str) -> int:
+    """The deepest bracket nesting in generated code (it holds no string literals)."""
+    depth = deepest = 0
+    for ch in code:
+        if ch == "(" or ch == "[":
+            depth += 1
+            if depth > deepest:
+                deepest = depth
+        elif ch == ")" or ch == "]":
+            depth -= 1
+    return deepest
 
 
 def _count(s: ast.Stmt | None) -> int:
@@ -1444,7 +1567,10 @@ def compile_program(
 ) -> CalcUnit | None:
     """Check and generate one calculation; None when it has errors (they are in ``bag``)."""
     comp = _Compiler(bag, ctx, signal_ident)
-    comp.program(prog)
+    try:
+        comp.program(prog)
+    except RecursionError:  # the limits above should prevent this; never a traceback
+        bag.error("the script is nested too deeply to compile", Span.at(1, 1))
     if bag.has_errors():
         return None
     return CalcUnit(

@@ -74,6 +74,11 @@ _READABLE = {
 }
 _EXPR_START = {"INT", "REAL", "NAME", "QNAME", "LPAR", "BANG", "TILDE", "PLUS", "MINUS"}
 _CAST = {"REAL_KW", "INT_KW"}
+_OPERATORS = {
+    "AMP", "ANDAND", "BAR", "CARET", "EQ", "GE", "GT", "LE", "LT", "MINUS", "NE", "OROR",
+    "PERCENT", "PLUS", "QMARK", "SHL", "SHR", "SLASH", "STAR",
+}
+_STMT_START = {"IF", "WHILE", "FOR", "LBRACE", "BREAK", "CONTINUE"}
 KEYWORDS = frozenset({"real", "int", "if", "else", "while", "for", "break", "continue"})
 _MAX_SYNTAX_ERRORS = 50
 
@@ -100,7 +105,7 @@ def decode_source(data: bytes, bag: DiagnosticBag) -> str | None:
         bag.error("file looks binary (it contains a NUL byte)", Span.at(line, col))
         return None
     try:
-        return data.decode("utf-8")
+        text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         line = data.count(b"\n", 0, exc.start) + 1
         col = exc.start - (data.rfind(b"\n", 0, exc.start) + 1) + 1
@@ -109,6 +114,7 @@ def decode_source(data: bytes, bag: DiagnosticBag) -> str | None:
             Span.at(line, col),
         )
         return None
+    return text[1:] if text.startswith("\ufeff") else text  # a byte-order mark is not code
 
 
 def _prescan(text: str, bag: DiagnosticBag) -> tuple[str, list[int]]:
@@ -172,6 +178,8 @@ _FOR_DECL = re.compile(r"\bfor\s*\(\s*(int|real)\b")
 def _reject_for_declarations(text: str, bag: DiagnosticBag) -> str:
     """``for (int i = 0; ...)`` would run its initializer only once, at load: refuse it clearly."""
     for m in _FOR_DECL.finditer(text):
+        if text.count('"', text.rfind("\n", 0, m.start()) + 1, m.start()) % 2:
+            continue  # inside a quoted name (they never span lines)
         line = text.count("\n", 0, m.start(1)) + 1
         col = m.start(1) - (text.rfind("\n", 0, m.start(1)) + 1) + 1
         bag.error(
@@ -200,6 +208,9 @@ def _expected(names: set[str]) -> str:
     if len(names & _EXPR_START) >= 4 and len(names - _EXPR_START - _CAST) <= 2:
         rest = sorted(_READABLE.get(t, t) for t in names - _EXPR_START - _CAST)
         return "an expression" + (" or " + " or ".join(rest) if rest else "")
+    if len(names & _OPERATORS) >= 4:  # after an operand
+        rest = sorted({_READABLE.get(t, f"'{t}'") for t in names - _OPERATORS})
+        return "an operator" + (" or " + " or ".join(rest) if rest else "")
     shown = sorted({_READABLE.get(t, f"'{t}'") for t in names})
     if len(shown) > 6:
         return "a statement or declaration"
@@ -241,8 +252,18 @@ class _Recovery:
         pos = len(self.text) if at_end or tok.start_pos is None else tok.start_pos
         prev = self._previous_end(pos)
         where = Span.at(*self._line_col(prev)) if prev is not None else Span.at(1, 1)
+        # ';' ends the statement here (at a statement start it would be an empty statement)
+        needs_semicolon = "SEMICOLON" in accepts and not accepts & _STMT_START
         if at_end:
-            if "RBRACE" in accepts:
+            brace = self._unclosed_brace()
+            if needs_semicolon and prev is not None:
+                self.bag.error("expected ';' at end of file", where)
+            elif "RBRACE" in accepts and brace is not None:
+                self.bag.error(
+                    "unexpected end of file; this '{' is not closed by '}'",
+                    Span.at(*self._line_col(brace)),
+                )
+            elif "RBRACE" in accepts:
                 self.bag.error("unexpected end of file; a '{' is not closed by '}'", where)
             else:
                 self.bag.error(f"unexpected end of file; expected {_expected(accepts)}", where)
@@ -252,13 +273,37 @@ class _Recovery:
             span = Span.at(*self._line_col(keyword[1]), 4)
             self.bag.error("'else' without a matching 'if'", span)
             return self._statement_around(pos)
-        if "SEMICOLON" in accepts and prev is not None and tok.line > self._line_col(prev)[0]:
+        if tok.type == "ELSE":
+            self.bag.error("'else' without a matching 'if'", _tspan(tok))
+        elif tok.type == "RBRACE" and "RBRACE" not in accepts and not needs_semicolon:
+            self.bag.error("unexpected '}' without a matching '{'", _tspan(tok))
+        elif needs_semicolon and prev is not None and tok.line > self._line_col(prev)[0]:
             self.bag.error(f"expected ';' before {_describe(tok)}", where)
+            start = prev  # drop only the unfinished statement: the next one is checked too
+            while start > 0 and self.text[start - 1] not in ";{}":
+                start -= 1
+            if self.text[start:prev].strip():
+                return start, prev
         else:
             self.bag.error(
                 f"unexpected {_describe(tok)}; expected {_expected(accepts)}", _tspan(tok)
             )
         return self._statement_around(pos)
+
+    def _unclosed_brace(self) -> int | None:
+        """Offset of the innermost '{' left open at the end of the text, if any."""
+        stack: list[int] = []
+        quoted = False  # quoted names never span lines; unterminated ones are blanked
+        for i, ch in enumerate(self.text):
+            if ch == '"':
+                quoted = not quoted
+            elif quoted:
+                continue
+            elif ch == "{":
+                stack.append(i)
+            elif ch == "}" and stack:
+                stack.pop()
+        return stack[-1] if stack else None
 
     def _keyword_before(self, pos: int) -> tuple[str, int] | None:
         """A reserved word the lexer took for a name just before ``pos``, if any."""
@@ -325,6 +370,10 @@ class _ToAst(Transformer):
     @v_args(meta=True)
     def declarator(self, meta, items):
         name, size, _assign, init = items
+        if str(name) in KEYWORDS:
+            self.bag.error(
+                f"'{name}' is a reserved word and cannot be used as a name", _tspan(name)
+            )
         return ast.Declarator(_span(meta), str(name), size, init)
 
     def array_size(self, items):
@@ -461,7 +510,12 @@ def parse(text: str, bag: DiagnosticBag) -> ast.Program | None:
         return None
     try:
         return _ToAst(bag).transform(tree)
+    except RecursionError:
+        bag.error("the script is nested too deeply to compile", Span.at(1, 1))
+        return None
     except VisitError as exc:  # a malformed recovered tree; the syntax errors already say why
-        if not bag.has_errors():
+        if isinstance(exc.orig_exc, RecursionError):
+            bag.error("the script is nested too deeply to compile", Span.at(1, 1))
+        elif not bag.has_errors():
             bag.error(f"cannot understand this script ({exc.orig_exc})", Span.at(1, 1))
         return None

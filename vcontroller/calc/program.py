@@ -14,9 +14,9 @@ import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from vcontroller.calc.compiler import BUILTIN_SIGNALS, CalcUnit
+from vcontroller.calc.compiler import BUILTIN_SIGNALS, CalcUnit, _lit
 from vcontroller.calc.diagnostics import Span
-from vcontroller.calc.runtime import CalcFault, NoiseSource, helper_namespace
+from vcontroller.calc.runtime import CalcFault, CalcRuntimeError, NoiseSource, helper_namespace
 
 _HELPERS = tuple(helper_namespace())
 
@@ -91,7 +91,7 @@ class CalcProgram:
             value = inputs[n]
             ident = sig_ident[n]
             if isinstance(value, int | float):
-                add(f"{ident} = {float(value)!r}", 1)
+                add(f"{ident} = {_lit(float(value), 'real').code}", 1)  # inf/NaN too
             else:
                 values = [float(v) for v in value]
                 if not values:
@@ -165,7 +165,8 @@ class CalcProgram:
             if frame.f_code.co_filename == self._codename:
                 span = self._spans.get(lineno)
         message = str(what) or type(what).__name__
-        if not isinstance(what, ArithmeticError | ValueError | IndexError | TypeError):
+        if not isinstance(what, CalcRuntimeError | ArithmeticError | ValueError | IndexError |
+                          TypeError):
             message = f"{type(what).__name__}: {message}"
         return RunFault(tick, span, message, self.filename)
 
