@@ -13,6 +13,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -23,7 +24,9 @@ from vcontroller.csi import CsiControllerState, CsiException, CsiFactory
 
 K2N = [[3.0, -1.5], [0.5, 2.0]]  # kN/mm, not symmetric
 RATE = 1024  # ideal.toml system_rate
-RAMP_TICKS = 10  # ideal.toml ports ramp_time 0.01 s at 1024 Hz
+RAMP_TICKS = max(1, round(  # ideal.toml's port ramp time in whole ticks (at least one)
+    tomllib.loads((Path(__file__).resolve().parents[2] / "stations" / "ideal.toml").read_text())
+    ["ports"][0]["ramp_time"] * RATE))
 IN, KIP = 25.4, 4.4482216152605  # mm, kN
 
 

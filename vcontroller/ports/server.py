@@ -82,6 +82,8 @@ class _Client:
         self.force_factors: list[float] = []
         self.unit = True  # every factor is 1: values pass through unconverted
         self.zeros: tuple[float, ...] = ()
+        self.read: Callable[[], list[float]] | None = None
+        self.matrices: dict[str, bytes] = {}  # the specimen's matrices do not change
         self.last_trial: Trial | None = None
         self.died = False
         self.closed = False
@@ -140,6 +142,10 @@ class _Client:
                 if not self.died:
                     port.log(f"{port.label}: {self.peer} ended the session (DIE)")
                 self.died = True
+                if port.cfg.udp:  # a UDP peer has no connection to close: forget it now
+                    self.queue.popleft()
+                    self.close("ended the session (DIE)")
+                    return False
             self.queue.popleft()
         port.waiting.pop(self, None)
         return False
@@ -159,6 +165,9 @@ class _Client:
         self.force_factors = [d.force_factor for d in dofs]
         self.unit = all(f == 1.0 for f in self.length_factors + self.force_factors)
         self.zeros = (0.0,) * n
+        station = port.station
+        self.read = station.reader(self.names) if hasattr(station, "reader") else (
+            lambda: station.read(self.names))
         port.log(f"{port.label}: {self.peer}: {n} DOF{'s' if n != 1 else ''} -> "
                  + ", ".join(f'"{d.channel}"' for d in self.dofs)
                  + f" (dataSize {ev.data_size})")
@@ -194,13 +203,17 @@ class _Client:
     def answer(self, q: Query) -> bytes:
         station = self.port.station
         if q.kind in MATRIX_KINDS:
+            cached = self.matrices.get(q.kind)
+            if cached is not None:
+                return cached
             mats = station.matrix(q.kind, self.channels)
             if not self.unit:  # model force_i per model length_j = station value * lf_j / ff_i
                 lf, ff = self.length_factors, self.force_factors
                 mats = [[v * lf[j] / ff[i] for j, v in enumerate(row)]
                         for i, row in enumerate(mats)]
-            return self.session.answer(q, matrix=mats)
-        values = station.read(self.names)
+            out = self.matrices[q.kind] = self.session.answer(q, matrix=mats)
+            return out
+        values = self.read()
         n = len(self.channels)
         if self.unit:
             disp, force = values[:n], values[n:]
@@ -239,6 +252,9 @@ class HybridPort:
             self.port = self.listener.port
         self.label = f"port {self.port} ({cfg.protocol}/{kind})"
         hub.pollers.append(self.poll)
+        for d in cfg.dofs:  # the port commands these channels from now on, not their programs
+            if hasattr(station, "take_command"):
+                station.take_command(d.channel)
         log(f"{self.label}: listening on {cfg.bind}:{self.port}, {len(cfg.dofs)} DOF map: "
             + ", ".join(f'"{d.channel}"' for d in cfg.dofs))
 

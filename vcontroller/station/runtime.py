@@ -97,6 +97,12 @@ class StationRuntime:
         self._signal_ident = {n: s.ident for n, s in program.signals.items()}
         self._units = {u.index: u for u in program.units}
         self.trip_count = 0
+        # S indices of each channel's ramp fields: ramp() is on every hybrid trial's path
+        fields = ("prog", "spt", "r0", "rt", "rd", "rn", "ri", "rid", "src", "rdone")
+        self._ramp_ix = {c.cfg.name: tuple(self.ix[c.prefix + f] for f in fields)
+                         for c in program.channels}
+        self._ramp_end = -1  # tick by which every ramp started so far is done (if running)
+        self._sp_end = -1  # tick by which every setpoint change has arrived
 
     # ----- state access
     def get(self, ident: str):
@@ -151,7 +157,7 @@ class StationRuntime:
                 lim = self.cfg.limits[index]
                 side = "upper" if what > 0 else "lower"
                 action = lim.upper_action if what > 0 else lim.lower_action
-                bound = lim.upper if what > 0 else lim.lower
+                bound = self.get(f"l{index}_{'up' if what > 0 else 'lo'}")  # as set now
                 self.trip_count += 1
                 cause = (f'limit {lim.key}: "{lim.signal}" crossed its {side} limit {bound:g} '
                          f"-> {action}")
@@ -382,44 +388,66 @@ class StationRuntime:
         if code == RUN and self.get("h_ilk"):
             raise StationError("the station is interlocked; reset first")
         self.set("h_run", code)
+        if code == RUN:  # held ramps resume: they finish this many ticks from now
+            self._ramp_end = self.tick + self.ticks_to_finish_ramps()
         self.set(self._signal_ident["Run/Stop"], 1.0 if code == RUN else 0.0)
         self.set(self._signal_ident["Hold"], 1.0 if code == HOLD else 0.0)
 
     def ramp(self, targets: Mapping[str, float], ramp_time: float) -> int:
         """Ramp each channel's command to its target over ramp_time (at least one tick)."""
-        if ramp_time < 0 or ramp_time != ramp_time:
+        if not ramp_time >= 0:
             raise StationError(f"ramp time must not be negative (got {ramp_time})")
-        chans = [self._ch(name) for name in targets]
-        self._ramp_seq += 1
-        rid = self._ramp_seq
+        S = self.S
         n = float(max(1, round(ramp_time * self.system_rate)))
-        for c, target in zip(chans, targets.values(), strict=True):
+        rid = self._ramp_seq + 1
+        plan = []
+        for name, target in targets.items():
+            ix = self._ramp_ix.get(name)
+            if ix is None:
+                self._ch(name)  # raises with the list of channels
             target = float(target)
             if target != target:
-                raise StationError(f'ramp target for "{c.cfg.name}" is NaN')
-            p = c.prefix
-            start = self.get(p + "prog")
-            goal = target - self.get(p + "spt")
-            self.set(p + "r0", start)
-            self.set(p + "rt", goal)
-            self.set(p + "rd", goal - start)
-            self.set(p + "rn", n)
-            self.set(p + "ri", 0.0)
-            self.set(p + "rid", rid)
-            self.set(p + "src", SRC_RAMP)
-        self._ramps[rid] = [c.index for c in chans]
+                raise StationError(f'ramp target for "{name}" is NaN')
+            plan.append((ix, target))
+        self._ramp_seq = rid
+        for (prog, spt, r0, rt, rd, rn, ri, rid_ix, src, _done), target in plan:
+            start = S[prog]
+            goal = target - S[spt]
+            S[r0] = start
+            S[rt] = goal
+            S[rd] = goal - start
+            S[rn] = n
+            S[ri] = 0.0
+            S[rid_ix] = rid
+            S[src] = SRC_RAMP
+        self._ramps[rid] = [ix for ix, _ in plan]
+        self._ramp_end = max(self._ramp_end, self.tick + int(n))
         return rid
 
     def ramp_done(self, ramp_id: int) -> bool:
         chans = self._ramps.get(ramp_id)
         if chans is None:
             return ramp_id <= self._ramp_seq
-        for i in chans:
-            p = self.program.channels[i].prefix
-            if self.get(p + "rid") == ramp_id and self.get(p + "rdone") != ramp_id:
+        S = self.S
+        for ix in chans:
+            if S[ix[7]] == ramp_id and S[ix[9]] != ramp_id:  # still this ramp, not completed
                 return False
         del self._ramps[ramp_id]
         return True
+
+    def take_command(self, channel: str) -> None:
+        """An external command source (a hybrid port) owns the channel: stop its generator,
+        the command holds where it is until the first trial ramps it."""
+        ix = self._ramp_ix.get(channel)
+        if ix is None:
+            self._ch(channel)
+        self.S[ix[8]] = SRC_HOLD
+
+    def reader(self, names: Sequence[str]) -> Callable[[], list[float]]:
+        """A fast reader of fixed signals (for a port's replies): no lookups per call."""
+        idx = [self.ix[self._signal_ident[n]] for n in names]
+        S = self.S  # mutated in place by the tick function, never replaced
+        return lambda: [S[i] for i in idx]
 
     def ramping(self) -> bool:
         return any(self.get(c.prefix + "src") == SRC_RAMP for c in self.program.channels)
@@ -433,13 +461,22 @@ class StationRuntime:
         return left
 
     def pending_ticks(self) -> int:
-        """Ticks the fast clock must run for what was asked to finish: ramps (while the
-        program runs) and hydraulics reaching their requested pressure."""
-        n = self.ticks_to_finish_ramps() if self.get("h_run") == RUN else 0
-        p, goal = self.get("h_p"), self.get("h_goal")
+        """Ticks the fast clock must run for what was asked to finish: ramps and setpoint
+        changes (while the program runs) and hydraulics reaching their requested pressure."""
+        n = 0
+        S, ix = self.S, self.ix
+        if S[ix["h_run"]] == RUN and self._ramp_end > self.tick:
+            n = self.ticks_to_finish_ramps()  # exact: a hold may have paused them
+            if n == 0:
+                self._ramp_end = -1
+        if self._sp_end > self.tick:  # a console setpoint is a demand too (it never holds)
+            n = max(n, self._sp_end - self.tick)
+        p, goal = S[ix["h_p"]], S[ix["h_goal"]]
         if p < goal:
-            step = self.get("h_step")
+            step = S[ix["h_step"]]
             n = max(n, 1 if step == math.inf else math.ceil((goal - p) / step))
+            if S[ix["h_next"]] > goal:  # the second stage of off -> high
+                n += max(1, math.ceil((S[ix["h_next"]] - goal) / S[ix["h_nstep"]]))
         elif p > goal:
             n = max(n, 1)
         return n
@@ -455,6 +492,8 @@ class StationRuntime:
                                                                       self.system_rate)
         self.set(p + "sps", step)
         self.set(p + "spt", value)
+        ticks = 1 if step == math.inf else math.ceil(delta / step) + 1
+        self._sp_end = max(self._sp_end, self.tick + ticks)
 
     def auto_offset(self, signal: str) -> float:
         """Auto Offset: zero a conditioner's reading without moving its electrical zero.
