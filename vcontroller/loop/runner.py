@@ -124,8 +124,12 @@ def run_fast(
                 need = runtime.pending_ticks()
                 if need:
                     runtime.run(min(need, room))
-                    for s in services:
-                        s.service(0.0)
+                    for s in services:  # answer what the ticks finished, then wait again
+                        after = getattr(s, "after_ticks", None)
+                        if after is not None:
+                            after()
+                        else:
+                            s.service(0.0)
                 else:
                     for i, s in enumerate(services):  # wait for the clients (one blocking wait)
                         s.service(idle_timeout if i == 0 else 0.0)

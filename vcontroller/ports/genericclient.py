@@ -9,7 +9,7 @@ GenericTCP), so each of them decodes and encodes blocks the same way.
 from __future__ import annotations
 
 import struct
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from vcontroller.ports.base import (
     RESPONSE_TYPES,
@@ -135,6 +135,7 @@ class VectorLayout:
         "_daq_blocks",
         "_daq_offsets",
         "_packers",
+        "_qpack",
         "_time_slot",
         "data_size",
         "n",
@@ -171,6 +172,7 @@ class VectorLayout:
         self._daq_blocks = tuple(daq)
         self._daq_offsets = offsets
         self._packers: dict[int, tuple[struct.Struct, bytes]] = {}  # reply length -> packer
+        self._qpack: dict[str, Callable[..., bytes]] = {}
 
     def code(self, buf: bytes | bytearray | memoryview, off: int) -> int:
         """The command code of the message at ``off``."""
@@ -219,6 +221,20 @@ class VectorLayout:
         size = 1 if kind == "time" else self.n
         offset = self._daq_offsets.get(kind, 0)
         return self.pad([0.0] * offset + list(_block(measured, kind, size)))
+
+    def quantity_packer(self, kind: str) -> Callable[..., bytes]:
+        """``pack(*values)``: one quantity's whole reply in one struct call (its zero slots and
+        padding are in the format), for the per-step force replies."""
+        pack = self._qpack.get(kind)
+        if pack is None:
+            size = 1 if kind == "time" else self.n
+            offset = self._daq_offsets.get(kind, 0)
+            tail = self.data_size - offset - size
+            if tail < 0:
+                raise ValueError(f"{self.protocol}: {kind} does not fit in dataSize")
+            pack = self._qpack[kind] = struct.Struct(
+                f"<{8 * offset}x{size}d{8 * tail}x").pack
+        return pack
 
     def matrix(self, kind: str, matrix: Sequence[Sequence[float]] | None) -> bytes:
         """An n×n matrix, column-major (``slot[j*n+i] = M(i, j)``), padded to one message."""

@@ -83,6 +83,7 @@ class _Client:
         self.unit = True  # every factor is 1: values pass through unconverted
         self.zeros: tuple[float, ...] = ()
         self.read: Callable[[], list[float]] | None = None
+        self.force_pack: Callable[..., bytes] | None = None
         self.matrices: dict[str, bytes] = {}  # the specimen's matrices do not change
         self.last_trial: Trial | None = None
         self.died = False
@@ -168,6 +169,9 @@ class _Client:
         station = port.station
         self.read = station.reader(self.names) if hasattr(station, "reader") else (
             lambda: station.read(self.names))
+        layout = getattr(self.session, "layout", None)
+        if layout is not None and hasattr(layout, "quantity_packer"):
+            self.force_pack = layout.quantity_packer("force")
         port.log(f"{port.label}: {self.peer}: {n} DOF{'s' if n != 1 else ''} -> "
                  + ", ".join(f'"{d.channel}"' for d in self.dofs)
                  + f" (dataSize {ev.data_size})")
@@ -215,6 +219,11 @@ class _Client:
             return out
         values = self.read()
         n = len(self.channels)
+        if q.kind == "force" and self.force_pack is not None:  # the per-step reply, fast
+            if self.unit:
+                return self.force_pack(*values[n:])
+            return self.force_pack(*[v / f for v, f in zip(values[n:], self.force_factors,
+                                                           strict=True)])
         if self.unit:
             disp, force = values[:n], values[n:]
         else:

@@ -156,6 +156,11 @@ class Hub:
             for poll in self.pollers:
                 poll()
 
+    def after_ticks(self) -> None:
+        """Answer what the ticks just run have made ready (no wait on the network)."""
+        for poll in self.pollers:
+            poll()
+
     def close(self) -> None:
         for close in self.closers:
             with contextlib.suppress(OSError):

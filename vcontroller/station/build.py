@@ -15,6 +15,7 @@ as a validated identifier chosen here or a literal value printed from a parsed n
 from __future__ import annotations
 
 import math
+import re
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -101,6 +102,10 @@ class StationProgram:
         ns = dict(self.namespace)
         exec(code, ns)  # generated from the parsed station and syntax trees only
         return ns["_run"]
+
+
+# a name rebound by an assignment (`x = ...`, `x += ...`, `a = b = ...`; not `==`, `<=`, `:=`)
+_ASSIGNED = re.compile(r"\b([A-Za-z_]\w*)\s*(?:[-+*/%]|<<|>>)?=(?!=)")
 
 
 def _lit(v: float | int | bool) -> str:
@@ -512,9 +517,14 @@ class _Builder:
         e(t + 1, "break")
         e(1, "else:")
         e(2, "_k = _k0 + _n")
-        for i in range(0, len(names), 64):
-            chunk = names[i : i + 64]
-            e(1, f"_S[{i}:{i + len(chunk)}] = ({', '.join(chunk)},)")
+        # Store back only what the tick rebinds: parameters (gains, limits, ramp plans) are
+        # changed by the runtime between calls and only read here; arrays change in place.
+        body = "\n".join(self.lines)
+        rebound = {m.group(1) for m in _ASSIGNED.finditer(body)}
+        position = {name: i for i, name in enumerate(names)}
+        stored = [n for n in names if n in rebound]
+        for n in stored:
+            e(1, f"_S[{position[n]}] = {n}")
         e(1, "return _k, _roff")
         return "\n".join(self.lines) + "\n"
 

@@ -103,6 +103,8 @@ class StationRuntime:
                          for c in program.channels}
         self._ramp_end = -1  # tick by which every ramp started so far is done (if running)
         self._sp_end = -1  # tick by which every setpoint change has arrived
+        self._h_ix = tuple(self.ix[k] for k in ("h_run", "h_p", "h_goal", "h_step", "h_next",
+                                                "h_nstep"))
 
     # ----- state access
     def get(self, ident: str):
@@ -450,33 +452,37 @@ class StationRuntime:
         return lambda: [S[i] for i in idx]
 
     def ramping(self) -> bool:
-        return any(self.get(c.prefix + "src") == SRC_RAMP for c in self.program.channels)
+        S = self.S
+        return any(S[ix[8]] == SRC_RAMP for ix in self._ramp_ix.values())
 
     def ticks_to_finish_ramps(self) -> int:
+        S = self.S
         left = 0
-        for c in self.program.channels:
-            p = c.prefix
-            if self.get(p + "src") == SRC_RAMP:
-                left = max(left, int(self.get(p + "rn") - self.get(p + "ri")))
+        for ix in self._ramp_ix.values():  # (prog, spt, r0, rt, rd, rn, ri, rid, src, rdone)
+            if S[ix[8]] == SRC_RAMP:
+                n = int(S[ix[5]] - S[ix[6]])
+                if n > left:
+                    left = n
         return left
 
     def pending_ticks(self) -> int:
         """Ticks the fast clock must run for what was asked to finish: ramps and setpoint
         changes (while the program runs) and hydraulics reaching their requested pressure."""
         n = 0
-        S, ix = self.S, self.ix
-        if S[ix["h_run"]] == RUN and self._ramp_end > self.tick:
+        S = self.S
+        run, hp, hgoal, hstep, hnext, hnstep = self._h_ix
+        if S[run] == RUN and self._ramp_end > self.tick:
             n = self.ticks_to_finish_ramps()  # exact: a hold may have paused them
             if n == 0:
                 self._ramp_end = -1
         if self._sp_end > self.tick:  # a console setpoint is a demand too (it never holds)
             n = max(n, self._sp_end - self.tick)
-        p, goal = S[ix["h_p"]], S[ix["h_goal"]]
+        p, goal = S[hp], S[hgoal]
         if p < goal:
-            step = S[ix["h_step"]]
+            step = S[hstep]
             n = max(n, 1 if step == math.inf else math.ceil((goal - p) / step))
-            if S[ix["h_next"]] > goal:  # the second stage of off -> high
-                n += max(1, math.ceil((S[ix["h_next"]] - goal) / S[ix["h_nstep"]]))
+            if S[hnext] > goal:  # the second stage of off -> high
+                n += max(1, math.ceil((S[hnext] - goal) / S[hnstep]))
         elif p > goal:
             n = max(n, 1)
         return n
