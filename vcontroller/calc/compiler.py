@@ -900,14 +900,22 @@ class _Compiler:
     def b_sum(self, e: ast.Call) -> Val:
         return self._avgsum(e, "sum")
 
+    def once(self, v: Val) -> str:
+        """A name holding ``v`` for a built-in that uses it several times (no copy if it is
+        already a name or a literal)."""
+        if v.simple:
+            return v.code
+        t = self.tmp()
+        self.pre.append((0, f"{t} = {v.code}"))
+        return t
+
     # stateful built-ins: each textual call owns locals that persist from tick to tick
     def b_deriv(self, e: ast.Call) -> Val:
         x = self.real_arg(e.args[0])
         prev, first = self.new_state(0.0), self.new_state(False)
-        t, r = self.tmp(), self.tmp()
+        t, r = self.once(x), self.tmp()
         rate = float(self.ctx.rate)
         self.pre += [
-            (0, f"{t} = {x.code}"),
             (0, f"{r} = ({t} - {prev}) * {rate!r} if {first} else 0.0"),
             (0, f"{prev} = {t}"),
             (0, f"{first} = True"),
@@ -917,10 +925,9 @@ class _Compiler:
     def b_integ(self, e: ast.Call) -> Val:
         x = self.real_arg(e.args[0])
         acc, prev, first = self.new_state(0.0), self.new_state(0.0), self.new_state(False)
-        t = self.tmp()
+        t = self.once(x)
         half_dt = 0.5 / self.ctx.rate
         self.pre += [
-            (0, f"{t} = {x.code}"),
             (0, f"if {first}:"),
             (1, f"{acc} += ({t} + {prev}) * {half_dt!r}"),
             (0, f"{prev} = {t}"),
@@ -949,9 +956,8 @@ class _Compiler:
         x = self.real_arg(e.args[0])
         b = self._alpha(self.real_arg(e.args[1]), highpass=True)
         y, xp = self.new_state(0.0), self.new_state(0.0)
-        t = self.tmp()
+        t = self.once(x)
         self.pre += [
-            (0, f"{t} = {x.code}"),
             (0, f"{y} = {b.code} * ({y} + {t} - {xp})"),
             (0, f"{xp} = {t}"),
         ]
@@ -980,10 +986,9 @@ class _Compiler:
         else:
             step = Val(self.tmp(), "real", simple=True)
             self.pre.append((0, f"{step.code} = _fabs({r.code}) * {1.0 / self.ctx.rate!r}"))
-        t, d = self.tmp(), self.tmp()
+        t, d = self.once(x), self.tmp()
         s = step.code
         self.pre += [
-            (0, f"{t} = {x.code}"),
             (0, f"{d} = {t} - {y}"),
             (0, f"if {d} > {s}:"),
             (1, f"{y} += {s}"),
@@ -1003,10 +1008,9 @@ class _Compiler:
         else:
             hw = Val(self.tmp(), "real", simple=True)
             self.pre.append((0, f"{hw.code} = _fabs({w.code}) * 0.5"))
-        t = self.tmp()
+        t = self.once(x)
         h = hw.code
         self.pre += [
-            (0, f"{t} = {x.code}"),
             (0, f"if {y} < {t} - {h}:"),
             (1, f"{y} = {t} - {h}"),
             (0, f"elif {y} > {t} + {h}:"),
