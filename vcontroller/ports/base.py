@@ -37,7 +37,7 @@ class Sizes:
         return max(self.ctrl[:4]) if any(self.ctrl[:4]) else max(self.daq[:4])
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True, eq=True)
 class Setup:
     """The client announced its sizes; the server checks them against the port's DOF map."""
 
@@ -45,7 +45,7 @@ class Setup:
     data_size: int
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True, eq=True)
 class Trial:
     """Trial response (command) for the client's DOFs; ``None`` for a block the client omits."""
 
@@ -71,7 +71,7 @@ QUERY_KINDS = (
 )
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True, eq=True)
 class Query:
     """The client waits for data; the server answers with ``session.answer(query, ...)``.
 
@@ -83,28 +83,28 @@ class Query:
     tag: int = 0  # protocol-specific (e.g. a CSI ramp id)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True, eq=True)
 class Commit:
     """The client committed its step (time in model units when the protocol carries it)."""
 
     time: float | None = None
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True, eq=True)
 class Send:
     """Bytes to send right away, in order with the other replies (handshakes, DIE replies)."""
 
     data: bytes
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True, eq=True)
 class Info:
     """Something worth a log line (e.g. a GenericTCP init-file line)."""
 
     text: str
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True, eq=True)
 class Die:
     """The client ended the session; keep the socket open until the peer closes it."""
 
