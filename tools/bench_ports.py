@@ -387,7 +387,7 @@ def bench_profile(pairs: int, tmp: Path, top: int) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--rounds", type=int, default=15)  # min of many: the box is noisy
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--pairs", type=int, default=5000)
     parser.add_argument("--window", type=int, default=8)
