@@ -78,7 +78,7 @@ class StatusLine:
         line = self.runtime.status_line()
         if clock is not None:
             st = clock.stats
-            rate = st.count / max(1e-9, (now_ns - clock.t0) / 1e9)
+            rate = max(0, st.count - 1) / max(1e-9, (now_ns - clock.t0) / 1e9)  # tick 0 at t0
             line = f"{rate:7.1f} Hz  late {st.late}  " + line
         if self.extra is not None:
             line += "  " + self.extra()
