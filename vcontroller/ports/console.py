@@ -327,7 +327,7 @@ class Console:
         self._lines = _LineBuffer()
         try:
             fd = self._serial.fileno()
-        except (AttributeError, OSError, NotImplementedError, serial.SerialException):
+        except Exception:  # URL handlers without a descriptor (loop://) refuse in their own ways
             fd = None
         if fd is not None:
             self.hub.register(fd, selectors.EVENT_READ, lambda mask: self._serial_read())

@@ -9,6 +9,7 @@ GenericTCP), so each of them decodes and encodes blocks the same way.
 from __future__ import annotations
 
 import struct
+from abc import abstractmethod
 from collections.abc import Callable, Sequence
 
 from vcontroller.ports.base import (
@@ -33,6 +34,7 @@ __all__ = [
     "UDP_MAX_DATAGRAM",
     "GenericClientSession",
     "GenericClientUdpSession",
+    "StreamSession",
     "VectorLayout",
     "command_code",
     "split_datagrams",
@@ -258,20 +260,18 @@ def _block(measured: Measured, kind: str, size: int) -> Sequence[float]:
     raise ValueError(f"measured {kind} has {len(values)} values, the client expects {size}")
 
 
-class GenericClientSession(Session):
-    """Server side of one OpenSees ``genericClient`` TCP connection (SimAppElemServer semantics).
+class StreamSession(Session):
+    """A session on a byte stream: fixed-size units decoded in order, the rest buffered.
 
-    Replies only to 6-15 (through ``answer``); 1, 2 and 4 become Info, 3 Trial, 5 Commit,
-    99 Die.  Anything else, and any bytes after DIE, raise ProtocolError.
+    Subclasses say how long the next unit is (``_unit``, which may peek at its first byte) and
+    decode it (``_step``); bytes after DIE are a protocol error for all of them.
     """
 
-    protocol = "genericClient"
+    protocol = "stream"
 
-    def __init__(self, max_data_size: int = MAX_DATA_SIZE) -> None:
+    def __init__(self) -> None:
         self._buf = bytearray()
-        self._max_data_size = max_data_size
         self.layout: VectorLayout | None = None
-        self.finished = False
 
     @property
     def buffered(self) -> int:
@@ -280,17 +280,21 @@ class GenericClientSession(Session):
 
     @property
     def sizes(self) -> Sizes | None:
-        """The client's sizes once its ID has arrived."""
+        """The client's sizes once its set-up has arrived."""
         return self.layout.sizes if self.layout else None
 
     @property
-    def data_size(self) -> int | None:
-        """Doubles per message once the ID has arrived."""
-        return self.layout.data_size if self.layout else None
+    @abstractmethod
+    def finished(self) -> bool:
+        """True once DIE has arrived."""
 
-    def _unit(self) -> int:
-        """Bytes of the next complete unit (ID or message)."""
-        return ID_STRUCT.size if self.layout is None else self.layout.nbytes
+    @abstractmethod
+    def _unit(self, view: bytes | bytearray | memoryview, off: int) -> int:
+        """Bytes of the unit that starts at ``off`` (at least one byte is there)."""
+
+    @abstractmethod
+    def _step(self, view: bytes | bytearray | memoryview, off: int, events: list[Event]) -> None:
+        """Decode one complete unit at ``off``."""
 
     def feed(self, data: bytes) -> list[Event]:
         """Consume stream bytes; complete units become events, the rest stays buffered."""
@@ -303,14 +307,12 @@ class GenericClientSession(Session):
             view = data
         events: list[Event] = []
         off, end = 0, len(view)
-        unit = self._unit()
-        while end - off >= unit and not self.finished:
-            if self.layout is None:
-                self._setup(view, off, events)
-            else:
-                self._message(self.layout, view, off, events)
+        while off < end and not self.finished:
+            unit = self._unit(view, off)
+            if end - off < unit:
+                break
+            self._step(view, off, events)
             off += unit
-            unit = self._unit()
         if self.finished and off < end:
             raise ProtocolError(f"{self.protocol}: {end - off} bytes after DIE")
         if view is self._buf:
@@ -318,6 +320,40 @@ class GenericClientSession(Session):
         elif off < end:
             self._buf = bytearray(view[off:])
         return events
+
+
+class GenericClientSession(StreamSession):
+    """Server side of one OpenSees ``genericClient`` TCP connection (SimAppElemServer semantics).
+
+    Replies only to 6-15 (through ``answer``); 1, 2 and 4 become Info, 3 Trial, 5 Commit,
+    99 Die.  Anything else, and any bytes after DIE, raise ProtocolError.
+    """
+
+    protocol = "genericClient"
+
+    def __init__(self, max_data_size: int = MAX_DATA_SIZE) -> None:
+        super().__init__()
+        self._max_data_size = max_data_size
+        self._done = False
+
+    @property
+    def finished(self) -> bool:
+        """True once DIE has arrived."""
+        return self._done
+
+    @property
+    def data_size(self) -> int | None:
+        """Doubles per message once the ID has arrived."""
+        return self.layout.data_size if self.layout else None
+
+    def _unit(self, view: bytes | bytearray | memoryview, off: int) -> int:
+        return ID_STRUCT.size if self.layout is None else self.layout.nbytes
+
+    def _step(self, view: bytes | bytearray | memoryview, off: int, events: list[Event]) -> None:
+        if self.layout is None:
+            self._setup(view, off, events)
+        else:
+            self._message(self.layout, view, off, events)
 
     def _setup(self, view: bytes | bytearray | memoryview, off: int, events: list[Event]) -> None:
         ids = ID_STRUCT.unpack_from(view, off)
@@ -347,7 +383,7 @@ class GenericClientSession(Session):
         elif code == COMMIT:
             events.append(layout.commit(view, off))
         elif code == DIE:
-            self.finished = True
+            self._done = True
             events.append(Die())
         elif code in _INFO_CODES:
             events.append(Info(f"{self.protocol}: {_INFO_CODES[code]} ({code}) needs no reply"))
@@ -406,7 +442,7 @@ class GenericClientUdpSession(GenericClientSession):
                 )
             self.greeted = True
             return [Send(b"b")]
-        expected = min(UDP_MAX_DATAGRAM, self._unit() - len(self._buf))
+        expected = min(UDP_MAX_DATAGRAM, self._unit(data, 0) - len(self._buf))
         if len(data) != expected:
             raise ProtocolError(
                 f"{self.protocol}: datagram of {len(data)} bytes, expected {expected}"

@@ -18,9 +18,7 @@ from vcontroller.ports.base import (
     Measured,
     ProtocolError,
     Query,
-    Session,
     Setup,
-    Sizes,
 )
 from vcontroller.ports.genericclient import (
     COMMIT,
@@ -30,6 +28,7 @@ from vcontroller.ports.genericclient import (
     MAX_DATA_SIZE,
     SET_TRIAL,
     SETUP,
+    StreamSession,
     VectorLayout,
     validate_sizes,
 )
@@ -43,7 +42,7 @@ _DAQ_QUERY = Query("daq")
 _ID, _INIT, _RUN, _DEAD = range(4)
 
 
-class GenericTcpSession(Session):
+class GenericTcpSession(StreamSession):
     """Server side of one ECGenericTCP connection.
 
     Init-file lines are accepted only between the ID and the first vector, as the client
@@ -53,65 +52,31 @@ class GenericTcpSession(Session):
     protocol = "GenericTCP"
 
     def __init__(self, max_data_size: int = MAX_DATA_SIZE) -> None:
+        super().__init__()
         self._max_data_size = max_data_size
-        self._buf = bytearray()
         self._state = _ID
-        self.layout: VectorLayout | None = None
         self.init_lines: list[str] = []
-
-    @property
-    def buffered(self) -> int:
-        """Bytes received but not yet consumed."""
-        return len(self._buf)
 
     @property
     def finished(self) -> bool:
         """True once DIE has arrived."""
         return self._state == _DEAD
 
-    @property
-    def sizes(self) -> Sizes | None:
-        """The client's ctrl/daq sizes once its ID has arrived."""
-        return self.layout.sizes if self.layout else None
+    def _unit(self, view: bytes | bytearray | memoryview, off: int) -> int:
+        if self._state == _ID:
+            return ID_STRUCT.size
+        if self._state == _INIT and view[off] == SETUP:  # an init-file line, not a vector
+            return INIT_LINE_BYTES
+        return self.layout.nbytes  # type: ignore[union-attr]
 
-    def feed(self, data: bytes) -> list[Event]:
-        """Consume stream bytes; complete units become events, the rest stays buffered."""
-        if self._state == _DEAD and data:
-            raise ProtocolError(f"{self.protocol}: {len(data)} bytes after DIE")
-        if self._buf:
-            self._buf += data
-            view: bytes | bytearray | memoryview = self._buf
+    def _step(self, view: bytes | bytearray | memoryview, off: int, events: list[Event]) -> None:
+        if self._state == _ID:
+            self._setup(view, off, events)
+        elif self._state == _INIT and view[off] == SETUP:
+            self._init_line(view, off, events)
         else:
-            view = data
-        events: list[Event] = []
-        off, end = 0, len(view)
-        while off < end and self._state != _DEAD:
-            state = self._state
-            if state == _ID:
-                if end - off < ID_STRUCT.size:
-                    break
-                self._setup(view, off, events)
-                off += ID_STRUCT.size
-                continue
-            layout: VectorLayout = self.layout  # type: ignore[assignment]
-            if state == _INIT and view[off] == SETUP:
-                if end - off < INIT_LINE_BYTES:
-                    break
-                self._init_line(view, off, events)
-                off += INIT_LINE_BYTES
-                continue
-            if end - off < layout.nbytes:
-                break
             self._state = _RUN
-            self._message(layout, view, off, events)
-            off += layout.nbytes
-        if self._state == _DEAD and off < end:
-            raise ProtocolError(f"{self.protocol}: {end - off} bytes after DIE")
-        if view is self._buf:
-            del self._buf[:off]
-        elif off < end:
-            self._buf = bytearray(view[off:])
-        return events
+            self._message(self.layout, view, off, events)  # type: ignore[arg-type]
 
     def _setup(self, view: bytes | bytearray | memoryview, off: int, events: list[Event]) -> None:
         ids = ID_STRUCT.unpack_from(view, off)

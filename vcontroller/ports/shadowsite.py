@@ -20,9 +20,7 @@ from vcontroller.ports.base import (
     ProtocolError,
     Query,
     Send,
-    Session,
     Setup,
-    Sizes,
 )
 from vcontroller.ports.genericclient import (
     COMMIT,
@@ -33,6 +31,7 @@ from vcontroller.ports.genericclient import (
     OPEN,
     SET_TRIAL,
     SETUP,
+    StreamSession,
     VectorLayout,
     command_code,
     validate_sizes,
@@ -53,7 +52,7 @@ _DAQ_QUERY = Query("daq")
 _HANDSHAKE, _OPEN, _WAIT_SETUP, _SETUP_IDS, _RUN, _DEAD = range(6)
 
 
-class ShadowSiteSession(Session):
+class ShadowSiteSession(StreamSession):
     """Server side of one ShadowExpSite connection, replying like ActorExpSite ``actor_tag``.
 
     The open reply echoes the client's version (slot 2) exactly, since the client exits on a
@@ -63,62 +62,27 @@ class ShadowSiteSession(Session):
     protocol = "ShadowSite"
 
     def __init__(self, actor_tag: int = 1, max_data_size: int = MAX_DATA_SIZE) -> None:
+        super().__init__()
         self.actor_tag = actor_tag
         self._max_data_size = max_data_size
-        self._buf = bytearray()
         self._state = _HANDSHAKE
         self._msg_doubles = DEFAULT_DATA_SIZE  # OF_Network_dataSize until setup completes
         self._pending_data_size = 0
-        self.layout: VectorLayout | None = None
         self.site_tag: float | None = None
         self.version: float | None = None
-
-    @property
-    def buffered(self) -> int:
-        """Bytes received but not yet consumed."""
-        return len(self._buf)
 
     @property
     def finished(self) -> bool:
         """True once DIE has arrived."""
         return self._state == _DEAD
 
-    @property
-    def sizes(self) -> Sizes | None:
-        """sizeTrial (as ctrl) and sizeOut (as daq) once setup has arrived."""
-        return self.layout.sizes if self.layout else None
-
-    def _unit(self) -> int:
+    def _unit(self, view: bytes | bytearray | memoryview, off: int) -> int:
         state = self._state
         if state == _HANDSHAKE:
             return 4
         if state == _SETUP_IDS:
             return _SIZES.size
         return 8 * self._msg_doubles
-
-    def feed(self, data: bytes) -> list[Event]:
-        """Consume stream bytes; complete units become events, the rest stays buffered."""
-        if self._state == _DEAD and data:
-            raise ProtocolError(f"{self.protocol}: {len(data)} bytes after DIE")
-        if self._buf:
-            self._buf += data
-            view: bytes | bytearray | memoryview = self._buf
-        else:
-            view = data
-        events: list[Event] = []
-        off, end = 0, len(view)
-        unit = self._unit()
-        while end - off >= unit and self._state != _DEAD:
-            self._step(view, off, events)
-            off += unit
-            unit = self._unit()
-        if self._state == _DEAD and off < end:
-            raise ProtocolError(f"{self.protocol}: {end - off} bytes after DIE")
-        if view is self._buf:
-            del self._buf[:off]
-        elif off < end:
-            self._buf = bytearray(view[off:])
-        return events
 
     def _vector(self, values: Sequence[float]) -> bytes:
         """A reply of the current message length (256 before setup, dataSize after)."""

@@ -186,6 +186,7 @@ class TcpConnection:
         self.out = bytearray()
         self.closed = False
         self.writing = False
+        self.quickack = _QUICKACK is not None
         sock.setblocking(False)
         with contextlib.suppress(OSError):
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
@@ -206,11 +207,11 @@ class TcpConnection:
         except OSError as exc:
             self.close(f"receive failed: {exc.strerror or exc}")
             return
-        if _QUICKACK is not None:  # quickack() inlined, and no context manager: hot path
-            try:  # noqa: SIM105
+        if self.quickack:  # quickack() inlined, and no context manager: hot path
+            try:
                 self.sock.setsockopt(socket.IPPROTO_TCP, _QUICKACK, 1)
-            except OSError:
-                pass
+            except OSError:  # the kernel refuses it: stop asking on this connection
+                self.quickack = False
         if not data:
             self.close("peer closed the connection")
             return
