@@ -269,8 +269,9 @@ class StreamSession(Session):
 
     protocol = "stream"
 
-    def __init__(self) -> None:
+    def __init__(self, max_data_size: int = MAX_DATA_SIZE) -> None:
         self._buf = bytearray()
+        self._max_data_size = max_data_size
         self.layout: VectorLayout | None = None
 
     @property
@@ -295,6 +296,23 @@ class StreamSession(Session):
     @abstractmethod
     def _step(self, view: bytes | bytearray | memoryview, off: int, events: list[Event]) -> None:
         """Decode one complete unit at ``off``."""
+
+    def _sizes_id(self, view: bytes | bytearray | memoryview, off: int, events: list[Event],
+                  *, matrices: bool) -> None:
+        """The 11-int sizes ID ``[sizeCtrl(5), sizeDaq(5), dataSize]``: checked, then the layout."""
+        ids = ID_STRUCT.unpack_from(view, off)
+        sizes = validate_sizes(ids[0:5], ids[5:10], ids[10], protocol=self.protocol,
+                               matrices=matrices, max_data_size=self._max_data_size)
+        self.layout = VectorLayout(sizes, ids[10], self.protocol)
+        events.append(Setup(sizes, ids[10]))
+
+    def _answer_daq(self, query: Query, measured: Measured | None) -> bytes:
+        """The reply of protocols that answer only DAQ queries (ShadowSite, GenericTCP)."""
+        if query.kind != "daq":
+            raise ValueError(f"{self.protocol}: cannot answer a {query.kind!r} query")
+        if self.layout is None:
+            raise ValueError(f"{self.protocol}: no set-up yet, nothing to answer")
+        return self.layout.daq(measured)
 
     def feed(self, data: bytes) -> list[Event]:
         """Consume stream bytes; complete units become events, the rest stays buffered."""
@@ -332,8 +350,7 @@ class GenericClientSession(StreamSession):
     protocol = "genericClient"
 
     def __init__(self, max_data_size: int = MAX_DATA_SIZE) -> None:
-        super().__init__()
-        self._max_data_size = max_data_size
+        super().__init__(max_data_size)
         self._done = False
 
     @property
@@ -356,17 +373,7 @@ class GenericClientSession(StreamSession):
             self._message(self.layout, view, off, events)
 
     def _setup(self, view: bytes | bytearray | memoryview, off: int, events: list[Event]) -> None:
-        ids = ID_STRUCT.unpack_from(view, off)
-        sizes = validate_sizes(
-            ids[0:5],
-            ids[5:10],
-            ids[10],
-            protocol=self.protocol,
-            matrices=True,
-            max_data_size=self._max_data_size,
-        )
-        self.layout = VectorLayout(sizes, ids[10], self.protocol)
-        events.append(Setup(sizes, ids[10]))
+        self._sizes_id(view, off, events, matrices=True)
 
     def _message(
         self,

@@ -18,7 +18,6 @@ from vcontroller.ports.base import (
     Measured,
     ProtocolError,
     Query,
-    Setup,
 )
 from vcontroller.ports.genericclient import (
     COMMIT,
@@ -30,7 +29,6 @@ from vcontroller.ports.genericclient import (
     SETUP,
     StreamSession,
     VectorLayout,
-    validate_sizes,
 )
 
 __all__ = ["INIT_LINE_BYTES", "GenericTcpSession"]
@@ -52,8 +50,7 @@ class GenericTcpSession(StreamSession):
     protocol = "GenericTCP"
 
     def __init__(self, max_data_size: int = MAX_DATA_SIZE) -> None:
-        super().__init__()
-        self._max_data_size = max_data_size
+        super().__init__(max_data_size)
         self._state = _ID
         self.init_lines: list[str] = []
 
@@ -79,18 +76,8 @@ class GenericTcpSession(StreamSession):
             self._message(self.layout, view, off, events)  # type: ignore[arg-type]
 
     def _setup(self, view: bytes | bytearray | memoryview, off: int, events: list[Event]) -> None:
-        ids = ID_STRUCT.unpack_from(view, off)
-        sizes = validate_sizes(
-            ids[0:5],
-            ids[5:10],
-            ids[10],
-            protocol=self.protocol,
-            matrices=False,
-            max_data_size=self._max_data_size,
-        )
-        self.layout = VectorLayout(sizes, ids[10], self.protocol)
+        self._sizes_id(view, off, events, matrices=False)
         self._state = _INIT
-        events.append(Setup(sizes, ids[10]))
 
     def _init_line(
         self, view: bytes | bytearray | memoryview, off: int, events: list[Event]
@@ -130,8 +117,4 @@ class GenericTcpSession(StreamSession):
         matrix: Sequence[Sequence[float]] | None = None,
     ) -> bytes:
         """The DAQ reply: enabled DAQ blocks from slot 0, padded to dataSize (256) doubles."""
-        if query.kind != "daq":
-            raise ValueError(f"{self.protocol}: cannot answer a {query.kind!r} query")
-        if self.layout is None:
-            raise ValueError(f"{self.protocol}: no sizes ID yet, nothing to answer")
-        return self.layout.daq(measured)
+        return self._answer_daq(query, measured)

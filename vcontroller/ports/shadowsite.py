@@ -62,9 +62,8 @@ class ShadowSiteSession(StreamSession):
     protocol = "ShadowSite"
 
     def __init__(self, actor_tag: int = 1, max_data_size: int = MAX_DATA_SIZE) -> None:
-        super().__init__()
+        super().__init__(max_data_size)
         self.actor_tag = actor_tag
-        self._max_data_size = max_data_size
         self._state = _HANDSHAKE
         self._msg_doubles = DEFAULT_DATA_SIZE  # OF_Network_dataSize until setup completes
         self._pending_data_size = 0
@@ -164,8 +163,4 @@ class ShadowSiteSession(StreamSession):
         matrix: Sequence[Sequence[float]] | None = None,
     ) -> bytes:
         """The DAQ reply ``[d, v, a, f, t]`` sized by sizeOut, from slot 0, one dataSize long."""
-        if query.kind != "daq":
-            raise ValueError(f"{self.protocol}: cannot answer a {query.kind!r} query")
-        if self.layout is None:
-            raise ValueError(f"{self.protocol}: no setup yet, nothing to answer")
-        return self.layout.daq(measured)
+        return self._answer_daq(query, measured)

@@ -133,7 +133,7 @@ class StationRuntime:
                 if rec.free_rows == 0:
                     rec.flush()
                 # rows produced by `step` ticks from self.tick is at most ceil(step / every)
-                step = min(step, rec.free_rows * self.every - (self.tick % self.every and 0))
+                step = min(step, rec.free_rows * self.every)
                 step = max(1, step)
                 k, off = self.fn(self.S, self.tick, step, rec.buffer, rec.offset, self.every,
                                  rec.pack, self._events)
