@@ -32,8 +32,12 @@ def test_defaults_are_the_documented_lag():
     params = compile_plant(NAME, 1024).params
     wn = 2 * math.pi * 20.0
     bd, ad, _ = scipy.signal.cont2discrete(([wn * wn], [1.0, 1.4 * wn, wn * wn]), 1 / 1024, "zoh")
-    assert np.allclose(params["b"], bd.ravel(), rtol=1e-14, atol=1e-17)
-    assert np.allclose(params["a"], ad, rtol=1e-14)
+    # The defaults are scipy's coefficients printed to 17 digits; scipy's ZOH (a matrix
+    # exponential through LAPACK) may differ by a few ulp between builds, and b[0] = 0 may come
+    # out as a round-off residue: 1e-12 relative to the largest coefficient.
+    bd, ad = bd.ravel(), np.ravel(ad)
+    assert np.allclose(params["b"], bd, rtol=0, atol=1e-12 * np.max(np.abs(bd)))
+    assert np.allclose(params["a"], ad, rtol=0, atol=1e-12 * np.max(np.abs(ad)))
     assert params["n"] == 4.0
 
 

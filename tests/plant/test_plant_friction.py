@@ -23,7 +23,11 @@ def coulomb(v, fc=FC, fs=FS, vs=VS, delta=2.0, veps=VEPS, s2=S2):
 def test_coulomb_stribeck_law(delta):
     v = np.concatenate([np.linspace(-60, 60, 1201), [0.0, 1e-9, -1e-9, 0.05, 300.0]])
     out = run("friction_coulomb", 1024, len(v), {"Velocity": v}, delta=delta)
-    assert np.allclose(out["Friction Force"], coulomb(v, delta=delta), rtol=1e-13, atol=1e-15)
+    # numpy's (SIMD) exp/tanh/power and the interpreter's libm may differ by a few ulp per call,
+    # and an ulp of |v/vs|^delta becomes |v/vs|^delta ulp of the Stribeck term: 1e-12 relative
+    # to the largest force term, with no cancellation between them.
+    scale = FS * np.abs(np.tanh(v / VEPS)) + S2 * np.abs(v)
+    assert np.all(np.abs(out["Friction Force"] - coulomb(v, delta=delta)) <= 1e-12 * scale)
 
 
 def test_pure_coulomb_limits():
@@ -32,7 +36,7 @@ def test_pure_coulomb_limits():
     out = out["Friction Force"]
     assert out[3] == 0.0
     assert np.allclose(out[[0, 1, 5, 6]], [-2.5, -2.5, 2.5, 2.5], rtol=1e-12)  # tanh(20) = 1
-    assert out[4] == pytest.approx(2.5 * math.tanh(5.0), rel=1e-14)
+    assert out[4] == pytest.approx(2.5 * math.tanh(5.0), rel=1e-14)  # same libm tanh, fs = fc
 
 
 def g(v):

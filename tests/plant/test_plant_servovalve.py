@@ -33,7 +33,10 @@ def test_first_order_step(rate):
     n = rate // 10
     out = run(NAME, rate, n, {"Valve Command": 4.0, **ON}, order=1, tau=0.004)
     t = np.arange(1, n + 1) / rate  # the value after tick k is the spool at t_{k+1}
-    assert np.allclose(out["Spool"], 0.4 * (1 - np.exp(-t / 0.004)), rtol=0, atol=1e-13)
+    # the script's exact recursion rounds once or twice a tick, numpy's exp is good to a few ulp:
+    # the difference grows at most by ~eps of the 0.4 amplitude per tick, 8x that bound
+    atol = 8 * n * np.finfo(float).eps * 0.4
+    assert np.allclose(out["Spool"], 0.4 * (1 - np.exp(-t / 0.004)), rtol=0, atol=atol)
 
 
 @pytest.mark.parametrize("rate", RATES)

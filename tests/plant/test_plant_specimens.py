@@ -28,7 +28,10 @@ def test_linear_specimen_k_times_x(n):
     )
     f = np.column_stack([out[name] for name in FORCE])
     expect = d[:, :n] @ k[:n, :n].T
-    assert np.allclose(f[:, :n], expect, rtol=1e-13, atol=1e-12)
+    # BLAS sums the n products in its own order (and may fuse them): both sides are within
+    # n eps sum|d_j k_ij| of the exact sum, whatever the build; 4x that bound.
+    bound = 4 * n * np.finfo(float).eps * (np.abs(d[:, :n]) @ np.abs(k[:n, :n]).T)
+    assert np.all(np.abs(f[:, :n] - expect) <= bound)
     assert np.all(f[:, n:] == 0.0)
 
 
