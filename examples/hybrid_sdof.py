@@ -49,6 +49,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--stiffness", type=float, default=1.19, help="storey stiffness, kN/mm")
     ap.add_argument("--period", type=float, default=0.5, help="natural period, s")
     ap.add_argument("--damping", type=float, default=0.05, help="damping ratio")
+    ap.add_argument("--damping-kind", choices=("mass", "stiffness"), default="mass",
+                    help="Rayleigh damping proportional to the mass (default) or to the "
+                    "current stiffness")
+    ap.add_argument("--no-do-rayleigh", action="store_true",
+                    help="--reference without zeroLength's -doRayleigh 1: the element then "
+                    "gets no stiffness-proportional damping (the pitfall docs/hybrid.md shows)")
     ap.add_argument("--scale", type=float, default=0.4, help="ground motion scale (benchmark 0.4)")
     ap.add_argument("--duration", type=float, default=10.0, help="seconds of the record to run")
     ap.add_argument("--newton", action="store_true",
@@ -72,12 +78,18 @@ def main(argv: list[str] | None = None) -> int:
     ops.mass(2, mass)
     if args.reference:
         ops.uniaxialMaterial("Elastic", 1, k)
-        ops.element("zeroLength", 1, 1, 2, "-mat", 1, "-dir", 1)
+        # zeroLength takes no Rayleigh damping unless asked; genericClient takes it by default,
+        # so a reference that compares with it needs -doRayleigh 1 (docs/hybrid.md)
+        rayleigh = [] if args.no_do_rayleigh else ["-doRayleigh", 1]
+        ops.element("zeroLength", 1, 1, 2, "-mat", 1, "-dir", 1, *rayleigh)
     else:  # the station must already be listening: the element connects right here
         ops.element("genericClient", 1, "-node", 2, "-dof", 1, "-server", args.port, args.host)
     ops.timeSeries("Path", 1, "-dt", dt, "-values", *accel)
     ops.pattern("UniformExcitation", 1, 1, "-accel", 1)
-    ops.rayleigh(2.0 * args.damping * omega, 0.0, 0.0, 0.0)  # mass-proportional
+    if args.damping_kind == "mass":
+        ops.rayleigh(2.0 * args.damping * omega, 0.0, 0.0, 0.0)
+    else:  # beta_K on the current tangent: genericClient asks the station for it
+        ops.rayleigh(0.0, 2.0 * args.damping / omega, 0.0, 0.0)
     ops.constraints("Plain")
     ops.numberer("Plain")
     ops.system("BandGeneral")
