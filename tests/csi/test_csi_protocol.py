@@ -10,8 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vcontroller.csi import protocol
-from vcontroller.csi.protocol import Event, LineBuffer, Reply, Request
-from vcontroller.ports.base import ProtocolError
+from vcontroller.csi.protocol import Event, LineBuffer, ProtocolError, Reply, Request
 from vcontroller.ports.csi import CsiSession
 
 

@@ -23,10 +23,8 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
-
-from vcontroller.ports.base import ProtocolError
 
 __all__ = [
     "DEFAULT_PORT",
@@ -37,6 +35,7 @@ __all__ = [
     "VERSION",
     "Event",
     "LineBuffer",
+    "MessageTooLarge",
     "ProtocolError",
     "Reply",
     "Request",
@@ -55,6 +54,24 @@ VERSION = 1
 DEFAULT_PORT = 7930
 MAX_LINE_BYTES = 1 << 20  # 1 MiB, LF included
 MAX_ID = (1 << 53) - 1  # integers a double (LabVIEW, MATLAB, JavaScript) holds exactly
+
+
+
+class ProtocolError(Exception):
+    """Bytes that break the CSI framing or request schema; the connection must close.
+
+    The station's CSI session (``vcontroller.ports.csi``) raises a subclass that is also the
+    port server's ``ports.base.ProtocolError``, so this module needs nothing from ``ports``.
+    """
+
+
+class MessageTooLarge(ValueError):
+    """A message that would not fit in one line of ``MAX_LINE_BYTES`` once encoded."""
+
+    def __init__(self, size: int) -> None:
+        super().__init__(f"message of {size} bytes exceeds {MAX_LINE_BYTES}")
+        self.size = size
+
 
 # CSI controller states on the wire (CsiControllerState without the "CsiCtlr" prefix).
 STATES = ("Initial", "Ready", "HardwareReady", "TestRunning")
@@ -92,11 +109,16 @@ OPS: dict[str, dict[str, tuple[str, bool]]] = {
 
 @dataclass(frozen=True, slots=True)
 class Request:
-    """A schema-checked request; ``params`` holds only the op's documented fields."""
+    """A schema-checked request; ``params`` holds only the op's documented fields.
+
+    ``size`` is the request's length on the wire in bytes (0 when unknown): the station
+    bounds the memory of requests waiting in a queue by it.
+    """
 
     id: int
     op: str
     params: Mapping[str, Any]
+    size: int = field(default=0, compare=False)
 
 
 @dataclass(frozen=True, slots=True)
@@ -202,7 +224,7 @@ def encode(obj: Mapping[str, Any]) -> bytes:
     data = json.dumps(obj, ensure_ascii=True, allow_nan=False, separators=(",", ":")) + "\n"
     raw = data.encode("ascii")
     if len(raw) > MAX_LINE_BYTES:
-        raise ValueError(f"message of {len(raw)} bytes exceeds {MAX_LINE_BYTES}")
+        raise MessageTooLarge(len(raw))
     return raw
 
 
@@ -263,8 +285,11 @@ def _field(op: str, name: str, kind: str, value: Any) -> Any:
     raise AssertionError(kind)
 
 
-def parse_request(obj: Mapping[str, Any]) -> Request:
-    """Check a decoded message against the request schema (ProtocolError when it fails)."""
+def parse_request(obj: Mapping[str, Any], size: int = 0) -> Request:
+    """Check a decoded message against the request schema (ProtocolError when it fails).
+
+    ``size`` (the line's length in bytes) is carried into the Request.
+    """
     if "id" not in obj:
         raise ProtocolError("request has no 'id'")
     rid = obj["id"]
@@ -288,7 +313,7 @@ def parse_request(obj: Mapping[str, Any]) -> Request:
     for key, (_kind, required) in schema.items():
         if required and key not in params:
             raise ProtocolError(f"request {rid}: op {op!r} needs field {key!r}")
-    return Request(rid, op, params)
+    return Request(rid, op, params, size)
 
 
 def parse_message(obj: Mapping[str, Any]) -> Reply | Event:

@@ -30,7 +30,8 @@ Contract:
   must wait: ``runRamp``/``runProfile`` with ``wait``, ``acquireFeedback`` of a ramp still
   running, ``startHardware`` while the HSM comes up.  Replies on one connection always go out
   in request order, so requests arriving behind a deferred one are queued (None as well).
-  More than ``MAX_QUEUED`` queued requests raise ``ProtocolError``: close and drop, exactly
+  More than ``MAX_QUEUED`` queued requests, or queued requests of more than
+  ``MAX_QUEUED_BYTES`` on the wire, raise ``ProtocolError``: close and drop, exactly
   as for ``feed()``.  Station refusals never raise; they become error replies.
 * ``poll() -> list[(conn_id, bytes)]`` advances ramps and profiles, captures feedback when a
   ramp completes, releases deferred replies and queued requests, pushes events to connections
@@ -61,17 +62,25 @@ from vcontroller import __version__, units
 from vcontroller.csi import protocol as wire
 from vcontroller.csi.config import Configuration
 from vcontroller.csi.errors import CsiException
-from vcontroller.csi.protocol import LineBuffer, Request
+from vcontroller.csi.protocol import LineBuffer, MessageTooLarge, Request
 from vcontroller.ports.base import ProtocolError
 from vcontroller.station.control import SignalInfo, StationControl, StationError
 
-__all__ = ["CsiService", "CsiSession", "ProtocolError"]
+__all__ = ["CsiProtocolError", "CsiService", "CsiSession", "ProtocolError"]
 
 log = logging.getLogger(__name__)
 
 INITIAL, READY, HARDWARE_READY, TEST_RUNNING = wire.STATES
 KEEP_FEEDBACK = 1000  # completed ramps whose feedback stays available per connection
 MAX_QUEUED = 1000  # requests a client may pipeline behind one deferred reply
+MAX_QUEUED_BYTES = 4 * wire.MAX_LINE_BYTES  # wire bytes those may add up to
+MAX_ERROR_CHARS = 2000  # an error message longer than this is cut (it must fit in one line)
+QUOTE_CHARS = 60  # characters of a client's string quoted back in an error message
+MAX_RAMP_TICKS = 1 << 53  # ticks a double counts exactly: a longer ramp cannot be timed
+
+
+class CsiProtocolError(ProtocolError, wire.ProtocolError):
+    """A broken CSI connection: the port server's ProtocolError and the wire format's."""
 
 
 class CsiSession:
@@ -84,7 +93,13 @@ class CsiSession:
 
     def feed(self, data: bytes) -> list[Request]:
         """Complete requests in ``data`` (partial lines are kept); ProtocolError when broken."""
-        return [wire.parse_request(wire.decode_line(line)) for line in self._lines.feed(data)]
+        try:
+            return [
+                wire.parse_request(wire.decode_line(line), size=len(line) + 1)
+                for line in self._lines.feed(data)
+            ]
+        except wire.ProtocolError as exc:
+            raise CsiProtocolError(str(exc)) from None
 
     @property
     def buffered(self) -> int:
@@ -105,6 +120,7 @@ class _Dof:
     dimension: str
     unit: str  # configured (client) unit
     station_unit: str
+    fullscale: tuple[float, float] = (-math.inf, math.inf)  # of the signal, station unit
 
 
 @dataclass(slots=True)
@@ -166,10 +182,19 @@ class _Controller:
     active: list[_Job] = field(default_factory=list)  # the running ones (poll looks only here)
     wait: _Wait | None = None
     queue: deque[Request] = field(default_factory=deque)
+    queued_bytes: int = 0  # wire bytes of the queued requests
 
     def running_jobs(self) -> list[_Job]:
-        self.active = [j for j in self.active if j.running]
-        return list(self.active)
+        """The jobs still running; a finished one lets go of its targets (only its feedback
+        is kept)."""
+        still = []
+        for job in self.active:
+            if job.running:
+                still.append(job)
+            else:
+                job.segments = []
+        self.active = still
+        return list(still)
 
     def forget_jobs(self) -> None:
         self.jobs.clear()
@@ -178,6 +203,39 @@ class _Controller:
 
 def _line_end(ctl: _Controller, data: bytes) -> bytes:
     return data[:-1] + b"\r\n" if ctl.crlf else data
+
+
+def _quote(text: str) -> str:
+    """A client's string for an error message: quoted, and cut when it is long."""
+    if len(text) <= QUOTE_CHARS:
+        return repr(text)
+    return f"{text[:QUOTE_CHARS]!r}... ({len(text)} characters)"
+
+
+def _error(ctl: _Controller, rid: int, message: str) -> bytes:
+    """An error reply that always fits in one line (a long message is cut, with a log line)."""
+    if len(message) > MAX_ERROR_CHARS:
+        log.warning(
+            "CSI connection %r: error message of %d characters cut to %d",
+            ctl.conn_id, len(message), MAX_ERROR_CHARS,
+        )
+        message = f"{message[:MAX_ERROR_CHARS]}... (message cut, {len(message)} characters)"
+    return wire.encode_error(rid, message, state=ctl.state)
+
+
+def _reply(ctl: _Controller, req: Request, fields: dict[str, Any]) -> bytes:
+    """A success reply, or an error reply when it would exceed the line limit."""
+    try:
+        return wire.encode_reply(req.id, state=ctl.state, **fields)
+    except MessageTooLarge as exc:
+        log.warning(
+            "CSI connection %r: %s reply of %d bytes exceeds the %d-byte line limit; "
+            "sent an error reply instead", ctl.conn_id, req.op, exc.size, wire.MAX_LINE_BYTES,
+        )
+        return _error(
+            ctl, req.id, f"the {req.op} reply would be {exc.size} bytes, more than the "
+            f"{wire.MAX_LINE_BYTES}-byte line limit (docs/csi-protocol.md)",
+        )
 
 
 def _finite_or_none(value: float) -> float | None:
@@ -234,10 +292,15 @@ class CsiService:
         ctl = self._controller(conn_id)
         if ctl.wait is not None or ctl.queue:
             if len(ctl.queue) >= MAX_QUEUED:
-                raise ProtocolError(
+                raise CsiProtocolError(
                     f"more than {MAX_QUEUED} requests queued behind a deferred reply"
                 )
+            if ctl.queued_bytes + request.size > MAX_QUEUED_BYTES:
+                raise CsiProtocolError(
+                    f"requests queued behind a deferred reply exceed {MAX_QUEUED_BYTES} bytes"
+                )
             ctl.queue.append(request)
+            ctl.queued_bytes += request.size
             return None
         reply = self._dispatch(ctl, request)
         return _line_end(ctl, reply) if reply is not None else None
@@ -247,7 +310,10 @@ class CsiService:
         out: list[tuple[Hashable, bytes]] = []
         if not self._ctl:
             return out
-        self._check_hydraulics(out)
+        try:
+            self._check_hydraulics(out)
+        except Exception:  # a station bug must not take the port down
+            log.exception("CSI hydraulics check failed")
         for ctl in list(self._ctl.values()):
             try:
                 self._advance_jobs(ctl, out)
@@ -278,15 +344,13 @@ class CsiService:
         try:
             fields = self._ops[req.op](ctl, req)
         except (_Refused, StationError, CsiException, units.UnitError) as exc:
-            return wire.encode_error(req.id, str(exc), state=ctl.state)
+            return _error(ctl, req.id, str(exc))
         except Exception as exc:  # keep serving; the message says what broke
             log.exception("CSI %s failed", req.op)
-            return wire.encode_error(
-                req.id, f"internal error: {type(exc).__name__}: {exc}", state=ctl.state
-            )
+            return _error(ctl, req.id, f"internal error: {type(exc).__name__}: {exc}")
         if fields is None:
             return None
-        return wire.encode_reply(req.id, state=ctl.state, **fields)
+        return _reply(ctl, req, fields)
 
     def _release(self, ctl: _Controller, out: list[tuple[Hashable, bytes]]) -> None:
         """Answer the deferred request when it is satisfied, then the queued ones."""
@@ -299,7 +363,9 @@ class CsiService:
                 out.append((ctl.conn_id, reply))
             if not ctl.queue:
                 return
-            reply = self._dispatch(ctl, ctl.queue.popleft())
+            request = ctl.queue.popleft()
+            ctl.queued_bytes -= request.size
+            reply = self._dispatch(ctl, request)
             if reply is not None:
                 out.append((ctl.conn_id, reply))
 
@@ -309,22 +375,22 @@ class CsiService:
             try:
                 done = self._hsm_step(wait)
             except (_Refused, StationError) as exc:
-                return wire.encode_error(rid, str(exc), state=ctl.state)
+                return _error(ctl, rid, str(exc))
             if not done:
                 return None
             ctl.state = HARDWARE_READY
-            return wire.encode_reply(rid, state=ctl.state)
+            return _reply(ctl, wait.request, {})
         job = wait.job
         assert job is not None
         if job.running:
             return None
         if job.failed:
-            return wire.encode_error(rid, job.failed, state=ctl.state)
+            return _error(ctl, rid, job.failed)
         if wait.kind == "feedback":
             fields = {"rampId": job.csi_id, "values": job.values, "time": job.time}
         else:
             fields = self._job_fields(job)
-        return wire.encode_reply(rid, state=ctl.state, **fields)
+        return _reply(ctl, wait.request, fields)
 
     # ------------------------------------------------------------ helpers
 
@@ -378,10 +444,25 @@ class CsiService:
                 f"{what} has {len(values)} channels but the configuration has "
                 f"{len(ctl.dofs)} degrees of freedom"
             )
-        return {
-            d.channel: units.convert(v, d.dimension, d.unit, d.station_unit)
-            for v, d in zip(values, ctl.dofs, strict=True)
-        }
+        targets: dict[str, float] = {}
+        for i, (v, d) in enumerate(zip(values, ctl.dofs, strict=True)):
+            target = units.convert(v, d.dimension, d.unit, d.station_unit)
+            low, high = d.fullscale
+            if not low <= target <= high:  # also catches an overflow to inf in the conversion
+                raise _Refused(
+                    f"{what}: value {i} ({v!r} {d.unit}, DOF {_quote(d.name)}) is beyond the "
+                    f"full scale of {d.signal!r} ({low:g} to {high:g} {d.station_unit})"
+                )
+            targets[d.channel] = target
+        return targets
+
+    def _check_time(self, seconds: float, what: str) -> None:
+        """Refuse a segment time the station cannot count in ticks."""
+        if seconds * self.station.system_rate > MAX_RAMP_TICKS:
+            raise _Refused(
+                f"{what} of {seconds!r} s is too long (at most 2**53 ticks of the "
+                f"{self.station.system_rate:g} Hz system rate)"
+            )
 
     # ------------------------------------------------------------ poll work
 
@@ -442,7 +523,7 @@ class CsiService:
     def _hello(self, ctl: _Controller, req: Request) -> dict[str, Any]:
         p = req.params
         if p.get("protocol", wire.PROTOCOL) != wire.PROTOCOL:
-            raise _Refused(f"this server speaks {wire.PROTOCOL!r}, not {p['protocol']!r}")
+            raise _Refused(f"this server speaks {wire.PROTOCOL!r}, not {_quote(p['protocol'])}")
         if p.get("version", wire.VERSION) != wire.VERSION:
             raise _Refused(
                 f"protocol version {p['version']} is not supported (server has {wire.VERSION})"
@@ -468,7 +549,9 @@ class CsiService:
     def _set_station_name(self, ctl: _Controller, req: Request) -> dict[str, Any]:
         name = req.params["name"]
         if name != self.station.name:
-            raise _Refused(f"unknown station {name!r} (this server runs {self.station.name!r})")
+            raise _Refused(
+                f"unknown station {_quote(name)} (this server runs {self.station.name!r})"
+            )
         ctl.station_name = name
         return {"name": name}
 
@@ -514,7 +597,7 @@ class CsiService:
         du = cfg.dimensionUnits.find(dimension)
         if du is None:
             raise _Refused(
-                f"configuration: DimensionUnitSet has no unit for dimension {dimension!r} "
+                f"configuration: DimensionUnitSet has no unit for dimension {_quote(dimension)} "
                 f"(needed by {user})"
             )
         return du.unit
@@ -526,7 +609,9 @@ class CsiService:
                 units.canonical_dimension(du.dimension)
             except units.UnitError:
                 continue  # dimensions this station never uses do not matter
-            _check_unit(du.dimension, du.unit, f"configuration: DimensionUnit {du.dimension!r}")
+            _check_unit(
+                du.dimension, du.unit, f"configuration: DimensionUnit {_quote(du.dimension)}"
+            )
         channels = {c.name: c for c in self.station.channels()}
         signals = self._signal_map()
         station = self.station.name
@@ -536,21 +621,21 @@ class CsiService:
             ch = channels.get(dof.mts793ControlChannel)
             if ch is None:
                 raise _Refused(
-                    f"configuration: DOF {dof.name!r} names control channel "
-                    f"{dof.mts793ControlChannel!r}, which station {station!r} does not have "
-                    f"(channels: {', '.join(channels) or 'none'})"
+                    f"configuration: DOF {_quote(dof.name)} names control channel "
+                    f"{_quote(dof.mts793ControlChannel)}, which station {station!r} does not "
+                    f"have (channels: {', '.join(channels) or 'none'})"
                 )
             if ch.name in used:
                 raise _Refused(
-                    f"configuration: DOFs {used[ch.name]!r} and {dof.name!r} both drive "
-                    f"control channel {ch.name!r}"
+                    f"configuration: DOFs {_quote(used[ch.name])} and {_quote(dof.name)} both "
+                    f"drive control channel {ch.name!r}"
                 )
             used[ch.name] = dof.name
             mode = next((m for m in ch.modes if m.name == dof.mts793ControlMode), None)
             if mode is None:
                 raise _Refused(
-                    f"configuration: DOF {dof.name!r} asks for control mode "
-                    f"{dof.mts793ControlMode!r}, which channel {ch.name!r} does not have "
+                    f"configuration: DOF {_quote(dof.name)} asks for control mode "
+                    f"{_quote(dof.mts793ControlMode)}, which channel {ch.name!r} does not have "
                     f"(modes: {', '.join(m.name for m in ch.modes) or 'none'})"
                 )
             sig = signals.get(mode.feedback)
@@ -560,18 +645,23 @@ class CsiService:
                     f"feedback {mode.feedback!r}, which is not a station signal"
                 )
             dim = _check_unit(sig.dimension, sig.unit, f"station: signal {sig.name!r}")
-            unit = self._unit_for(cfg, dim, f"DOF {dof.name!r}")
-            dofs.append(_Dof(dof.name, ch.name, mode.name, sig.name, dim, unit, sig.unit))
+            unit = self._unit_for(cfg, dim, f"DOF {_quote(dof.name)}")
+            dofs.append(
+                _Dof(
+                    dof.name, ch.name, mode.name, sig.name, dim, unit, sig.unit,
+                    (sig.fullscale_min, sig.fullscale_max),
+                )
+            )
         feedback: list[_Feedback] = []
         for fb in cfg.feedbackSignals():
             sig = signals.get(fb.mts793Signal)
             if sig is None:
                 raise _Refused(
-                    f"configuration: feedback signal {fb.name!r} names 793 signal "
-                    f"{fb.mts793Signal!r}, which station {station!r} does not have"
+                    f"configuration: feedback signal {_quote(fb.name)} names 793 signal "
+                    f"{_quote(fb.mts793Signal)}, which station {station!r} does not have"
                 )
             dim = _check_unit(sig.dimension, sig.unit, f"station: signal {sig.name!r}")
-            unit = self._unit_for(cfg, dim, f"feedback signal {fb.name!r}")
+            unit = self._unit_for(cfg, dim, f"feedback signal {_quote(fb.name)}")
             feedback.append(_Feedback(fb.name, sig.name, dim, unit, sig.unit))
         return dofs, feedback
 
@@ -644,6 +734,7 @@ class CsiService:
         ramp_time = req.params["rampTime"]
         if ramp_time < 0.0:
             raise _Refused(f"rampTime must not be negative (got {ramp_time!r})")
+        self._check_time(ramp_time, "rampTime")
         targets = self._targets(ctl, req.params["values"], "ramp")
         wait = req.params.get("wait", False)
         job = _Job(ctl.next_id, "ramp", [targets], ramp_time, notify=not wait)
@@ -658,6 +749,7 @@ class CsiService:
         delta_t = req.params["deltaT"]
         if delta_t <= 0.0:
             raise _Refused(f"deltaT must be positive (got {delta_t!r})")
+        self._check_time(delta_t, "deltaT")
         points = req.params["points"]
         if not points:
             raise _Refused("profile has no points")
