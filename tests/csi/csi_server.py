@@ -4,7 +4,11 @@ Run as a separate process (``python csi_server.py``).  It prints ``PORT <n>`` on
 listening, advances simulated time by ``--dt`` every loop cycle and serves until stdin
 closes.  Control lines on stdin (each answered with ``ok`` on stdout, so the test knows it
 happened): ``trip <cause>``, ``clear``, ``temperature <deg C>``, ``calls`` (prints the
-station calls as JSON), ``quit``.  The real port server replaces this in integration tests.
+station calls as JSON), ``pause`` / ``resume`` (stop and restart simulated time, so a test
+can hold a ramp mid-way without racing the wall clock), ``deferred`` (prints how many
+connections wait for a deferred reply), ``quit``.  The real port server replaces this in
+integration tests.  It imports the ``vcontroller`` of the tree it lives in, whatever the
+environment has installed.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import socket
 import sys
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from csi_sim_station import SimStation
@@ -42,6 +47,7 @@ def main() -> int:
     conns: dict[int, tuple[socket.socket, CsiSession]] = {}
     stdin_fd = sys.stdin.fileno()
     stdin_buf = b""
+    paused = False
 
     def close(cid: int) -> None:
         sock, _ = conns.pop(cid)
@@ -82,6 +88,10 @@ def main() -> int:
                         station.temperature_c = float(arg)
                     elif cmd == "calls":
                         print(json.dumps(station.calls), flush=True)
+                    elif cmd in ("pause", "resume"):
+                        paused = cmd == "pause"
+                    elif cmd == "deferred":
+                        print(service.deferred(), flush=True)
                     print("ok", flush=True)
             else:
                 cid = r.fileno()
@@ -103,7 +113,8 @@ def main() -> int:
                     out = service.handle(cid, req)
                     if out is not None:
                         send(cid, out)
-        station.tick(args.dt)
+        if not paused:
+            station.tick(args.dt)
         for cid, out in service.poll():
             send(cid, out)
 

@@ -431,6 +431,18 @@ def test_unknown_dimension_names_are_ignored_but_bad_units_are_not() -> None:
     cfg = Configuration.fromDict(MNEES)
     cfg.dimensionUnits.add(DimensionUnit("WarpFactor", "furlongs"))
     rig.ok("c", "loadConfiguration", configuration=cfg.toDict())
+    # a dimension the station knows, with a unit that is not one of it, is refused
+    bad = Configuration.fromDict(MNEES)
+    bad.dimensionUnits.find("Length").unit = "furlongs"
+    msg = rig.error("c", "loadConfiguration", configuration=bad.toDict())
+    assert msg.startswith("configuration: DimensionUnit 'Length': ")
+    assert "furlongs" in msg
+    bad = Configuration.fromDict(MNEES)
+    bad.dimensionUnits.find("Force").unit = "in"  # a Length unit
+    msg = rig.error("c", "loadConfiguration", configuration=bad.toDict())
+    assert msg.startswith("configuration: DimensionUnit 'Force': ")
+    assert "'in' is a Length unit, not a Force unit" in msg
+    assert rig.ok("c", "getConfiguration")["configuration"] == cfg.toDict()  # kept the good one
 
 
 # ------------------------------------------------------------------ hydraulics
@@ -527,10 +539,17 @@ def test_station_bug_is_an_internal_error_reply() -> None:
 
 
 def test_feedback_values_are_finite_or_null() -> None:
+    """The feedback captured at a ramp's completion: an invalid signal's NaN is null."""
     rig = Rig()
-    rig.running("c")
+    cfg = _cfg(MNEES)
+    cfg["controlPoints"][0]["feedbackSignals"].append(
+        {"name": "gauge", "mts793Signal": "Broken Gauge"}  # reads NaN
+    )
+    rig.running("c", cfg)
     values = rig.ok("c", "runRamp", rampTime=0.0, values=[1e-300], wait=True)["values"]
     assert all(v is None or math.isfinite(v) for v in values)
+    assert len(values) == 3 and values[2] is None
+    assert values[0] == 1e-300 and math.isfinite(values[1])  # the tiny target, in inches
 
 
 def test_crlf_line_ends_on_request() -> None:

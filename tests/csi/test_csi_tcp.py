@@ -7,6 +7,8 @@ import json
 import socket
 import subprocess
 import sys
+import threading
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -257,6 +259,7 @@ def test_ramp_without_waiting_and_events(server: Server) -> None:
 
 
 def test_acquire_feedback_waits_for_a_running_ramp(server: Server) -> None:
+    """Simulated time is paused while the ramp runs, so nothing races the wall clock."""
     with server.controller() as ctl:
         ctl.loadConfiguration(MNEES)
         ctl.startHardware()
@@ -265,9 +268,21 @@ def test_acquire_feedback_waits_for_a_running_ramp(server: Server) -> None:
         ramp.setChannelCount(1)
         ramp.setRampTime(0.1)
         ramp[0] = -0.2
+        server.control("pause")
         rid = ctl.runRamp(ramp)
         assert ctl.rampStatus(rid) is False
-        assert ctl.acquireFeedback(rid)[0] == pytest.approx(-0.2)
+        result: list[object] = []
+        waiter = threading.Thread(target=lambda: result.append(ctl.acquireFeedback(rid)))
+        waiter.start()
+        deadline = time.monotonic() + 30.0
+        while server.control("deferred") != ["1"]:  # the request reached the station
+            assert time.monotonic() < deadline, "acquireFeedback never reached the station"
+            time.sleep(0.01)
+        assert waiter.is_alive() and not result  # its reply waits for the paused ramp
+        server.control("resume")
+        waiter.join(timeout=30.0)
+        assert not waiter.is_alive()
+        assert result[0][0] == pytest.approx(-0.2)  # type: ignore[index]
 
 
 def test_profile(server: Server) -> None:

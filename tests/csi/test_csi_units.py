@@ -133,8 +133,12 @@ def test_unit_must_be_a_string() -> None:
 
 
 def test_all_example_dimension_units_are_understood() -> None:
-    for path in EXAMPLES.glob("*.mtscs"):
-        for du in load(path).dimensionUnits:
+    paths = sorted(EXAMPLES.glob("*.mtscs"))
+    assert [p.name for p in paths] == ["OpenFresco_mNEES.mtscs", "TwoActuators_2DOF.mtscs"]
+    for path in paths:
+        dimension_units = list(load(path).dimensionUnits)
+        assert dimension_units, path.name
+        for du in dimension_units:
             assert units.is_valid(du.dimension, du.unit), (path.name, du)
 
 

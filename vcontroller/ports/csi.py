@@ -326,6 +326,10 @@ class CsiService:
         """Forget a closed connection; its ramps keep their last command."""
         self._ctl.pop(conn_id, None)
 
+    def deferred(self) -> int:
+        """How many connections wait for a deferred reply (a status line can show it)."""
+        return sum(1 for ctl in self._ctl.values() if ctl.wait is not None)
+
     def state_of(self, conn_id: Hashable) -> str:
         """The CSI state of a connection ("Initial" for one never seen)."""
         ctl = self._ctl.get(conn_id)
