@@ -411,3 +411,17 @@ def test_raw_protocol_example_from_the_docs(server: Server) -> None:
         "TestRunning",
         "Initial",
     ]
+
+
+def test_a_request_over_the_line_limit_is_refused_client_side(server: Server) -> None:
+    """Nothing is sent, and the connection and the controller's state survive."""
+    with server.controller() as ctl:
+        ctl.loadConfiguration(MNEES)
+        with pytest.raises(CsiException, match=r"setStationName: the request would be 1800\d+ "
+                           r"bytes, more than the CSI protocol's 1048576-byte line limit"):
+            ctl.setStationName("é" * 300_000)  # 6 bytes each as a \u escape
+        with pytest.raises(CsiException, match="station name must be a string, not int"):
+            ctl.setStationName(5)  # type: ignore[arg-type]
+        assert ctl.getState() == S.CsiCtlrReady  # same connection, configuration kept
+        assert ctl.getConfiguration().degreesOfFreedom()
+        assert server.control("deferred") == ["0"]

@@ -6,26 +6,16 @@ OpenFresco's ECMtsCsi) ports line by line.  The controller talks to a running vc
 station over TCP (docs/csi-protocol.md); the station converts between the configuration's
 DimensionUnitSet and its own units.
 
-Modules: ``config`` (the ``.mtscs`` object model and file format), ``client`` (controller,
-ramps, profiles, 793 station objects), ``protocol`` (the wire format), ``errors``.
+Modules, one concept each: ``config`` (the ``.mtscs`` object model and file format),
+``controller`` (``CsiController``, its states and events), ``profiles`` (ramps and
+profiles), ``objects`` (the 793 station objects a controller reports), ``link`` (the client's
+TCP connection), ``protocol`` (the wire format, shared with the station side in
+``vcontroller.ports.csi``), ``checks`` (argument checks), ``errors``.  ``client`` re-exports
+the controller, profile and object names under the module's older name.
 """
 
 from __future__ import annotations
 
-from vcontroller.csi.client import (
-    CsiController,
-    CsiControllerState,
-    CsiCtlrEvents,
-    CsiProfileDataType,
-    Mts793ControlChannel,
-    Mts793ControlMode,
-    Mts793Dimension,
-    Mts793Signal,
-    Mts793Station,
-    Mts793Unit,
-    Profile,
-    Ramp,
-)
 from vcontroller.csi.config import (
     Configuration,
     ControlPoint,
@@ -38,7 +28,17 @@ from vcontroller.csi.config import (
     FeedbackSignal,
     FeedbackSignalList,
 )
+from vcontroller.csi.controller import CsiController, CsiControllerState, CsiCtlrEvents
 from vcontroller.csi.errors import CsiException, CsiIndexError
+from vcontroller.csi.objects import (
+    Mts793ControlChannel,
+    Mts793ControlMode,
+    Mts793Dimension,
+    Mts793Signal,
+    Mts793Station,
+    Mts793Unit,
+)
+from vcontroller.csi.profiles import CsiProfileDataType, Profile, Ramp
 
 __all__ = [
     "Configuration",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+__all__ = ["CsiException", "CsiIndexError"]
+
 
 class CsiException(Exception):
     """Anything the CSI refuses or cannot do; ``what()`` gives the message, as in C++."""
