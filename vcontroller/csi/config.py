@@ -53,6 +53,12 @@ __all__ = [
     "DimensionUnitList",
     "FeedbackSignal",
     "FeedbackSignalList",
+    "from_dict",
+    "from_xml",
+    "load",
+    "save",
+    "to_dict",
+    "to_xml",
 ]
 
 T = TypeVar("T")
@@ -65,7 +71,13 @@ def _need_str(value: object, what: str) -> str:
 
 
 class CsiList(Generic[T]):
-    """An ordered list with the ICsi*List methods (count, add, erase, move, clear, [i])."""
+    """An ordered list with the ICsi*List methods (count, add, erase, move, clear, [i]).
+
+    Parameters
+    ----------
+    items : iterable
+        The first items, each checked as by ``add``.
+    """
 
     item_type: type = object
 
@@ -79,7 +91,18 @@ class CsiList(Generic[T]):
         return len(self._items)
 
     def add(self, item: T) -> T:
-        """Append ``item`` and return it."""
+        """Append ``item`` and return it.
+
+        Parameters
+        ----------
+        item : object
+            An instance of the list's item type (CsiException otherwise).
+
+        Returns
+        -------
+        object
+            ``item`` itself, so ``lst.add(DegreeOfFreedom()).setName(...)`` chains.
+        """
         if not isinstance(item, self.item_type):
             raise CsiException(
                 f"{type(self).__name__} holds {self.item_type.__name__}, not {type(item).__name__}"
@@ -96,11 +119,25 @@ class CsiList(Generic[T]):
         return i % n
 
     def erase(self, i: int) -> None:
-        """Remove the item at index ``i``."""
+        """Remove the item at index ``i``.
+
+        Parameters
+        ----------
+        i : int
+            Its index (negative counts from the end); CsiIndexError when out of range.
+        """
         del self._items[self._index(i)]
 
     def move(self, from_index: int, to_index: int) -> None:
-        """Move the item at ``from_index`` so that it ends up at ``to_index``."""
+        """Move the item at ``from_index`` so that it ends up at ``to_index``.
+
+        Parameters
+        ----------
+        from_index : int
+            Where the item is now.
+        to_index : int
+            Where it is afterwards.
+        """
         src = self._index(from_index)
         dst = self._index(to_index)
         self._items.insert(dst, self._items.pop(src))
@@ -131,76 +168,174 @@ class CsiList(Generic[T]):
 
 @dataclass
 class DegreeOfFreedom:
-    """One commanded DOF: a 793 control channel driven in one of its control modes."""
+    """One commanded DOF: a 793 control channel driven in one of its control modes.
+
+    Parameters
+    ----------
+    name : str
+        The DOF's label (free text).
+    mts793ControlChannel : str
+        The station's control channel, e.g. ``"Ch 1"``.
+    mts793ControlMode : str
+        One of that channel's control modes, e.g. ``"Displacement"``.
+    """
 
     name: str = ""
     mts793ControlChannel: str = ""
     mts793ControlMode: str = ""
 
     def getName(self) -> str:
+        """The name."""
         return self.name
 
     def setName(self, name: str) -> None:
+        """Rename.
+
+        Parameters
+        ----------
+        name : str
+            The new name.
+        """
         self.name = _need_str(name, "DegreeOfFreedom name")
 
     def getMts793ControlChannel(self) -> str:
+        """The 793 control channel this DOF drives."""
         return self.mts793ControlChannel
 
     def setMts793ControlChannel(self, channel: str) -> None:
+        """Drive another control channel.
+
+        Parameters
+        ----------
+        channel : str
+            The station's control channel name.
+        """
         self.mts793ControlChannel = _need_str(channel, "mts793ControlChannel")
 
     def getMts793ControlMode(self) -> str:
+        """The control mode the channel is driven in."""
         return self.mts793ControlMode
 
     def setMts793ControlMode(self, mode: str) -> None:
+        """Drive the channel in another control mode.
+
+        Parameters
+        ----------
+        mode : str
+            One of the channel's control modes.
+        """
         self.mts793ControlMode = _need_str(mode, "mts793ControlMode")
 
 
 @dataclass
 class FeedbackSignal:
-    """One returned value: a 793 signal, reported in the configured units of its dimension."""
+    """One returned value: a 793 signal, reported in the configured units of its dimension.
+
+    Parameters
+    ----------
+    name : str
+        The feedback's label (free text).
+    mts793Signal : str
+        The station signal read, e.g. ``"Ch 1 Force"``.
+    """
 
     name: str = ""
     mts793Signal: str = ""
 
     def getName(self) -> str:
+        """The name."""
         return self.name
 
     def setName(self, name: str) -> None:
+        """Rename.
+
+        Parameters
+        ----------
+        name : str
+            The new name.
+        """
         self.name = _need_str(name, "FeedbackSignal name")
 
     def getMts793Signal(self) -> str:
+        """The station signal this feedback reads."""
         return self.mts793Signal
 
     def setMts793Signal(self, signal: str) -> None:
+        """Read another station signal.
+
+        Parameters
+        ----------
+        signal : str
+            The station signal's name.
+        """
         self.mts793Signal = _need_str(signal, "mts793Signal")
 
 
 @dataclass
 class DimensionUnit:
-    """The unit the client uses for one dimension (e.g. Length in 'in')."""
+    """The unit the client uses for one dimension (e.g. Length in 'in').
+
+    Parameters
+    ----------
+    dimension : str
+        A dimension name as MTS writes it (``"Length"``, ``"Force"``, ``"Volts"`` ...).
+    unit : str
+        A unit of that dimension (``"in"``, ``"kip"`` ...).
+    """
 
     dimension: str = ""
     unit: str = ""
 
     def getDimension(self) -> str:
+        """The dimension."""
         return self.dimension
 
     def setDimension(self, dimension: str) -> None:
+        """Set the dimension.
+
+        Parameters
+        ----------
+        dimension : str
+            A dimension name.
+        """
         self.dimension = _need_str(dimension, "DimensionUnit dimension")
 
     def getUnit(self) -> str:
+        """The unit."""
         return self.unit
 
     def setUnit(self, unit: str) -> None:
+        """Set the unit.
+
+        Parameters
+        ----------
+        unit : str
+            A unit of the dimension.
+        """
         self.unit = _need_str(unit, "DimensionUnit unit")
 
 
 class DegreeOfFreedomList(CsiList[DegreeOfFreedom]):
+    """A control point's DOFs (``ICsiDegreeOfFreedomList``).
+
+    Parameters
+    ----------
+    items : iterable of DegreeOfFreedom
+        The first DOFs.
+    """
+
     item_type = DegreeOfFreedom
 
 
 class FeedbackSignalList(CsiList[FeedbackSignal]):
+    """A control point's feedback signals (``ICsiFeedbackSignalList``).
+
+    Parameters
+    ----------
+    items : iterable of FeedbackSignal
+        The first feedback signals.
+    """
+
     item_type = FeedbackSignal
 
 
@@ -213,17 +348,46 @@ def _dimension_key(dimension: str) -> str:
 
 
 class DimensionUnitList(CsiList[DimensionUnit]):
-    """DimensionUnits, indexable by position or by dimension name (one entry per dimension)."""
+    """DimensionUnits, indexable by position or by dimension name (one entry per dimension).
+
+    Parameters
+    ----------
+    items : iterable of DimensionUnit
+        The first entries (a second entry for a dimension is a CsiException).
+    """
 
     item_type = DimensionUnit
 
     def add(self, item: DimensionUnit) -> DimensionUnit:
+        """Append ``item``; a dimension already in the set is a CsiException.
+
+        Parameters
+        ----------
+        item : DimensionUnit
+            The new entry.
+
+        Returns
+        -------
+        DimensionUnit
+            ``item`` itself.
+        """
         if isinstance(item, DimensionUnit) and self.find(item.dimension) is not None:
             raise CsiException(f"DimensionUnitSet already has dimension {item.dimension!r}")
         return super().add(item)
 
     def find(self, dimension: str) -> DimensionUnit | None:
-        """The entry for ``dimension`` ('Volts' also finds 'Voltage'), or None."""
+        """The entry for ``dimension`` ('Volts' also finds 'Voltage'), or None.
+
+        Parameters
+        ----------
+        dimension : str
+            A dimension name, matched as the station matches it.
+
+        Returns
+        -------
+        DimensionUnit or None
+            The entry, or None when the set has none for it.
+        """
         key = _dimension_key(dimension)
         for du in self._items:
             if _dimension_key(du.dimension) == key:
@@ -231,7 +395,18 @@ class DimensionUnitList(CsiList[DimensionUnit]):
         return None
 
     def unitOf(self, dimension: str) -> str:
-        """The configured unit of ``dimension``; CsiException when the set lacks it."""
+        """The configured unit of ``dimension``; CsiException when the set lacks it.
+
+        Parameters
+        ----------
+        dimension : str
+            A dimension name.
+
+        Returns
+        -------
+        str
+            Its unit.
+        """
         du = self.find(dimension)
         if du is None:
             raise CsiException(f"DimensionUnitSet has no unit for dimension {dimension!r}")
@@ -248,32 +423,74 @@ class DimensionUnitList(CsiList[DimensionUnit]):
 
 @dataclass
 class ControlPoint:
-    """A group of DOFs and the feedback signals read back for them."""
+    """A group of DOFs and the feedback signals read back for them.
+
+    Parameters
+    ----------
+    name : str
+        The control point's label.
+    degreesOfFreedom : DegreeOfFreedomList
+        Its DOFs, in ramp-channel order.
+    feedbackSignals : FeedbackSignalList
+        Its feedback signals, in acquireFeedback order.
+    """
 
     name: str = ""
     degreesOfFreedom: DegreeOfFreedomList = field(default_factory=DegreeOfFreedomList)
     feedbackSignals: FeedbackSignalList = field(default_factory=FeedbackSignalList)
 
     def getName(self) -> str:
+        """The name."""
         return self.name
 
     def setName(self, name: str) -> None:
+        """Rename.
+
+        Parameters
+        ----------
+        name : str
+            The new name.
+        """
         self.name = _need_str(name, "ControlPoint name")
 
     def getDegreesOfFreedom(self) -> DegreeOfFreedomList:
+        """The DOFs (the list itself: adding to it changes the control point)."""
         return self.degreesOfFreedom
 
     def getFeedbackSignals(self) -> FeedbackSignalList:
+        """The feedback signals (the list itself)."""
         return self.feedbackSignals
 
 
 class ControlPointList(CsiList[ControlPoint]):
+    """A configuration's control points (``ICsiControlPointList``).
+
+    Parameters
+    ----------
+    items : iterable of ControlPoint
+        The first control points.
+    """
+
     item_type = ControlPoint
 
 
 @dataclass
 class Configuration:
-    """A CSI configuration (``ICsiConfiguration``): control points plus units."""
+    """A CSI configuration (``ICsiConfiguration``): control points plus units.
+
+    Parameters
+    ----------
+    name : str
+        The configuration's name.
+    version : str
+        Its format version (``"1.0"``).
+    controlPoints : ControlPointList
+        The control points, in ramp-channel order.
+    dimensionUnits : DimensionUnitList
+        The units of ramp targets and feedback, per dimension.
+    fileName : str
+        The ``.mtscs`` file it was loaded from or is saved to by default.
+    """
 
     name: str = ""
     version: str = "1.0"
@@ -283,27 +500,53 @@ class Configuration:
 
     # --- ICsiConfiguration
     def getName(self) -> str:
+        """The name."""
         return self.name
 
     def setName(self, name: str) -> None:
+        """Rename.
+
+        Parameters
+        ----------
+        name : str
+            The new name.
+        """
         self.name = _need_str(name, "Configuration name")
 
     def getVersion(self) -> str:
+        """The format version."""
         return self.version
 
     def setVersion(self, version: str) -> None:
+        """Set the format version.
+
+        Parameters
+        ----------
+        version : str
+            The version text.
+        """
         self.version = _need_str(version, "Configuration version")
 
     def getFileName(self) -> str:
+        """The default file of ``load()`` and ``save()`` ("" when none)."""
         return self.fileName
 
     def setFileName(self, fileName: str | os.PathLike[str]) -> None:
+        """Set the default file of ``load()`` and ``save()``.
+
+        Parameters
+        ----------
+        fileName : str or os.PathLike
+            The ``.mtscs`` path.
+        """
         self.fileName = os.fspath(fileName)
 
     def getControlPoints(self) -> ControlPointList:
+        """The control points (the list itself)."""
         return self.controlPoints
 
     def getDimensionUnits(self) -> DimensionUnitList:
+        """The DimensionUnitSet (the list itself)."""
         return self.dimensionUnits
 
     def clear(self) -> None:
@@ -314,7 +557,13 @@ class Configuration:
         self.dimensionUnits.clear()
 
     def load(self, fileName: str | os.PathLike[str] | None = None) -> None:
-        """Replace this configuration with the ``.mtscs`` file (default: getFileName())."""
+        """Replace this configuration with a ``.mtscs`` file's.
+
+        Parameters
+        ----------
+        fileName : str or os.PathLike, optional
+            The file; default ``getFileName()``.  It becomes the file name.
+        """
         path = self._path(fileName, "load")
         loaded = load(path)
         self.name, self.version = loaded.name, loaded.version
@@ -322,7 +571,13 @@ class Configuration:
         self.fileName = os.fspath(path)
 
     def save(self, fileName: str | os.PathLike[str] | None = None) -> None:
-        """Write this configuration as ``.mtscs`` (default: getFileName())."""
+        """Write this configuration as a ``.mtscs`` file.
+
+        Parameters
+        ----------
+        fileName : str or os.PathLike, optional
+            The file; default ``getFileName()``.  It becomes the file name.
+        """
         path = self._path(fileName, "save")
         save(self, path)
         self.fileName = os.fspath(path)
@@ -368,7 +623,20 @@ class Configuration:
 
     @classmethod
     def fromXml(cls, text: str | bytes, fileName: str = "") -> Configuration:
-        """Parse ``.mtscs`` text (``fileName`` only labels error messages)."""
+        """Parse ``.mtscs`` text.
+
+        Parameters
+        ----------
+        text : str or bytes
+            The XML.
+        fileName : str
+            Labels error messages only.
+
+        Returns
+        -------
+        Configuration
+            The parsed configuration.
+        """
         return from_xml(text, fileName)
 
     def toDict(self) -> dict[str, Any]:
@@ -377,7 +645,18 @@ class Configuration:
 
     @classmethod
     def fromDict(cls, data: Mapping[str, Any]) -> Configuration:
-        """Build from the wire's JSON form; CsiException naming the bad field."""
+        """Build from the wire's JSON form; CsiException naming the bad field.
+
+        Parameters
+        ----------
+        data : mapping
+            The form ``toDict()`` returns (docs/csi-protocol.md).
+
+        Returns
+        -------
+        Configuration
+            The configuration.
+        """
         return from_dict(data)
 
 
@@ -509,7 +788,20 @@ def _build(root: _Node) -> Configuration:
 
 
 def from_xml(text: str | bytes, fileName: str = "") -> Configuration:
-    """Parse ``.mtscs`` text; CsiException "file:line: problem" on any error."""
+    """Parse ``.mtscs`` text; CsiException "file:line: problem" on any error.
+
+    Parameters
+    ----------
+    text : str or bytes
+        The XML.
+    fileName : str
+        Labels error messages only.
+
+    Returns
+    -------
+    Configuration
+        The parsed configuration.
+    """
     label = fileName or "<mtscs>"
     try:
         cfg = _build(_parse_xml(text))
@@ -521,7 +813,18 @@ def from_xml(text: str | bytes, fileName: str = "") -> Configuration:
 
 
 def load(fileName: str | os.PathLike[str]) -> Configuration:
-    """Read a ``.mtscs`` file."""
+    """Read a ``.mtscs`` file.
+
+    Parameters
+    ----------
+    fileName : str or os.PathLike
+        The file.
+
+    Returns
+    -------
+    Configuration
+        Its configuration, with ``fileName`` set.
+    """
     path = os.fspath(fileName)
     try:
         data = Path(path).read_bytes()
@@ -564,7 +867,18 @@ def _attr(value: str, what: str) -> str:
 
 
 def to_xml(cfg: Configuration) -> str:
-    """Serialise in the layout MTS writes (single quotes, two-space indent)."""
+    """Serialise in the layout MTS writes (single quotes, two-space indent).
+
+    Parameters
+    ----------
+    cfg : Configuration
+        The configuration.
+
+    Returns
+    -------
+    str
+        The ``.mtscs`` text.
+    """
     out = ["<?xml version='1.0' encoding='utf-8' ?>"]
     out.append(
         f"<Configuration name='{_attr(cfg.name, 'Configuration name')}' "
@@ -614,7 +928,15 @@ def to_xml(cfg: Configuration) -> str:
 
 
 def save(cfg: Configuration, fileName: str | os.PathLike[str]) -> None:
-    """Write ``cfg`` to ``fileName`` atomically (a crash never leaves half a file)."""
+    """Write ``cfg`` to ``fileName`` atomically (a crash never leaves half a file).
+
+    Parameters
+    ----------
+    cfg : Configuration
+        The configuration.
+    fileName : str or os.PathLike
+        The ``.mtscs`` file.
+    """
     path = Path(fileName)
     text = to_xml(cfg)
     tmp = path.with_name(path.name + ".tmp")
@@ -632,7 +954,18 @@ def save(cfg: Configuration, fileName: str | os.PathLike[str]) -> None:
 
 
 def to_dict(cfg: Configuration) -> dict[str, Any]:
-    """JSON-ready form; keys follow the XML attribute names."""
+    """JSON-ready form; keys follow the XML attribute names.
+
+    Parameters
+    ----------
+    cfg : Configuration
+        The configuration.
+
+    Returns
+    -------
+    dict
+        The wire form (docs/csi-protocol.md).
+    """
     return {
         "name": cfg.name,
         "version": cfg.version,
@@ -682,7 +1015,20 @@ def _str(data: Mapping[str, Any], key: str, where: str) -> str:
 
 
 def from_dict(data: Mapping[str, Any], where: str = "configuration") -> Configuration:
-    """Inverse of to_dict; CsiException naming the path of the first bad field."""
+    """Inverse of to_dict; CsiException naming the path of the first bad field.
+
+    Parameters
+    ----------
+    data : mapping
+        The wire form.
+    where : str
+        How error messages name the root (``"configuration"``).
+
+    Returns
+    -------
+    Configuration
+        The configuration.
+    """
     d = _obj(data, where)
     cfg = Configuration(name=_str(d, "name", where), version=_str(d, "version", where))
     for i, cp_data in enumerate(_list(d, "controlPoints", where)):
