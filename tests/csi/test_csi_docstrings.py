@@ -18,11 +18,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import docstring_check as dc
 
 import vcontroller.csi
-from vcontroller.csi import protocol
+from vcontroller.csi import config, objects, protocol
 
+_EXPORTED = set(vcontroller.csi.__all__)
 ITEMS = dc.api_items(vcontroller.csi) + [
-    (f"protocol.{name}", obj) for name, obj in dc.api_items(protocol)
-    if name.split(".")[0] != "ProtocolError"  # documented where the package exports it
+    (f"{module.__name__.rsplit('.', 1)[1]}.{name}", obj)
+    for module in (protocol, config, objects)
+    for name, obj in dc.api_items(module)
+    if name.split(".")[0] not in _EXPORTED  # checked once, under the package's name
 ]
 
 
@@ -32,7 +35,9 @@ def test_the_api_is_all_there() -> None:
     for expected in ("CsiController.acquireFeedback", "CsiFactory.newController",
                      "Ramp.setRampTime", "Profile.load", "Configuration.fromDict",
                      "CsiList.add", "protocol.encode_request", "protocol.LineBuffer.feed",
-                     "Mts793Dimension.getUnits", "CsiControllerState.fromWire"):
+                     "Mts793Dimension.getUnits", "CsiControllerState.fromWire",
+                     "config.load", "config.from_dict", "objects.ControlChannelList",
+                     "protocol.ProtocolError"):
         assert expected in names, expected
 
 

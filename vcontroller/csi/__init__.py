@@ -90,36 +90,110 @@ class CsiFactory:
     def newController(
         host: str | None = None, port: int | None = None, timeout: float = 30.0
     ) -> CsiController:
-        """A controller for the station's CSI port: host/port, else $VCONTROLLER_CSI
-        ("host:port"), else 127.0.0.1 and the default port 7930."""
+        """A controller for the station's CSI port.
+
+        Parameters
+        ----------
+        host : str, optional
+            The station's host; default from ``$VCONTROLLER_CSI`` ("host:port"), else
+            127.0.0.1.
+        port : int, optional
+            The CSI port; default from ``$VCONTROLLER_CSI``, else 7930.
+        timeout : float
+            Seconds to wait for a reply.
+
+        Returns
+        -------
+        CsiController
+            Not connected yet: the first call that needs the station connects.
+        """
         return CsiController(host, port, timeout)
 
     @staticmethod
     def newRamp() -> Ramp:
+        """An empty ramp (no channels, rampTime 0, no waiting)."""
         return Ramp()
 
     @staticmethod
     def newProfile() -> Profile:
+        """An empty profile (no channels or points, deltaT 0.01 s)."""
         return Profile()
 
     @staticmethod
     def newConfiguration() -> Configuration:
+        """An empty configuration."""
         return Configuration()
 
     @staticmethod
     def newControlPoint(name: str = "") -> ControlPoint:
+        """A control point without DOFs or feedback signals.
+
+        Parameters
+        ----------
+        name : str
+            Its label.
+
+        Returns
+        -------
+        ControlPoint
+            The new control point.
+        """
         return ControlPoint(name)
 
     @staticmethod
     def newDegreeOfFreedom(
         name: str = "", mts793ControlChannel: str = "", mts793ControlMode: str = ""
     ) -> DegreeOfFreedom:
+        """A degree of freedom.
+
+        Parameters
+        ----------
+        name : str
+            Its label.
+        mts793ControlChannel : str
+            The station's control channel it drives.
+        mts793ControlMode : str
+            The channel's control mode it drives it in.
+
+        Returns
+        -------
+        DegreeOfFreedom
+            The new DOF.
+        """
         return DegreeOfFreedom(name, mts793ControlChannel, mts793ControlMode)
 
     @staticmethod
     def newFeedbackSignal(name: str = "", mts793Signal: str = "") -> FeedbackSignal:
+        """A feedback signal.
+
+        Parameters
+        ----------
+        name : str
+            Its label.
+        mts793Signal : str
+            The station signal it reads.
+
+        Returns
+        -------
+        FeedbackSignal
+            The new feedback signal.
+        """
         return FeedbackSignal(name, mts793Signal)
 
     @staticmethod
     def newDimensionUnit(dimension: str = "", unit: str = "") -> DimensionUnit:
+        """A DimensionUnitSet entry.
+
+        Parameters
+        ----------
+        dimension : str
+            The dimension, e.g. ``"Length"``.
+        unit : str
+            Its unit for ramp targets and feedback, e.g. ``"in"``.
+
+        Returns
+        -------
+        DimensionUnit
+            The new entry.
+        """
         return DimensionUnit(dimension, unit)

@@ -60,7 +60,18 @@ class CsiControllerState(enum.IntEnum):
 
     @classmethod
     def fromWire(cls, name: object) -> CsiControllerState:
-        """Map the wire name ("Initial", "Ready", ...) to the enum member."""
+        """Map the wire name ("Initial", "Ready", ...) to the enum member.
+
+        Parameters
+        ----------
+        name : object
+            The ``state`` field of a reply or event.
+
+        Returns
+        -------
+        CsiControllerState
+            The member (CsiException for a name the protocol does not have).
+        """
         try:
             return cls["CsiCtlr" + str(name)]
         except KeyError:
@@ -71,16 +82,44 @@ class CsiCtlrEvents:
     """``ICsiCtlrEvents``: subclass and override what you need (any object with these works)."""
 
     def rampComplete(self, ctlr: CsiController, rampId: int, vals: list[float]) -> None:
-        """A ramp finished; ``vals`` are its feedback (configuration order and units)."""
+        """A ramp run without waiting finished.
+
+        Parameters
+        ----------
+        ctlr : CsiController
+            The controller that ran it.
+        rampId : int
+            The id ``runRamp`` returned.
+        vals : list of float
+            Its feedback at completion (configuration order and units; NaN = invalid).
+        """
 
     def profileComplete(self, ctlr: CsiController, profileId: int, vals: list[float]) -> None:
-        """A profile finished; ``vals`` are the feedback at its last point."""
+        """A profile run without waiting finished.
+
+        Parameters
+        ----------
+        ctlr : CsiController
+            The controller that ran it.
+        profileId : int
+            The id ``runProfile`` returned.
+        vals : list of float
+            The feedback at its last point.
+        """
 
     def error(self, msg: str) -> None:
-        """Something went wrong asynchronously (e.g. hydraulics tripped during a ramp)."""
+        """Something went wrong asynchronously (e.g. hydraulics tripped during a ramp).
+
+        Parameters
+        ----------
+        msg : str
+            The station's message.
+        """
 
 
 class EventSink(Protocol):
+    """What ``setEventHandler`` accepts: any object with CsiCtlrEvents' three methods."""
+
     def rampComplete(self, ctlr: CsiController, rampId: int, vals: list[float]) -> None: ...
     def profileComplete(self, ctlr: CsiController, profileId: int, vals: list[float]) -> None: ...
     def error(self, msg: str) -> None: ...
@@ -91,6 +130,16 @@ class CsiController:
 
     Connects lazily on the first call that needs the station (``connect()`` forces it).  A
     lost connection resets this controller to Initial, as the station forgets it too.
+
+    Parameters
+    ----------
+    host : str, optional
+        The station's host; default from ``$VCONTROLLER_CSI`` ("host:port"), else
+        127.0.0.1.
+    port : int, optional
+        The CSI port; default from ``$VCONTROLLER_CSI``, else 7930.
+    timeout : float
+        Seconds to wait for a reply (a ramp's own time is added when a call waits for it).
     """
 
     FEEDBACK_CACHE = 64  # completed ramps whose feedback is kept client-side
@@ -170,14 +219,32 @@ class CsiController:
     # ------------------------------------------------------------ events
 
     def getEventHandler(self) -> EventSink | None:
+        """The event handler (None: no callbacks)."""
         return self._handler
 
     def setEventHandler(self, handler: EventSink | None) -> None:
-        """Callbacks for rampComplete / profileComplete / error (None: no callbacks)."""
+        """Set the callbacks for rampComplete / profileComplete / error.
+
+        Parameters
+        ----------
+        handler : EventSink or None
+            A CsiCtlrEvents (or any object with its methods); None: no callbacks.
+        """
         self._handler = handler
 
     def processEvents(self, timeout: float = 0.0) -> int:
-        """Extension: deliver events arriving within ``timeout`` s; returns how many."""
+        """Extension: deliver the events arriving within ``timeout`` s to the handler.
+
+        Parameters
+        ----------
+        timeout : float
+            Seconds to wait when no event is waiting already.
+
+        Returns
+        -------
+        int
+            How many events were delivered.
+        """
         if self._link is None:
             return 0
         try:
@@ -231,20 +298,30 @@ class CsiController:
     # ------------------------------------------------------------ station information
 
     def getStations(self) -> CsiList[Mts793Station]:
+        """The stations the server runs (one: the station the port belongs to)."""
         return StationList(Mts793Station(str(n)) for n in self._call("getStations")["stations"])
 
     def getStationName(self) -> str:
+        """The station this controller talks to."""
         if not self._station_name:
             self._station_name = str(self._call("getStationName")["name"])
         return self._station_name
 
     def setStationName(self, name: str) -> None:
+        """Choose the station; the server refuses a name other than its station's.
+
+        Parameters
+        ----------
+        name : str
+            The station's name, as ``getStations`` lists it.
+        """
         if not isinstance(name, str):
             raise CsiException(f"station name must be a string, not {type(name).__name__}")
         self._call("setStationName", name=name)
         self._station_name = name
 
     def getControlChannels(self) -> CsiList[Mts793ControlChannel]:
+        """The station's control channels with their modes."""
         out = ControlChannelList()
         for c in self._call("getControlChannels")["channels"]:
             modes = tuple(Mts793ControlMode(m["name"], m["feedbackSignal"]) for m in c["modes"])
@@ -252,12 +329,14 @@ class CsiController:
         return out
 
     def getSignals(self) -> CsiList[Mts793Signal]:
+        """The station's signals with their dimensions and station units."""
         return SignalList(
             Mts793Signal(s["name"], s["dimension"], s.get("unit", ""))
             for s in self._call("getSignals")["signals"]
         )
 
     def getDimensions(self) -> CsiList[Mts793Dimension]:
+        """The dimensions the station converts, with their units."""
         return DimensionList(
             Mts793Dimension(d["name"], d["defaultUnit"], tuple(d["units"]))
             for d in self._call("getDimensions")["dimensions"]
@@ -274,6 +353,11 @@ class CsiController:
 
         OpenFresco's checks apply (>= 1 control point, each with >= 1 DOF and feedback
         signal); the station then checks channels, modes, signals and units.
+
+        Parameters
+        ----------
+        cfg : str, os.PathLike or Configuration
+            The file, or a configuration (copied: later changes to it do not count).
         """
         if isinstance(cfg, Configuration):
             new = Configuration.fromDict(cfg.toDict())
@@ -287,11 +371,19 @@ class CsiController:
         self._cache.clear()
 
     def saveConfiguration(self, fileName: str | os.PathLike[str]) -> None:
+        """Write the loaded configuration as a ``.mtscs`` file.
+
+        Parameters
+        ----------
+        fileName : str or os.PathLike
+            The file.
+        """
         self._config.save(fileName)
 
     # ------------------------------------------------------------ state
 
     def getState(self) -> CsiControllerState:
+        """The controller's state, as the station reports it (asks when connected)."""
         if self._link is None:
             return self._state
         self._call("getState")
@@ -309,12 +401,15 @@ class CsiController:
         self._call("startHardware", timeout=self.timeout * 2)
 
     def startTest(self) -> None:
+        """HardwareReady -> TestRunning: ramps may run (one test per station at a time)."""
         self._call("startTest")
 
     def stopTest(self) -> None:
+        """TestRunning -> HardwareReady; the actuators hold their command."""
         self._call("stopTest")
 
     def stopHardware(self) -> None:
+        """Hydraulics off (HSM off); back to Ready."""
         self._call("stopHardware")
 
     def resetTime(self) -> None:
@@ -330,7 +425,18 @@ class CsiController:
         return n
 
     def runRamp(self, ramp: Ramp) -> int:
-        """Start ``ramp`` (waits for completion when the ramp says so); returns its id."""
+        """Start ``ramp`` (waits for completion when the ramp says so).
+
+        Parameters
+        ----------
+        ramp : Ramp
+            One target per DOF of the configuration.
+
+        Returns
+        -------
+        int
+            The ramp's id, for ``acquireFeedback`` and ``rampStatus``.
+        """
         if not isinstance(ramp, Ramp):
             raise CsiException(f"runRamp needs a Ramp, not {type(ramp).__name__}")
         ndof = self._dofcount()
@@ -357,7 +463,18 @@ class CsiController:
         return rid
 
     def runProfile(self, profile: Profile) -> int:
-        """Run the profile's points, each reached in deltaT s; returns its id."""
+        """Run the profile's points, each reached in deltaT s.
+
+        Parameters
+        ----------
+        profile : Profile
+            Its points, one value per DOF each.
+
+        Returns
+        -------
+        int
+            The profile's id (ramp and profile ids share one sequence).
+        """
         if not isinstance(profile, Profile):
             raise CsiException(f"runProfile needs a Profile, not {type(profile).__name__}")
         ndof = self._dofcount()
@@ -386,7 +503,18 @@ class CsiController:
         return pid
 
     def rampStatus(self, rampId: int) -> bool:
-        """Extension: True once ramp (or profile) ``rampId`` has completed."""
+        """Extension: whether ramp (or profile) ``rampId`` has completed.
+
+        Parameters
+        ----------
+        rampId : int
+            An id from ``runRamp`` or ``runProfile``.
+
+        Returns
+        -------
+        bool
+            True once it has completed (CsiException when it never will).
+        """
         if rampId in self._cache:
             return True
         reply = self._call("rampStatus", rampId=rampId)
@@ -400,9 +528,20 @@ class CsiController:
         """Feedback captured when ramp ``rampId`` completed (-1: the current values).
 
         Values follow the configuration's feedback-signal order and units; an invalid
-        signal reads NaN.  With ``vals`` (a list or array of at least that length) the
-        values are written into it and True is returned, like the C++ ``double*``;
-        without it the values are returned.  Waits while the ramp is still running.
+        signal reads NaN.  Waits while the ramp is still running.
+
+        Parameters
+        ----------
+        rampId : int
+            An id from ``runRamp`` or ``runProfile``, or -1 for the current values.
+        vals : mutable sequence of float, optional
+            A list or array of at least as many values, filled in like the C++
+            ``double*``.
+
+        Returns
+        -------
+        list of float or bool
+            The values; True when they were written into ``vals``.
         """
         if isinstance(rampId, bool) or not isinstance(rampId, int):
             raise CsiException(f"rampId must be an int, not {type(rampId).__name__}")

@@ -26,7 +26,17 @@ class CsiProfileDataType(enum.IntEnum):
 
 
 class Ramp:
-    """``ICsiRamp``: one target per DOF (DimensionUnitSet units), reached in rampTime s."""
+    """``ICsiRamp``: one target per DOF (DimensionUnitSet units), reached in rampTime s.
+
+    Parameters
+    ----------
+    channelCount : int
+        Number of targets (one per DOF of the configuration), all 0 at first.
+    rampTime : float
+        Seconds to reach the targets (>= 0).
+    wait : bool
+        Whether ``runRamp`` returns only once the ramp is done.
+    """
 
     def __init__(self, channelCount: int = 0, rampTime: float = 0.0, wait: bool = False) -> None:
         self._values: list[float] = []
@@ -37,28 +47,49 @@ class Ramp:
         self.setWaitUntilCompletion(wait)
 
     def getRampTime(self) -> float:
+        """The ramp duration in seconds."""
         return self._ramp_time
 
     def setRampTime(self, rampTime: float) -> None:
-        """Ramp duration in seconds (>= 0)."""
+        """Set the ramp duration.
+
+        Parameters
+        ----------
+        rampTime : float
+            Seconds (finite, >= 0).
+        """
         t = finite(rampTime, "rampTime")
         if t < 0.0:
             raise CsiException(f"rampTime must not be negative (got {t!r})")
         self._ramp_time = t
 
     def getChannelCount(self) -> int:
+        """The number of targets."""
         return len(self._values)
 
     def setChannelCount(self, channelCount: int) -> None:
-        """Resize; existing targets are kept, new ones are 0."""
+        """Resize; existing targets are kept, new ones are 0.
+
+        Parameters
+        ----------
+        channelCount : int
+            The new number of targets (>= 0).
+        """
         n = count(channelCount, "channelCount")
         self._values = (self._values + [0.0] * n)[:n]
 
     def getWaitUntilCompletion(self) -> bool:
+        """Whether ``runRamp`` waits for the ramp to finish."""
         return self._wait
 
     def setWaitUntilCompletion(self, wait: bool) -> None:
-        """True: runRamp returns only once the ramp is done."""
+        """Choose whether ``runRamp`` waits.
+
+        Parameters
+        ----------
+        wait : bool
+            True: runRamp returns only once the ramp is done.
+        """
         self._wait = bool(wait)
 
     def values(self) -> list[float]:
@@ -66,7 +97,13 @@ class Ramp:
         return list(self._values)
 
     def setValues(self, values: Iterable[float]) -> None:
-        """Set all targets at once (also sets the channel count)."""
+        """Set all targets at once (also sets the channel count).
+
+        Parameters
+        ----------
+        values : iterable of float
+            One finite target per DOF, in the DimensionUnitSet's units.
+        """
         self._values = [finite(v, f"ramp value {i}") for i, v in enumerate(values)]
 
     def _index(self, i: int) -> int:
@@ -96,6 +133,15 @@ class Profile:
 
     ``point(ch, pt)`` reads a value; since Python has no ``double&`` use
     ``setPoint(ch, pt, v)`` or ``profile[ch, pt] = v`` to write one.
+
+    Parameters
+    ----------
+    channelCount : int
+        Values per point (one per DOF).
+    pointCount : int
+        Number of points, all 0 at first.
+    deltaT : float
+        Seconds between points (> 0).
     """
 
     def __init__(self, channelCount: int = 0, pointCount: int = 0, deltaT: float = 0.01) -> None:
@@ -108,34 +154,65 @@ class Profile:
         self.setDeltaT(deltaT)
 
     def getDeltaT(self) -> float:
+        """Seconds between points."""
         return self._delta_t
 
     def setDeltaT(self, deltaT: float) -> None:
-        """Time between points in seconds (> 0)."""
+        """Set the time between points.
+
+        Parameters
+        ----------
+        deltaT : float
+            Seconds (finite, > 0).
+        """
         t = finite(deltaT, "deltaT")
         if t <= 0.0:
             raise CsiException(f"deltaT must be positive (got {t!r})")
         self._delta_t = t
 
     def getChannelCount(self) -> int:
+        """Values per point."""
         return self._channels
 
     def setChannelCount(self, channelCount: int) -> None:
+        """Resize every point; existing values are kept, new ones are 0.
+
+        Parameters
+        ----------
+        channelCount : int
+            The new number of values per point (>= 0).
+        """
         n = count(channelCount, "channelCount")
         self._points = [(row + [0.0] * n)[:n] for row in self._points]
         self._channels = n
 
     def getPointCount(self) -> int:
+        """The number of points."""
         return len(self._points)
 
     def setPointCount(self, pointCount: int) -> None:
+        """Add zero points at the end or drop points from it.
+
+        Parameters
+        ----------
+        pointCount : int
+            The new number of points (>= 0).
+        """
         n = count(pointCount, "pointCount")
         self._points = (self._points + [[0.0] * self._channels for _ in range(n)])[:n]
 
     def getWaitUntilCompletion(self) -> bool:
+        """Whether ``runProfile`` waits for the last point."""
         return self.WaitUntilCompletion
 
     def setWaitUntilCompletion(self, wait: bool) -> None:
+        """Choose whether ``runProfile`` waits.
+
+        Parameters
+        ----------
+        wait : bool
+            True: runProfile returns only once the last point is reached.
+        """
         self.WaitUntilCompletion = bool(wait)
 
     def _at(self, ch: int, pt: int) -> tuple[int, int]:
@@ -147,10 +224,35 @@ class Profile:
         return ch, pt
 
     def point(self, ch: int, pt: int) -> float:
+        """One value of the profile.
+
+        Parameters
+        ----------
+        ch : int
+            The channel (DOF) index.
+        pt : int
+            The point index.
+
+        Returns
+        -------
+        float
+            The value (CsiIndexError when an index is out of range).
+        """
         c, p = self._at(ch, pt)
         return self._points[p][c]
 
     def setPoint(self, ch: int, pt: int, value: float) -> None:
+        """Set one value of the profile.
+
+        Parameters
+        ----------
+        ch : int
+            The channel (DOF) index.
+        pt : int
+            The point index.
+        value : float
+            The finite target, in the DimensionUnitSet's units.
+        """
         c, p = self._at(ch, pt)
         self._points[p][c] = finite(value, f"profile point ({ch}, {pt})")
 
@@ -165,7 +267,13 @@ class Profile:
         return [list(row) for row in self._points]
 
     def setPoints(self, points: Iterable[Sequence[float]]) -> None:
-        """Replace all points (sets point and channel counts)."""
+        """Replace all points (sets point and channel counts).
+
+        Parameters
+        ----------
+        points : iterable of sequence of float
+            ``[point][channel]`` values, every row of the same length.
+        """
         rows = [
             [finite(v, f"profile point ({c}, {p})") for c, v in enumerate(row)]
             for p, row in enumerate(points)
@@ -181,7 +289,15 @@ class Profile:
         self._points = []
 
     def load(self, dataType: CsiProfileDataType, fileName: str | os.PathLike[str]) -> None:
-        """Read CSV (rows = points); with time, deltaT comes from the time column."""
+        """Read CSV (rows = points); with time, deltaT comes from the time column.
+
+        Parameters
+        ----------
+        dataType : CsiProfileDataType
+            ``CsiProfileData_CSV`` or ``CsiProfileData_CSVwithTime`` (evenly spaced times).
+        fileName : str or os.PathLike
+            The CSV file; ``#`` lines and blank lines are skipped.
+        """
         path = os.fspath(fileName)
         try:
             text = Path(path).read_text(encoding="utf-8")
@@ -221,7 +337,15 @@ class Profile:
         self.setDeltaT(delta_t)
 
     def save(self, dataType: CsiProfileDataType, fileName: str | os.PathLike[str]) -> None:
-        """Write CSV with exact (repr) floats; the time column gives when each point is reached."""
+        """Write CSV with exact (repr) floats; the time column gives when each point is reached.
+
+        Parameters
+        ----------
+        dataType : CsiProfileDataType
+            ``CsiProfileData_CSV`` or ``CsiProfileData_CSVwithTime``.
+        fileName : str or os.PathLike
+            The CSV file to write.
+        """
         with_time = CsiProfileDataType(dataType) is CsiProfileDataType.CsiProfileData_CSVwithTime
         lines = []
         for i, row in enumerate(self._points):

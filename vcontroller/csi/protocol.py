@@ -66,7 +66,13 @@ class ProtocolError(Exception):
 
 
 class MessageTooLarge(ValueError):
-    """A message that would not fit in one line of ``MAX_LINE_BYTES`` once encoded."""
+    """A message that would not fit in one line of ``MAX_LINE_BYTES`` once encoded.
+
+    Parameters
+    ----------
+    size : int
+        The encoded message's length in bytes (kept as ``size``).
+    """
 
     def __init__(self, size: int) -> None:
         super().__init__(f"message of {size} bytes exceeds {MAX_LINE_BYTES}")
@@ -111,8 +117,17 @@ OPS: dict[str, dict[str, tuple[str, bool]]] = {
 class Request:
     """A schema-checked request; ``params`` holds only the op's documented fields.
 
-    ``size`` is the request's length on the wire in bytes (0 when unknown): the station
-    bounds the memory of requests waiting in a queue by it.
+    Parameters
+    ----------
+    id : int
+        The client's request id.
+    op : str
+        The operation.
+    params : mapping
+        The op's fields, checked against ``OPS``.
+    size : int
+        The request's length on the wire in bytes (0 when unknown): the station bounds
+        the memory of requests waiting in a queue by it.
     """
 
     id: int
@@ -123,7 +138,19 @@ class Request:
 
 @dataclass(frozen=True, slots=True)
 class Reply:
-    """A reply to request ``id``; ``fields`` excludes id/ok/error."""
+    """A reply to one request.
+
+    Parameters
+    ----------
+    id : int
+        The request's id.
+    ok : bool
+        Whether the request was carried out.
+    error : str
+        The refusal's message ("" when ``ok``).
+    fields : mapping
+        The other fields (``state`` and the op's results), without id/ok/error.
+    """
 
     id: int
     ok: bool
@@ -133,7 +160,15 @@ class Reply:
 
 @dataclass(frozen=True, slots=True)
 class Event:
-    """An unsolicited message (rampComplete, profileComplete, error)."""
+    """An unsolicited message (rampComplete, profileComplete, error).
+
+    Parameters
+    ----------
+    name : str
+        The ``event`` field.
+    fields : mapping
+        The other fields.
+    """
 
     name: str
     fields: Mapping[str, Any]
@@ -143,7 +178,13 @@ class Event:
 
 
 class LineBuffer:
-    """Splits a byte stream into lines; ProtocolError once a line outgrows the limit."""
+    """Splits a byte stream into lines; ProtocolError once a line outgrows the limit.
+
+    Parameters
+    ----------
+    max_line : int
+        The longest line accepted, in bytes, LF included.
+    """
 
     def __init__(self, max_line: int = MAX_LINE_BYTES) -> None:
         self.max_line = max_line
@@ -151,7 +192,18 @@ class LineBuffer:
         self._scanned = 0  # bytes of _buf already known to hold no LF
 
     def feed(self, data: bytes) -> list[bytes]:
-        """Append ``data``; return the complete lines (without CR LF), blank lines dropped."""
+        """Append ``data`` and take the lines it completes.
+
+        Parameters
+        ----------
+        data : bytes
+            What arrived (any split of the stream).
+
+        Returns
+        -------
+        list of bytes
+            The complete lines without CR LF, blank lines dropped; a partial line is kept.
+        """
         self._buf += data
         lines: list[bytes] = []
         start = 0
@@ -200,7 +252,18 @@ def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
 
 
 def decode_line(line: bytes) -> dict[str, Any]:
-    """One line -> a JSON object; ProtocolError for anything else."""
+    """One line -> a JSON object; ProtocolError for anything else.
+
+    Parameters
+    ----------
+    line : bytes
+        One line without its LF.
+
+    Returns
+    -------
+    dict
+        The object (no NaN/Infinity, no duplicate keys).
+    """
     try:
         text = line.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -220,7 +283,18 @@ def decode_line(line: bytes) -> dict[str, Any]:
 
 
 def encode(obj: Mapping[str, Any]) -> bytes:
-    """One message -> one line (ASCII JSON, shortest exact floats, LF)."""
+    """One message -> one line (ASCII JSON, shortest exact floats, LF).
+
+    Parameters
+    ----------
+    obj : mapping
+        The message (finite numbers only).
+
+    Returns
+    -------
+    bytes
+        The line; MessageTooLarge when it would exceed ``MAX_LINE_BYTES``.
+    """
     data = json.dumps(obj, ensure_ascii=True, allow_nan=False, separators=(",", ":")) + "\n"
     raw = data.encode("ascii")
     if len(raw) > MAX_LINE_BYTES:
@@ -288,7 +362,17 @@ def _field(op: str, name: str, kind: str, value: Any) -> Any:
 def parse_request(obj: Mapping[str, Any], size: int = 0) -> Request:
     """Check a decoded message against the request schema (ProtocolError when it fails).
 
-    ``size`` (the line's length in bytes) is carried into the Request.
+    Parameters
+    ----------
+    obj : mapping
+        A decoded line (``decode_line``).
+    size : int
+        The line's length in bytes, carried into the Request.
+
+    Returns
+    -------
+    Request
+        The checked request.
     """
     if "id" not in obj:
         raise ProtocolError("request has no 'id'")
@@ -317,7 +401,18 @@ def parse_request(obj: Mapping[str, Any], size: int = 0) -> Request:
 
 
 def parse_message(obj: Mapping[str, Any]) -> Reply | Event:
-    """Client side: a decoded server message -> Reply or Event (ProtocolError otherwise)."""
+    """Client side: a decoded server message -> Reply or Event (ProtocolError otherwise).
+
+    Parameters
+    ----------
+    obj : mapping
+        A decoded line from the server.
+
+    Returns
+    -------
+    Reply or Event
+        The message.
+    """
     if "event" in obj:
         name = obj["event"]
         if not isinstance(name, str):
@@ -338,20 +433,76 @@ def parse_message(obj: Mapping[str, Any]) -> Reply | Event:
 
 
 def encode_request(rid: int, op: str, **params: Any) -> bytes:
-    """Client side: one request line."""
+    """Client side: one request line.
+
+    Parameters
+    ----------
+    rid : int
+        The request id.
+    op : str
+        The operation.
+    **params
+        The op's fields.
+
+    Returns
+    -------
+    bytes
+        The line.
+    """
     return encode({"id": rid, "op": op, **params})
 
 
 def encode_reply(rid: int, **fields: Any) -> bytes:
-    """Server side: a success reply."""
+    """Server side: a success reply.
+
+    Parameters
+    ----------
+    rid : int
+        The request's id.
+    **fields
+        ``state`` and the op's results.
+
+    Returns
+    -------
+    bytes
+        The line.
+    """
     return encode({"id": rid, "ok": True, **fields})
 
 
 def encode_error(rid: int, message: str, **fields: Any) -> bytes:
-    """Server side: a refusal with the reason a lab engineer should read."""
+    """Server side: a refusal with the reason a lab engineer should read.
+
+    Parameters
+    ----------
+    rid : int
+        The request's id.
+    message : str
+        The reason.
+    **fields
+        ``state`` and any other fields.
+
+    Returns
+    -------
+    bytes
+        The line.
+    """
     return encode({"id": rid, "ok": False, "error": message, **fields})
 
 
 def encode_event(name: str, **fields: Any) -> bytes:
-    """Server side: an unsolicited event."""
+    """Server side: an unsolicited event.
+
+    Parameters
+    ----------
+    name : str
+        The event (rampComplete, profileComplete, error).
+    **fields
+        Its fields.
+
+    Returns
+    -------
+    bytes
+        The line.
+    """
     return encode({"event": name, **fields})
