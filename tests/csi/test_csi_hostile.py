@@ -299,3 +299,36 @@ def test_queued_requests_are_bounded_in_bytes() -> None:
             assert rig.service.handle("a", req) is None
             queued += 1
     assert queued == MAX_QUEUED_BYTES // len(line)
+
+
+def test_a_finished_profile_lets_go_of_its_points() -> None:
+    """Only the feedback of the last 1000 ramps is kept, not their targets."""
+    rig = Rig()
+    _running(rig, "a", MNEES)
+    points = [[0.001 * i] for i in range(1, 501)]
+    pid = rig.ok("a", "runProfile", deltaT=0.001, points=points, wait=True)["profileId"]
+    superseded = rig.ok("a", "runProfile", deltaT=1.0, points=points)["profileId"]
+    rig.ok("a", "runRamp", rampTime=0.0, values=[0.0], wait=True)  # supersedes it
+    rig.step()
+    jobs = rig.service._ctl["a"].jobs
+    assert jobs[pid].done and jobs[pid].segments == []
+    assert jobs[superseded].failed and jobs[superseded].segments == []
+    assert rig.ok("a", "acquireFeedback", rampId=pid)["values"][0] == pytest.approx(0.5)
+
+
+def test_deep_json_is_a_protocol_error_or_a_refusal() -> None:
+    """Nesting too deep for the decoder closes the connection; nesting the decoder takes
+    but the configuration schema does not is an error reply."""
+    deep: Any = 0.0
+    for _ in range(500):
+        deep = {"a": deep}
+    rig = Rig()
+    for key in ("controlPoints", "dimensionUnits", "name"):
+        cfg = json.loads(json.dumps(MNEES))
+        cfg[key] = [deep]
+        reply = rig.call("a", "loadConfiguration", configuration=cfg)
+        assert reply["ok"] is False and reply["state"] == "Initial", reply
+        assert "internal error" not in reply["error"]
+    line = b'{"id":1,"op":"loadConfiguration","configuration":' + b"[" * 200_000 + b"\n"
+    with pytest.raises(ProtocolError, match="malformed JSON"):
+        CsiSession().feed(line)

@@ -5,9 +5,10 @@ The wire format is ``vcontroller.csi.protocol`` (docs/csi-protocol.md).  Two pie
 ``CsiSession``
     One per TCP connection.  ``feed(data) -> list[Request]`` splits lines and checks the
     request schema.  Malformed JSON, an oversized line, an unknown op or a mistyped field
-    raises ``ProtocolError``: close that connection (and call ``service.drop``).  It is not a
-    ``ports.base.Session``: CSI is request/reply, not trial/query events, so it has no
-    ``answer()``; its replies come from the service.
+    raises ``CsiProtocolError`` (both ``ports.base.ProtocolError`` and the wire format's
+    ``csi.protocol.ProtocolError``): close that connection (and call ``service.drop``).
+    It is not a ``ports.base.Session``: CSI is request/reply, not trial/query events, so
+    it has no ``answer()``; its replies come from the service.
 
 ``CsiService(station)``
     One per station, shared by all CSI connections.  Each connection is its own CSI
@@ -452,7 +453,7 @@ class CsiService:
         for i, (v, d) in enumerate(zip(values, ctl.dofs, strict=True)):
             target = units.convert(v, d.dimension, d.unit, d.station_unit)
             low, high = d.fullscale
-            if not low <= target <= high:  # also catches an overflow to inf in the conversion
+            if not (math.isfinite(target) and low <= target <= high):  # inf: overflowed
                 raise _Refused(
                     f"{what}: value {i} ({v!r} {d.unit}, DOF {_quote(d.name)}) is beyond the "
                     f"full scale of {d.signal!r} ({low:g} to {high:g} {d.station_unit})"
