@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import select
 import socket
 import subprocess
@@ -24,6 +25,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from csi_sim_station import SimStation
 from test_csi_service import MNEES, TWO_DOF, Rig
 
 from vcontroller.csi import protocol
@@ -332,3 +334,19 @@ def test_deep_json_is_a_protocol_error_or_a_refusal() -> None:
     line = b'{"id":1,"op":"loadConfiguration","configuration":' + b"[" * 200_000 + b"\n"
     with pytest.raises(ProtocolError, match="malformed JSON"):
         CsiSession().feed(line)
+
+
+def test_a_station_value_json_cannot_carry_is_an_internal_error_reply(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    class NanClock(SimStation):
+        def time(self) -> float:
+            return math.nan
+
+    rig = Rig(NanClock())
+    rig.ok("a", "loadConfiguration", configuration=MNEES)
+    with caplog.at_level(logging.ERROR, logger="vcontroller.ports.csi"):
+        msg = rig.call("a", "acquireFeedback", rampId=-1)["error"]
+    assert msg.startswith("internal error: the acquireFeedback reply cannot be encoded: ")
+    assert "acquireFeedback reply cannot be encoded" in caplog.text
+    assert rig.ok("a", "getState")["state"] == "Ready"

@@ -237,6 +237,9 @@ def _reply(ctl: _Controller, req: Request, fields: dict[str, Any]) -> bytes:
             ctl, req.id, f"the {req.op} reply would be {exc.size} bytes, more than the "
             f"{wire.MAX_LINE_BYTES}-byte line limit (docs/csi-protocol.md)",
         )
+    except (ValueError, TypeError) as exc:  # a station value JSON cannot carry (NaN, ...)
+        log.exception("CSI connection %r: %s reply cannot be encoded", ctl.conn_id, req.op)
+        return _error(ctl, req.id, f"internal error: the {req.op} reply cannot be encoded: {exc}")
 
 
 def _finite_or_none(value: float) -> float | None:
