@@ -7,6 +7,8 @@ import json
 import socket
 import subprocess
 import sys
+import threading
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -257,6 +259,7 @@ def test_ramp_without_waiting_and_events(server: Server) -> None:
 
 
 def test_acquire_feedback_waits_for_a_running_ramp(server: Server) -> None:
+    """Simulated time is paused while the ramp runs, so nothing races the wall clock."""
     with server.controller() as ctl:
         ctl.loadConfiguration(MNEES)
         ctl.startHardware()
@@ -265,9 +268,21 @@ def test_acquire_feedback_waits_for_a_running_ramp(server: Server) -> None:
         ramp.setChannelCount(1)
         ramp.setRampTime(0.1)
         ramp[0] = -0.2
+        server.control("pause")
         rid = ctl.runRamp(ramp)
         assert ctl.rampStatus(rid) is False
-        assert ctl.acquireFeedback(rid)[0] == pytest.approx(-0.2)
+        result: list[object] = []
+        waiter = threading.Thread(target=lambda: result.append(ctl.acquireFeedback(rid)))
+        waiter.start()
+        deadline = time.monotonic() + 30.0
+        while server.control("deferred") != ["1"]:  # the request reached the station
+            assert time.monotonic() < deadline, "acquireFeedback never reached the station"
+            time.sleep(0.01)
+        assert waiter.is_alive() and not result  # its reply waits for the paused ramp
+        server.control("resume")
+        waiter.join(timeout=30.0)
+        assert not waiter.is_alive()
+        assert result[0][0] == pytest.approx(-0.2)  # type: ignore[index]
 
 
 def test_profile(server: Server) -> None:
@@ -396,3 +411,17 @@ def test_raw_protocol_example_from_the_docs(server: Server) -> None:
         "TestRunning",
         "Initial",
     ]
+
+
+def test_a_request_over_the_line_limit_is_refused_client_side(server: Server) -> None:
+    """Nothing is sent, and the connection and the controller's state survive."""
+    with server.controller() as ctl:
+        ctl.loadConfiguration(MNEES)
+        with pytest.raises(CsiException, match=r"setStationName: the request would be 1800\d+ "
+                           r"bytes, more than the CSI protocol's 1048576-byte line limit"):
+            ctl.setStationName("é" * 300_000)  # 6 bytes each as a \u escape
+        with pytest.raises(CsiException, match="station name must be a string, not int"):
+            ctl.setStationName(5)  # type: ignore[arg-type]
+        assert ctl.getState() == S.CsiCtlrReady  # same connection, configuration kept
+        assert ctl.getConfiguration().degreesOfFreedom()
+        assert server.control("deferred") == ["0"]

@@ -23,10 +23,8 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
-
-from vcontroller.ports.base import ProtocolError
 
 __all__ = [
     "DEFAULT_PORT",
@@ -37,6 +35,7 @@ __all__ = [
     "VERSION",
     "Event",
     "LineBuffer",
+    "MessageTooLarge",
     "ProtocolError",
     "Reply",
     "Request",
@@ -55,6 +54,30 @@ VERSION = 1
 DEFAULT_PORT = 7930
 MAX_LINE_BYTES = 1 << 20  # 1 MiB, LF included
 MAX_ID = (1 << 53) - 1  # integers a double (LabVIEW, MATLAB, JavaScript) holds exactly
+
+
+
+class ProtocolError(Exception):
+    """Bytes that break the CSI framing or request schema; the connection must close.
+
+    The station's CSI session (``vcontroller.ports.csi``) raises a subclass that is also the
+    port server's ``ports.base.ProtocolError``, so this module needs nothing from ``ports``.
+    """
+
+
+class MessageTooLarge(ValueError):
+    """A message that would not fit in one line of ``MAX_LINE_BYTES`` once encoded.
+
+    Parameters
+    ----------
+    size : int
+        The encoded message's length in bytes (kept as ``size``).
+    """
+
+    def __init__(self, size: int) -> None:
+        super().__init__(f"message of {size} bytes exceeds {MAX_LINE_BYTES}")
+        self.size = size
+
 
 # CSI controller states on the wire (CsiControllerState without the "CsiCtlr" prefix).
 STATES = ("Initial", "Ready", "HardwareReady", "TestRunning")
@@ -92,16 +115,42 @@ OPS: dict[str, dict[str, tuple[str, bool]]] = {
 
 @dataclass(frozen=True, slots=True)
 class Request:
-    """A schema-checked request; ``params`` holds only the op's documented fields."""
+    """A schema-checked request; ``params`` holds only the op's documented fields.
+
+    Parameters
+    ----------
+    id : int
+        The client's request id.
+    op : str
+        The operation.
+    params : mapping
+        The op's fields, checked against ``OPS``.
+    size : int
+        The request's length on the wire in bytes (0 when unknown): the station bounds
+        the memory of requests waiting in a queue by it.
+    """
 
     id: int
     op: str
     params: Mapping[str, Any]
+    size: int = field(default=0, compare=False)
 
 
 @dataclass(frozen=True, slots=True)
 class Reply:
-    """A reply to request ``id``; ``fields`` excludes id/ok/error."""
+    """A reply to one request.
+
+    Parameters
+    ----------
+    id : int
+        The request's id.
+    ok : bool
+        Whether the request was carried out.
+    error : str
+        The refusal's message ("" when ``ok``).
+    fields : mapping
+        The other fields (``state`` and the op's results), without id/ok/error.
+    """
 
     id: int
     ok: bool
@@ -111,7 +160,15 @@ class Reply:
 
 @dataclass(frozen=True, slots=True)
 class Event:
-    """An unsolicited message (rampComplete, profileComplete, error)."""
+    """An unsolicited message (rampComplete, profileComplete, error).
+
+    Parameters
+    ----------
+    name : str
+        The ``event`` field.
+    fields : mapping
+        The other fields.
+    """
 
     name: str
     fields: Mapping[str, Any]
@@ -121,7 +178,13 @@ class Event:
 
 
 class LineBuffer:
-    """Splits a byte stream into lines; ProtocolError once a line outgrows the limit."""
+    """Splits a byte stream into lines; ProtocolError once a line outgrows the limit.
+
+    Parameters
+    ----------
+    max_line : int
+        The longest line accepted, in bytes, LF included.
+    """
 
     def __init__(self, max_line: int = MAX_LINE_BYTES) -> None:
         self.max_line = max_line
@@ -129,7 +192,18 @@ class LineBuffer:
         self._scanned = 0  # bytes of _buf already known to hold no LF
 
     def feed(self, data: bytes) -> list[bytes]:
-        """Append ``data``; return the complete lines (without CR LF), blank lines dropped."""
+        """Append ``data`` and take the lines it completes.
+
+        Parameters
+        ----------
+        data : bytes
+            What arrived (any split of the stream).
+
+        Returns
+        -------
+        list of bytes
+            The complete lines without CR LF, blank lines dropped; a partial line is kept.
+        """
         self._buf += data
         lines: list[bytes] = []
         start = 0
@@ -178,7 +252,18 @@ def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
 
 
 def decode_line(line: bytes) -> dict[str, Any]:
-    """One line -> a JSON object; ProtocolError for anything else."""
+    """One line -> a JSON object; ProtocolError for anything else.
+
+    Parameters
+    ----------
+    line : bytes
+        One line without its LF.
+
+    Returns
+    -------
+    dict
+        The object (no NaN/Infinity, no duplicate keys).
+    """
     try:
         text = line.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -198,11 +283,22 @@ def decode_line(line: bytes) -> dict[str, Any]:
 
 
 def encode(obj: Mapping[str, Any]) -> bytes:
-    """One message -> one line (ASCII JSON, shortest exact floats, LF)."""
+    """One message -> one line (ASCII JSON, shortest exact floats, LF).
+
+    Parameters
+    ----------
+    obj : mapping
+        The message (finite numbers only).
+
+    Returns
+    -------
+    bytes
+        The line; MessageTooLarge when it would exceed ``MAX_LINE_BYTES``.
+    """
     data = json.dumps(obj, ensure_ascii=True, allow_nan=False, separators=(",", ":")) + "\n"
     raw = data.encode("ascii")
     if len(raw) > MAX_LINE_BYTES:
-        raise ValueError(f"message of {len(raw)} bytes exceeds {MAX_LINE_BYTES}")
+        raise MessageTooLarge(len(raw))
     return raw
 
 
@@ -263,8 +359,21 @@ def _field(op: str, name: str, kind: str, value: Any) -> Any:
     raise AssertionError(kind)
 
 
-def parse_request(obj: Mapping[str, Any]) -> Request:
-    """Check a decoded message against the request schema (ProtocolError when it fails)."""
+def parse_request(obj: Mapping[str, Any], size: int = 0) -> Request:
+    """Check a decoded message against the request schema (ProtocolError when it fails).
+
+    Parameters
+    ----------
+    obj : mapping
+        A decoded line (``decode_line``).
+    size : int
+        The line's length in bytes, carried into the Request.
+
+    Returns
+    -------
+    Request
+        The checked request.
+    """
     if "id" not in obj:
         raise ProtocolError("request has no 'id'")
     rid = obj["id"]
@@ -288,11 +397,22 @@ def parse_request(obj: Mapping[str, Any]) -> Request:
     for key, (_kind, required) in schema.items():
         if required and key not in params:
             raise ProtocolError(f"request {rid}: op {op!r} needs field {key!r}")
-    return Request(rid, op, params)
+    return Request(rid, op, params, size)
 
 
 def parse_message(obj: Mapping[str, Any]) -> Reply | Event:
-    """Client side: a decoded server message -> Reply or Event (ProtocolError otherwise)."""
+    """Client side: a decoded server message -> Reply or Event (ProtocolError otherwise).
+
+    Parameters
+    ----------
+    obj : mapping
+        A decoded line from the server.
+
+    Returns
+    -------
+    Reply or Event
+        The message.
+    """
     if "event" in obj:
         name = obj["event"]
         if not isinstance(name, str):
@@ -313,20 +433,76 @@ def parse_message(obj: Mapping[str, Any]) -> Reply | Event:
 
 
 def encode_request(rid: int, op: str, **params: Any) -> bytes:
-    """Client side: one request line."""
+    """Client side: one request line.
+
+    Parameters
+    ----------
+    rid : int
+        The request id.
+    op : str
+        The operation.
+    **params
+        The op's fields.
+
+    Returns
+    -------
+    bytes
+        The line.
+    """
     return encode({"id": rid, "op": op, **params})
 
 
 def encode_reply(rid: int, **fields: Any) -> bytes:
-    """Server side: a success reply."""
+    """Server side: a success reply.
+
+    Parameters
+    ----------
+    rid : int
+        The request's id.
+    **fields
+        ``state`` and the op's results.
+
+    Returns
+    -------
+    bytes
+        The line.
+    """
     return encode({"id": rid, "ok": True, **fields})
 
 
 def encode_error(rid: int, message: str, **fields: Any) -> bytes:
-    """Server side: a refusal with the reason a lab engineer should read."""
+    """Server side: a refusal with the reason a lab engineer should read.
+
+    Parameters
+    ----------
+    rid : int
+        The request's id.
+    message : str
+        The reason.
+    **fields
+        ``state`` and any other fields.
+
+    Returns
+    -------
+    bytes
+        The line.
+    """
     return encode({"id": rid, "ok": False, "error": message, **fields})
 
 
 def encode_event(name: str, **fields: Any) -> bytes:
-    """Server side: an unsolicited event."""
+    """Server side: an unsolicited event.
+
+    Parameters
+    ----------
+    name : str
+        The event (rampComplete, profileComplete, error).
+    **fields
+        Its fields.
+
+    Returns
+    -------
+    bytes
+        The line.
+    """
     return encode({"event": name, **fields})
