@@ -39,6 +39,13 @@ from vcontroller.station.control import (
 INVALID_FEEDBACK_MESSAGE = ("Cannot turn on hydraulic power because one or more of the control "
                             "channels has an INVALID active feedback.")
 
+# The largest magnitude a port or the console may set where a signal has no full scale (and of
+# a gain): the full scale stations/ideal.toml gives its signals, far beyond any test and small
+# enough that gain x error in the tick cannot overflow to inf (and inf - inf to NaN).
+LARGEST = 1e15
+# The longest ramp or setpoint change, in ticks: a double counts ticks exactly up to 2**53.
+MAX_TICKS = float(2**53)
+
 
 @dataclass(slots=True)
 class FaultRecord:
@@ -49,6 +56,36 @@ class FaultRecord:
 
 def _log_stderr(message: str) -> None:
     sys.stderr.write(f"vcontroller: {message}\n")
+
+
+def _number(value, what: str) -> float:
+    """``value`` as a finite float, or StationError naming ``what``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise StationError(f"{what} must be a number, not {value!r}") from None
+    if not math.isfinite(v):
+        raise StationError(f"{what} must be a finite number (got {v!r})")
+    return v
+
+
+def _in_range(value, what: str, lo: float, hi: float, scale: str) -> float:
+    """A finite ``value`` within [lo, hi] (``scale`` says whose range that is)."""
+    v = _number(value, what)
+    if not lo <= v <= hi:
+        raise StationError(f"{what} {v:g} is beyond {scale} [{lo:g}, {hi:g}]")
+    return v
+
+
+def _duration(value, what: str, rate: float) -> float:
+    """A time in s that is finite, not negative, and at most MAX_TICKS ticks long."""
+    t = _number(value, what)
+    if t < 0:
+        raise StationError(f"{what} must not be negative (got {t:g} s)")
+    if t * rate > MAX_TICKS:
+        raise StationError(f"{what} {t:g} s is too long (at most {MAX_TICKS / rate:g} s, "
+                           f"{MAX_TICKS:g} ticks)")
+    return t
 
 
 class RecordingBuffer:
@@ -105,6 +142,12 @@ class StationRuntime:
         self._sp_end = -1  # tick by which every setpoint change has arrived
         self._h_ix = tuple(self.ix[k] for k in ("h_run", "h_p", "h_goal", "h_step", "h_next",
                                                 "h_nstep"))
+        # per channel: the S index of its active mode, and each mode's feedback full scale (the
+        # range a command in that mode may ask for)
+        self._mode_ix = {c.cfg.name: self.ix[c.prefix + "mode"] for c in program.channels}
+        self._command_range = {c.cfg.name: tuple(self.full_scale(m.feedback) for m in c.cfg.modes)
+                               for c in program.channels}
+        self._listeners: list[Callable[[str], None]] = []
 
     # ----- state access
     def get(self, ident: str):
@@ -118,6 +161,33 @@ class StationRuntime:
         if ident is None:
             raise StationError(f'no signal "{signal}"')
         return self.S[self.ix[ident]]
+
+    def full_scale(self, signal: str) -> tuple[float, float]:
+        """The range a port or the console may set a value of ``signal`` in: its full scale,
+        or +-LARGEST where it has none."""
+        sig = self.program.signals.get(signal)
+        lo, hi = (sig.min, sig.max) if sig is not None else (-math.inf, math.inf)
+        return (lo if math.isfinite(lo) else -LARGEST, hi if math.isfinite(hi) else LARGEST)
+
+    # ----- events for the console (and any other listener)
+    def add_listener(self, listener: Callable[[str], None]) -> None:
+        """Call ``listener(message)`` on each station event: limit trips, interlocks, HSM
+        changes, calculation faults, and what ports report through ``notify``."""
+        self._listeners.append(listener)
+
+    def remove_listener(self, listener: Callable[[str], None]) -> None:
+        if listener in self._listeners:
+            self._listeners.remove(listener)
+
+    def notify(self, message: str) -> None:
+        """Tell every listener about an event (e.g. a port's "client connected").  A listener
+        that raises is dropped with a log line: it must not stop the station."""
+        for listener in list(self._listeners):
+            try:
+                listener(message)
+            except Exception as exc:
+                self.remove_listener(listener)
+                self.log(f"event listener {listener!r} failed and was removed: {exc!r}")
 
     # ----- running
     def attach_recording(self, buffer: RecordingBuffer) -> None:
@@ -153,8 +223,8 @@ class StationRuntime:
                 u = self._units[index]
                 msg = self._fault_message(u, what)
                 self.faults.append(FaultRecord(u.name, tick, msg))
-                self.log(f"{msg} at {when}; calculated signal \"{u.name}\" stopped, its outputs "
-                         f"are INVALID: {', '.join(u.writes)}")
+                text = (f"{msg} at {when}; calculated signal \"{u.name}\" stopped, its outputs "
+                        f"are INVALID: {', '.join(u.writes)}")
             elif kind == EV_LIMIT:
                 lim = self.cfg.limits[index]
                 side = "upper" if what > 0 else "lower"
@@ -165,15 +235,20 @@ class StationRuntime:
                          f"-> {action}")
                 if action == "interlock":
                     self._causes.append(cause)
-                self.log(f"{cause} at {when}")
+                text = f"{cause} at {when}"
             elif kind == EV_INVALID:
                 ch = self.program.channels[index]
                 fb = self.active_feedback(ch.cfg.name)
                 cause = f'control channel "{ch.cfg.name}": INVALID active feedback "{fb}"'
                 self._causes.append(cause)
-                self.log(f"interlock: {cause} at {when}")
+                text = f"interlock: {cause} at {when}"
             elif kind == EV_HSM:
-                self.log(f"HSM {self.hsm_state()} at {when}")
+                text = f"HSM {self.hsm_state()} at {when}"
+            else:  # pragma: no cover - the tick function reports only the kinds above
+                continue
+            self.log(text)
+            if self._listeners:
+                self.notify(text)
 
     def _fault_message(self, u, what) -> str:
         unit = u.result.unit
@@ -280,11 +355,15 @@ class StationRuntime:
                  f"{fb:g}, its feedback)")
 
     def set_gains(self, channel: str, **gains: float) -> None:
+        """Every gain is checked before any is changed: a refusal changes nothing."""
         c = self._ch(channel)
+        new = {}
         for k, v in gains.items():
             if k not in ("P", "I", "D", "F"):
                 raise StationError(f"unknown gain {k}; gains are P, I, D, F")
-            self.set(c.prefix + k, float(v))
+            new[k] = _in_range(v, f"gain {k}", -LARGEST, LARGEST, "the gains' range")
+        for k, v in new.items():
+            self.set(c.prefix + k, v)
 
     def hsm_state(self) -> str:
         p = self.get("h_p")
@@ -396,9 +475,13 @@ class StationRuntime:
         self.set(self._signal_ident["Hold"], 1.0 if code == HOLD else 0.0)
 
     def ramp(self, targets: Mapping[str, float], ramp_time: float) -> int:
-        """Ramp each channel's command to its target over ramp_time (at least one tick)."""
-        if not ramp_time >= 0:
-            raise StationError(f"ramp time must not be negative (got {ramp_time})")
+        """Ramp each channel's command to its target over ramp_time (at least one tick).
+
+        Every target must be finite and within its active mode's feedback full scale; a
+        refusal changes nothing.  On every hybrid trial's path: one comparison per target.
+        """
+        if not 0.0 <= ramp_time <= MAX_TICKS / self.system_rate:
+            _duration(ramp_time, "ramp time", self.system_rate)  # raises with the reason
         S = self.S
         n = float(max(1, round(ramp_time * self.system_rate)))
         rid = self._ramp_seq + 1
@@ -408,8 +491,9 @@ class StationRuntime:
             if ix is None:
                 self._ch(name)  # raises with the list of channels
             target = float(target)
-            if target != target:
-                raise StationError(f'ramp target for "{name}" is NaN')
+            lo, hi = self._command_range[name][S[self._mode_ix[name]]]
+            if not lo <= target <= hi:  # NaN and inf fail here too
+                self._check_command(name, target, "ramp target")
             plan.append((ix, target))
         self._ramp_seq = rid
         for (prog, spt, r0, rt, rd, rn, ri, rid_ix, src, _done), target in plan:
@@ -487,12 +571,28 @@ class StationRuntime:
             n = max(n, 1)
         return n
 
+    def _check_command(self, channel: str, value, what: str) -> float:
+        """A command value for ``channel``: finite, within its active mode's feedback full
+        scale (the 793 commands a control mode within its feedback's range)."""
+        c = self._ch(channel)
+        m = c.cfg.modes[self.S[self._mode_ix[channel]]]
+        lo, hi = self._command_range[channel][self.S[self._mode_ix[channel]]]
+        return _in_range(value, f'{what} for "{channel}"', lo, hi,
+                         f'the full scale of "{m.feedback}" ({m.name} mode)')
+
+    def command_parts(self, channel: str) -> tuple[float, float]:
+        """(setpoint, program command) of a channel as of the last tick: its command is their
+        sum, as on the 793 (a setpoint offsets whatever the program commands)."""
+        p = self._ch(channel).prefix
+        return self.get(p + "sp"), self.get(p + "prog")
+
     def set_setpoint(self, channel: str, value: float, ramp_time: float = 0.0) -> None:
+        """Move the setpoint to ``value`` over ``ramp_time`` s; the command is setpoint +
+        program.  A refusal (not finite, beyond full scale, bad time) changes nothing."""
         c = self._ch(channel)
         p = c.prefix
-        value = float(value)
-        if value != value:
-            raise StationError("setpoint must be a number")
+        value = self._check_command(channel, value, "setpoint")
+        ramp_time = _duration(ramp_time, "setpoint time", self.system_rate)
         delta = abs(value - self.get(p + "sp"))
         step = math.inf if ramp_time <= 0 or delta == 0 else delta / (ramp_time *
                                                                       self.system_rate)
@@ -531,10 +631,11 @@ class StationRuntime:
                 sig = self.program.signals[signal]
                 lo, hi = s.range if s.range is not None else (sig.min, sig.max)
                 limit = (hi - lo) / 4.0
+                offset = _number(offset, f'offset of "{signal}"')
                 if not abs(offset) <= limit:
                     raise StationError(f"offset {offset:g} is beyond half the full scale of "
                                        f'"{signal}" (+-{limit:g})')
-                self.set(f"x{i}_off", float(offset))
+                self.set(f"x{i}_off", offset)
                 return
         raise StationError(f'"{signal}" is not a conditioned sensor signal')
 
@@ -552,17 +653,30 @@ class StationRuntime:
 
     def set_limit(self, signal: str, kind: str, value: float, action: str | None = None,
                   enabled: bool | None = None) -> None:
+        """Move a limit detector's threshold (and switch it on or off).  Everything is checked
+        first: a refused call leaves the detector as it was, never half changed."""
         if kind not in ("upper", "lower"):
             raise StationError('limit kind must be "upper" or "lower"')
         for i, lim in enumerate(self.cfg.limits):
             if lim.signal == signal and (getattr(lim, kind) is not None):
                 p = f"l{i}_"
-                self.set(p + ("up" if kind == "upper" else "lo"), float(value))
-                if enabled is not None:
-                    self.set(p + "on", bool(enabled))
                 if action is not None and action != (lim.upper_action if kind == "upper"
                                                       else lim.lower_action):
                     raise StationError("changing a limit's action needs a station file change")
+                if enabled is not None and not isinstance(enabled, bool):
+                    raise StationError(f"enabled must be true or false, not {enabled!r}")
+                lo, hi = self.full_scale(signal)
+                v = _in_range(value, f'{kind} limit of "{signal}"', lo, hi,
+                              f'the full scale of "{signal}"')
+                if kind == "upper" and lim.lower is not None and not v > self.get(p + "lo"):
+                    raise StationError(f"upper limit {v:g} must be above the lower limit "
+                                       f"{self.get(p + 'lo'):g}")
+                if kind == "lower" and lim.upper is not None and not v < self.get(p + "up"):
+                    raise StationError(f"lower limit {v:g} must be below the upper limit "
+                                       f"{self.get(p + 'up'):g}")
+                self.set(p + ("up" if kind == "upper" else "lo"), v)
+                if enabled is not None:
+                    self.set(p + "on", enabled)
                 return
         raise StationError(f'no {kind} limit detector on "{signal}"')
 
