@@ -522,6 +522,17 @@ class ConsoleLink:
     def __init__(self, write: Callable[[bytes], object], readline: Callable[[], bytes]) -> None:
         self._write = write
         self._readline = readline
+        self.events: list[str] = []  # pushed event lines ("* ..."), in order, set aside by cmd
+
+    def _start(self) -> ConsoleLink:
+        """Past the greeting, with the prompt off: from here on every line is a whole line."""
+        self._write(b"prompt off\r\n")
+        while True:
+            raw = self._readline()
+            if not raw:
+                raise TimeoutError("console: no reply to 'prompt off'")
+            if raw.decode("utf-8", "replace").rstrip("\r\n").endswith("OK prompt off"):
+                return self
 
     @classmethod
     def tcp(cls, port: int, timeout: float = 30.0) -> ConsoleLink:
@@ -534,13 +545,13 @@ class ConsoleLink:
 
         link = cls(write, f.readline)
         link.close = lambda: (f.close(), sock.close())  # type: ignore[method-assign]
-        return link
+        return link._start()
 
     @classmethod
     def serial(cls, port) -> ConsoleLink:
         link = cls(port.write, port.readline)
         link.close = port.close  # type: ignore[method-assign]
-        return link
+        return link._start()
 
     def close(self) -> None:  # replaced per transport
         pass
@@ -558,6 +569,9 @@ class ConsoleLink:
             if not raw:
                 raise TimeoutError(f"console: no reply to {line!r} (got {out!r})")
             text = raw.decode("utf-8", "replace").rstrip("\r\n")
+            if text.startswith("* "):  # an event pushed by the station, not part of the reply
+                self.events.append(text)
+                continue
             out.append(text)
             if text.startswith(("OK", "ERR")):
                 return out

@@ -21,7 +21,7 @@ from collections.abc import Iterator
 
 import pytest
 import serial
-from hybrid_helpers import IDEAL, UNIAXIAL, ConsoleLink, Station, matvec
+from hybrid_helpers import IDEAL, UNIAXIAL, ConsoleLink, Station, connect, matvec
 
 STATUS = re.compile(
     r"time (\S+) s  HSM (off|low|high)  program (run|hold|stop)  interlock (yes|no)$"
@@ -247,4 +247,74 @@ def test_tcp_console_on_the_fast_clock() -> None:
         assert con.cmd("quit") == ["OK bye"]
         con.close()
         st.wait_log(r"console: 127\.0\.0\.1:\d+ closed: quit")
+        assert st.alive()
+
+
+def test_hostile_values_are_refused_and_the_console_stays_up() -> None:
+    """Non-finite values, values beyond full scale and values so large they overflow are
+    refused with the reason; the station keeps its command and keeps serving."""
+    with Station(IDEAL, "--no-ports", "--console", "tcp:0", port=None,
+                 wait_for=("console tcp",)) as st:
+        assert st.console_tcp
+        with connect(st.console_tcp) as sock, sock.makefile("rb") as f:  # what a person sees
+            greeting = f.readline()
+            assert greeting == (b'* vcontroller console of station "Ideal virtual test system": '
+                                b"HSM high, program run, interlock no.  Type help; lines "
+                                b"starting with '* ' are station events.\r\n")
+            sock.sendall(b"prompt off\r\n")
+            assert f.readline() == b"Ideal virtual test system> OK prompt off\r\n"
+        con = ConsoleLink.tcp(st.console_tcp)
+        assert con.ok('ramp "DOF 1" 3.5 0.1')[0].startswith("OK ramp ")
+        for bad, why in [
+            ('ramp "DOF 1" 1 1e308', "ramp time 1e+308 s is too long"),
+            ('ramp "DOF 1" 1 inf', "ramp time must be a finite number (got inf)"),
+            ('ramp "DOF 1" 1e308 0.1', 'ramp target for "DOF 1" 1e+308 is beyond the full '
+             'scale of "DOF 1 Displacement" (Displacement mode) [-1e+15, 1e+15]'),
+            ('ramp "DOF 1" -inf 0.1', 'ramp target for "DOF 1" must be a finite number'),
+            ('setpoint "DOF 1" inf', 'setpoint for "DOF 1" must be a finite number'),
+            ('setpoint "DOF 1" 1e308', "is beyond the full scale"),
+            ('setpoint "DOF 1" 1 -2', "setpoint time must not be negative"),
+            ('setpoint "DOF 1" 1 1e308', "setpoint time 1e+308 s is too long"),
+            ('gains "DOF 1" P=inf', "gain P must be a finite number"),
+            ('gains "DOF 1" P=1e308', "gain P 1e+308 is beyond"),
+            ('gains "DOF 1" P=2 Q=1', "unknown gain Q"),
+        ]:
+            out = con.cmd(bad)
+            assert len(out) == 1 and out[0].startswith("ERR") and why in out[0], (bad, out)
+        assert con.read("DOF 1 Command", "DOF 1 Displacement") == [3.5, 3.5]
+        status_line = con.ok("status")[1]
+        assert status_line.endswith("(setpoint 0.0 + program 3.5)"), status_line
+        assert st.alive()
+
+
+def test_setpoint_adds_to_the_running_sine_and_the_trip_shows_on_the_console() -> None:
+    """docs/console.md: a setpoint is added to the program command, as on the 793.  On the
+    uniaxial station's running sine a 20 mm setpoint moves the command by 20 mm, the error
+    detector (5 mm, program hold) trips, and the console is told as it happens."""
+    with Station(UNIAXIAL, "--no-ports", "--console", "tcp:0", port=None,
+                 wait_for=("console tcp",)) as st:
+        assert st.console_tcp
+        con = ConsoleLink.tcp(st.console_tcp)
+        con.ok("status")
+        (reply,) = con.ok('setpoint "Ch 1" 20')
+        m = re.fullmatch(r"OK setpoint 20\.0 mm, added to the program command \((\S+) mm now\): "
+                         r"command (\S+) mm", reply)
+        assert m, reply
+        assert float(m.group(2)) == 20.0 + float(m.group(1))
+        out = con.ok("status")
+        assert STATUS.match(out[0]).group(3) == "hold", out  # the error detector held it
+        ch = re.search(r"command (\S+) .*\(setpoint (\S+) \+ program (\S+)\)$", out[1])
+        assert ch, out
+        assert float(ch.group(2)) == 20.0
+        assert float(ch.group(1)) == float(ch.group(2)) + float(ch.group(3))
+        assert any(re.fullmatch(r'\* limit limits\[2\]: "Ch 1 Error" crossed its upper limit 5 '
+                                r"-> program hold at tick \d+ \(t = \S+ s\)", e)
+                   for e in con.events), con.events
+        help_text = "\n".join(con.ok("help"))
+        assert "ADDED to the program command: command = setpoint + program" in help_text
+        assert con.cmd('limit "Ch 1 Displacement" upper inf') == [
+            'ERR upper limit of "Ch 1 Displacement" must be a finite number (got inf)']
+        assert con.cmd('ramp "Ch 1" 1 1e308') == [
+            "ERR ramp time 1e+308 s is too long (at most 8.79609e+12 s, 9.0072e+15 ticks)"]
+        assert '"Ch 1 Displacement" upper 240 interlock on' in con.ok("limits")
         assert st.alive()

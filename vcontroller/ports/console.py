@@ -3,7 +3,14 @@
 Like a handset or a remote station console: status, signals, hydraulics, interlock reset,
 program run/hold/stop, setpoints, control modes and limits.  One command per line (names with
 spaces in double quotes); every reply ends with a line starting ``OK`` or ``ERR``, data lines
-come before it.  Type ``help`` for the list.
+come before it.  Type ``help`` for the list; docs/console.md describes it all.
+
+Each session is greeted with the station's name and gets a prompt (``NAME> ``, no end of
+line; ``prompt off`` for a script that reads lines).  Station events (limit trips, interlocks,
+HSM changes, calculation faults, clients connecting) are pushed to every session as they
+happen, as lines starting with ``* ``; an event raised while a session's command is being
+answered follows that reply.  A TCP session starts when it connects; a serial line or pty has
+no connect, so its session starts with the first line it sends (press Enter).
 
 Transports: ``tcp:PORT`` (bound to 127.0.0.1 unless --bind says otherwise), ``pty`` (the
 station creates a pseudo-terminal and prints its name, for pyserial, miniterm or a LabVIEW
@@ -22,6 +29,8 @@ from vcontroller.ports.transport import Hub, TcpConnection, TcpListener
 from vcontroller.station.control import StationError
 
 MAX_LINE = 4096
+MAX_PTY_PENDING = 1 << 16  # output waiting for a pty nobody reads is dropped past this
+EVENT = "* "  # the start of a pushed event line (and of the greeting)
 HELP = [
     "status                          station time, HSM, program state, interlocks, channels",
     "signals                         every signal with unit, fullscale and status",
@@ -30,8 +39,10 @@ HELP = [
     "reset                           interlock reset (prints what stays latched)",
     "interlocks                      the causes of a latched interlock",
     "run | hold | stop               program state",
-    "setpoint CHANNEL VALUE [TIME]   setpoint in the active mode's units, over TIME s",
-    "ramp CHANNEL VALUE TIME         ramp the command to VALUE over TIME s",
+    "setpoint CHANNEL VALUE [TIME]   setpoint in the active mode's units, over TIME s; it is",
+    "                                ADDED to the program command: command = setpoint + program",
+    "ramp CHANNEL VALUE TIME         ramp the command to VALUE over TIME s (absolute: the",
+    "                                program command goes to VALUE - setpoint)",
     "mode CHANNEL MODE               switch the control mode",
     "gains CHANNEL P=.. I=.. D=.. F=..  change the active mode's PIDF gains",
     "autooffset SIGNAL               zero a sensor's reading (limited to half its full scale)",
@@ -39,7 +50,11 @@ HELP = [
     "limits                          every limit detector",
     "limit SIGNAL upper|lower VALUE [on|off]",
     "channels                        control channels and their modes",
+    "prompt on|off                   the NAME> prompt (off for scripts that read lines)",
     "help | quit",
+    "Values must be finite and within full scale: a command within its active mode's",
+    "feedback, a limit within its signal.  Lines starting with '* ' are station events:",
+    "limit trips, interlocks, HSM changes, faults, clients connecting.",
 ]
 
 
@@ -47,14 +62,33 @@ def _fmt(v: float) -> str:
     return repr(float(v))
 
 
+def _printable(text: str) -> str:
+    """One line of text: control characters (a peer's name, a script's message) as spaces."""
+    return "".join(c if c.isprintable() else " " for c in text)
+
+
+class Session:
+    """One console conversation: where its bytes go, whether it shows the prompt, and the
+    events held back while its command is being answered."""
+
+    def __init__(self, write: Callable[[bytes], object], label: str):
+        self.write = write
+        self.label = label
+        self.prompt = True
+        self.greeted = False
+        self.held: list[str] = []
+
+
 class ConsoleCommands:
     """Parse one command line, act on the station, return the reply lines."""
 
     def __init__(self, station):
         self.station = station
+        self.session: Session | None = None  # the session being answered (for `prompt`)
 
-    def execute(self, line: str) -> tuple[list[str], bool]:
+    def execute(self, line: str, session: Session | None = None) -> tuple[list[str], bool]:
         """(reply lines, keep the connection open)."""
+        self.session = session
         try:
             words = shlex.split(line, posix=True)
         except ValueError as exc:
@@ -92,6 +126,17 @@ class ConsoleCommands:
     def c_quit(self, args):
         return []
 
+    def c_prompt(self, args):
+        if len(args) != 1 or args[0].lower() not in ("on", "off"):
+            raise ValueError("usage: prompt on|off")
+        if self.session is not None:
+            self.session.prompt = args[0].lower() == "on"
+        return [f"OK prompt {args[0].lower()}"]
+
+    def _unit(self, signal: str) -> str:
+        unit = next((i.unit for i in self.station.signals() if i.name == signal), "")
+        return f" {unit}" if unit else ""
+
     def c_status(self, args):
         s = self.station
         lines = [f"time {s.time():.6f} s  HSM {s.hsm_state()}  program {s.program_state()}  "
@@ -99,8 +144,10 @@ class ConsoleCommands:
         for c in s.channels():
             fb = next(m.feedback for m in c.modes if m.name == c.active_mode)
             cmd, val = s.read([f"{c.name} Command", fb])
+            sp, prog = s.command_parts(c.name)
             lines.append(f'channel "{c.name}" mode {c.active_mode}: command {_fmt(cmd)} '
-                         f'feedback "{fb}" {_fmt(val)} error {_fmt(cmd - val)}')
+                         f'feedback "{fb}" {_fmt(val)} error {_fmt(cmd - val)} '
+                         f"(setpoint {_fmt(sp)} + program {_fmt(prog)})")
         return lines
 
     def c_signals(self, args):
@@ -148,8 +195,13 @@ class ConsoleCommands:
         if len(args) not in (2, 3):
             raise ValueError("usage: setpoint CHANNEL VALUE [TIME]")
         t = self._num(args[2], "time") if len(args) == 3 else 0.0
-        self.station.set_setpoint(args[0], self._num(args[1], "setpoint"), t)
-        return []
+        s, channel, value = self.station, args[0], self._num(args[1], "setpoint")
+        s.set_setpoint(channel, value, t)
+        prog = s.command_parts(channel)[1]
+        unit = self._unit(f"{channel} Command")
+        when = f" in {t:g} s" if t > 0 else ""
+        return [f"OK setpoint {_fmt(value)}{unit}, added to the program command ({_fmt(prog)}"
+                f"{unit} now): command {_fmt(value + prog)}{unit}{when}"]
 
     def c_ramp(self, args):
         if len(args) != 3:
@@ -229,16 +281,25 @@ class _LineBuffer:
 
 
 class Console:
-    """Serves ConsoleCommands on one transport."""
+    """Serves ConsoleCommands on one transport, to one session per TCP connection (or the one
+    session of a serial line or pty), and pushes the station's events to every session."""
 
     def __init__(self, hub: Hub, station, spec: str, bind: str = "127.0.0.1",
                  log: Callable[[str], None] | None = None):
         self.hub = hub
+        self.station = station
         self.commands = ConsoleCommands(station)
         self.log = log or hub.log
         self.spec = spec
         self.name = ""
         self.port: int | None = None
+        self.sessions: list[Session] = []
+        self._answering: Session | None = None
+        self.prompt = _printable(str(getattr(station, "name", "station"))) + "> "
+        add = getattr(station, "add_listener", None)
+        if add is not None:
+            add(self.broadcast)
+            hub.closers.append(lambda: station.remove_listener(self.broadcast))
         if spec.startswith("tcp:"):
             self.listener = TcpListener(hub, bind, int(spec[4:]), "console", self._accept)
             self.port = self.listener.port
@@ -249,6 +310,58 @@ class Console:
         else:
             self._open_serial(spec)
 
+    # ----- sessions
+    def greeting(self) -> str:
+        s = self.station
+        return (f'{EVENT}vcontroller console of station "{_printable(s.name)}": HSM '
+                f"{s.hsm_state()}, program {s.program_state()}, interlock "
+                f"{'yes' if s.interlocks() else 'no'}.  Type help; lines starting with "
+                f"'{EVENT}' are station events.")
+
+    def _greet(self, session: Session) -> None:
+        session.greeted = True
+        session.write((self.greeting() + "\r\n" + (self.prompt if session.prompt else ""))
+                      .encode())
+
+    def _answer(self, session: Session, lines: list[str]) -> bool:
+        """Answer a session's complete lines; False when it asked to quit."""
+        out: list[str] = []
+        if not session.greeted:  # a serial line or pty: the first line starts the session
+            session.greeted = True
+            out.append(self.greeting())
+        keep = True
+        self._answering = session
+        try:
+            for line in lines:
+                reply, keep = self.commands.execute(line, session)
+                out += reply
+                out += session.held  # events the command raised come after its reply
+                session.held.clear()
+                if not keep:
+                    break
+        finally:
+            self._answering = None
+        data = "\r\n".join(out) + "\r\n" if out else ""
+        if keep and session.prompt:
+            data += self.prompt
+        if data:
+            session.write(data.encode())
+        return keep
+
+    def broadcast(self, text: str) -> None:
+        """Push one event line to every session (the station's listener; ports may call it)."""
+        line = EVENT + _printable(text)
+        for session in list(self.sessions):
+            if not session.greeted:
+                continue  # a serial line nobody has spoken on yet
+            if session is self._answering:
+                session.held.append(line)
+                continue
+            data = line + "\r\n"
+            if session.prompt:  # the prompt was showing: the event on its own line, then again
+                data = "\r\n" + data + self.prompt
+            session.write(data.encode())
+
     # ----- TCP
     def _accept(self, sock, addr) -> None:
         lines = _LineBuffer()
@@ -258,19 +371,22 @@ class Console:
             if got is None:
                 conn.close(f"line longer than {MAX_LINE} bytes")
                 return
-            for line in got:
-                out, keep = self.commands.execute(line)
-                conn.send(("\r\n".join(out) + "\r\n").encode() if out else b"")
-                if not keep:
-                    conn.flush()
-                    conn.close("quit")
-                    return
+            if got and not self._answer(session, got):
+                conn.flush()
+                conn.close("quit")
 
         def on_close(conn: TcpConnection, reason: str) -> None:
+            if session in self.sessions:
+                self.sessions.remove(session)
             self.log(f"console: {conn.peer} closed: {reason}")
+            self.broadcast(f"console: {conn.peer} closed: {reason}")
 
         conn = TcpConnection(self.hub, sock, addr, "console", on_data, on_close)
+        session = Session(conn.send, conn.peer)
         self.log(f"console: {conn.peer} connected")
+        self.broadcast(f"console: {conn.peer} connected")  # to the sessions already there
+        self.sessions.append(session)
+        self._greet(session)
 
     # ----- pty / serial
     def _open_pty(self) -> None:
@@ -284,32 +400,65 @@ class Console:
         self._slave = slave  # keep it open so the pty survives the far end closing
         self.name = os.ttyname(slave)
         self._lines = _LineBuffer()
+        self._pending = bytearray()  # output the pty has no room for yet
+        self._writing = False
+        self._dropping = False
         self.hub.register(master, selectors.EVENT_READ, self._pty_ready)
         self.hub.closers.append(self._close_pty)
+        self.sessions.append(Session(self._pty_write, self.name))
         self.log(f"console: pty {self.name}")
 
     def _pty_ready(self, mask: int) -> None:
+        if mask & selectors.EVENT_WRITE:
+            self._pty_flush()
+        if not mask & selectors.EVENT_READ:
+            return
         try:
             data = os.read(self._master, 4096)
         except (BlockingIOError, InterruptedError):
             return
         except OSError:
             return  # EIO when nobody has the slave open: wait for the next one
-        self._serve(data, self._pty_write)
+        self._serve(data)
 
     def _pty_write(self, data: bytes) -> None:
-        view = memoryview(data)
-        while view:
+        """Never blocks: what the pty has no room for waits (bounded) for it to drain."""
+        if not self._pending:
             try:
-                n = os.write(self._master, view)
-            except BlockingIOError:
-                import select
-
-                select.select([], [self._master], [], 0.1)
-                continue
+                n = os.write(self._master, data)
+            except (BlockingIOError, InterruptedError):
+                n = 0
             except OSError:
                 return
-            view = view[n:]
+            if n == len(data):
+                return
+            data = data[n:]
+        self._pending += data
+        if len(self._pending) > MAX_PTY_PENDING:
+            if not self._dropping:
+                self.log(f"console: pty {self.name}: nobody is reading; dropping "
+                         f"{len(self._pending)} bytes of output")
+            self._dropping = True
+            self._pending.clear()
+        self._pty_flush()
+
+    def _pty_flush(self) -> None:
+        while self._pending:
+            try:
+                n = os.write(self._master, self._pending)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                self._pending.clear()
+                break
+            del self._pending[:n]
+        if not self._pending:
+            self._dropping = False
+        want = bool(self._pending)
+        if want != self._writing:
+            self._writing = want
+            self.hub.modify(self._master, selectors.EVENT_READ | (selectors.EVENT_WRITE if want
+                                                                  else 0), self._pty_ready)
 
     def _close_pty(self) -> None:
         self.hub.unregister(self._master)
@@ -334,6 +483,7 @@ class Console:
         else:
             self.hub.pollers.append(self._serial_poll)  # e.g. loop://: no descriptor
         self.hub.closers.append(self._serial.close)
+        self.sessions.append(Session(self._serial_write, url))
         self.log(f"console: serial {url}")
 
     def _serial_poll(self) -> bool:
@@ -347,15 +497,22 @@ class Console:
             self.log(f"console {self.name}: read failed: {exc}")
             return
         if data:
-            self._serve(data, self._serial.write)
+            self._serve(data)
 
-    def _serve(self, data: bytes, write: Callable[[bytes], object]) -> None:
+    def _serial_write(self, data: bytes) -> None:
+        try:
+            self._serial.write(data)
+        except Exception as exc:  # a write timeout or a vanished device: not the station's end
+            self.log(f"console {self.name}: write failed: {exc}")
+
+    def _serve(self, data: bytes) -> None:
+        """Input from the one session of a pty or serial line."""
+        session = self.sessions[0]
         got = self._lines.lines(data)
         if got is None:
             self._lines = _LineBuffer()
-            write(f"ERR line longer than {MAX_LINE} bytes\r\n".encode())
+            session.write(f"ERR line longer than {MAX_LINE} bytes\r\n".encode())
             return
-        for line in got:
-            out, _keep = self.commands.execute(line)
-            if out:
-                write(("\r\n".join(out) + "\r\n").encode())
+        if got and not self._answer(session, got):
+            session.greeted = False  # quit: the next line starts a new session (greeted)
+            session.prompt = True

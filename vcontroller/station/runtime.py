@@ -236,6 +236,8 @@ class StationRuntime:
                 if action == "interlock":
                     self._causes.append(cause)
                 text = f"{cause} at {when}"
+                if action in ("interlock", "station power off"):  # the HSM dropped with it
+                    text += "; HSM off"
             elif kind == EV_INVALID:
                 ch = self.program.channels[index]
                 fb = self.active_feedback(ch.cfg.name)
@@ -455,6 +457,8 @@ class StationRuntime:
                 self.set("h_ilk", False)
                 self.set(self._signal_ident["Interlock"], 0.0)
                 self._causes = []
+                self.log("interlock reset: the station is no longer interlocked")
+                self.notify("interlock reset: the station is no longer interlocked")
             else:
                 self._causes = blocking
         return remaining
