@@ -127,6 +127,10 @@ def test_pty_console_commands_act_on_the_station(pty_station: Station, pty: Cons
     pty.wait_read("Ch 1 Command", lambda c: c == 2.0)  # exactly: setpoint + held ramp (0)
     pty.wait_read("Ch 1 Displacement", lambda x: abs(x - 2.0) < 0.05)  # the servo follows
     assert abs(pty.read("Ch 1 Error")[0]) < 0.05
+    # the swivel slid all the way here (about 3.6 kN of friction): half a second of station
+    # time for it to stick, so the readings below are taken at rest
+    arrived = pty.read("Time")[0]
+    pty.wait_read("Time", lambda t: t > arrived + 0.5)
 
     # auto offset: the force reading is zeroed.  At rest the swivel's presliding friction
     # follows the servo's micrometre dither, so compare with the spread of a few readings.
