@@ -105,6 +105,8 @@ class ConsoleCommands:
             return [f"ERR {exc}"], True
         except (ValueError, IndexError, TypeError) as exc:
             return [f"ERR {exc}"], True
+        except Exception as exc:  # the last guard: bad input never stops the station
+            return [f"ERR cannot do {words[0]!r}: {type(exc).__name__}: {exc}"], True
         if cmd == "quit":
             return ["OK bye"], False
         if not (out and out[-1].startswith(("OK", "ERR"))):
@@ -297,9 +299,10 @@ class Console:
         self._answering: Session | None = None
         self.prompt = _printable(str(getattr(station, "name", "station"))) + "> "
         add = getattr(station, "add_listener", None)
-        if add is not None:
+        remove = getattr(station, "remove_listener", None)
+        if add is not None and remove is not None:
             add(self.broadcast)
-            hub.closers.append(lambda: station.remove_listener(self.broadcast))
+            hub.closers.append(lambda: remove(self.broadcast))
         if spec.startswith("tcp:"):
             self.listener = TcpListener(hub, bind, int(spec[4:]), "console", self._accept)
             self.port = self.listener.port

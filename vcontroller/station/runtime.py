@@ -243,7 +243,7 @@ class StationRuntime:
                 fb = self.active_feedback(ch.cfg.name)
                 cause = f'control channel "{ch.cfg.name}": INVALID active feedback "{fb}"'
                 self._causes.append(cause)
-                text = f"interlock: {cause} at {when}"
+                text = f"interlock: {cause} at {when}; HSM off"
             elif kind == EV_HSM:
                 text = f"HSM {self.hsm_state()} at {when}"
             else:  # pragma: no cover - the tick function reports only the kinds above
