@@ -3,11 +3,15 @@
 Everything here is in station (system) units: mm, kN, s, unless a signal's unit says otherwise.
 The running station (``vcontroller.loop.runner``) implements ``StationControl``; ports call it
 between ticks, never from another thread.
+
+An operation either does all it was asked or refuses with a StationError and changes nothing:
+values must be finite, a command within its active mode's feedback full scale, a limit within
+its signal's full scale (docs/console.md, "What is refused").
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -106,7 +110,14 @@ class StationControl(Protocol):
 
     def ramp_done(self, ramp_id: int) -> bool: ...
 
-    def set_setpoint(self, channel: str, value: float, ramp_time: float = 0.0) -> None: ...
+    def set_setpoint(self, channel: str, value: float, ramp_time: float = 0.0) -> None:
+        """Move the channel's setpoint to ``value`` over ``ramp_time`` s.  The setpoint is
+        added to the program command, as on the 793: command = setpoint + program."""
+        ...
+
+    def command_parts(self, channel: str) -> tuple[float, float]:
+        """(setpoint, program command) as of the last tick; their sum is the command."""
+        ...
 
     def set_gains(self, channel: str, **gains: float) -> None:
         """Change the active mode's P, I, D, F gains."""
@@ -129,4 +140,15 @@ class StationControl(Protocol):
 
     def matrix(self, kind: str, dofs: Sequence[str]) -> list[list[float]]:
         """Specimen matrix "k_init", "k_tangent", "damp" or "mass" for the named channels."""
+        ...
+
+    def add_listener(self, listener: Callable[[str], None]) -> None:
+        """Have ``listener(message)`` called on each station event (limit trips, interlocks,
+        HSM changes, faults, and what ``notify`` is given); the console pushes them."""
+        ...
+
+    def remove_listener(self, listener: Callable[[str], None]) -> None: ...
+
+    def notify(self, message: str) -> None:
+        """Report an event to every listener, e.g. a port's "client connected"."""
         ...

@@ -148,6 +148,7 @@ class StationRuntime:
         self._command_range = {c.cfg.name: tuple(self.full_scale(m.feedback) for m in c.cfg.modes)
                                for c in program.channels}
         self._listeners: list[Callable[[str], None]] = []
+        self._max_ramp_time = MAX_TICKS / self.system_rate
 
     # ----- state access
     def get(self, ident: str):
@@ -484,7 +485,7 @@ class StationRuntime:
         Every target must be finite and within its active mode's feedback full scale; a
         refusal changes nothing.  On every hybrid trial's path: one comparison per target.
         """
-        if not 0.0 <= ramp_time <= MAX_TICKS / self.system_rate:
+        if not 0.0 <= ramp_time <= self._max_ramp_time:
             _duration(ramp_time, "ramp time", self.system_rate)  # raises with the reason
         S = self.S
         n = float(max(1, round(ramp_time * self.system_rate)))
