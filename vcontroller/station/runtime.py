@@ -16,7 +16,16 @@ import traceback
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
-from vcontroller.station.build import (
+from vcontroller.station import layout as L
+from vcontroller.station.codegen import StationProgram
+from vcontroller.station.control import (
+    ChannelInfo,
+    LimitInfo,
+    ModeInfo,
+    SignalInfo,
+    StationError,
+)
+from vcontroller.station.layout import (
     EV_FAULT,
     EV_HSM,
     EV_INVALID,
@@ -26,14 +35,6 @@ from vcontroller.station.build import (
     SRC_HOLD,
     SRC_RAMP,
     STOP,
-    StationProgram,
-)
-from vcontroller.station.control import (
-    ChannelInfo,
-    LimitInfo,
-    ModeInfo,
-    SignalInfo,
-    StationError,
 )
 
 INVALID_FEEDBACK_MESSAGE = ("Cannot turn on hydraulic power because one or more of the control "
@@ -98,13 +99,11 @@ class StationRuntime:
         self._units = {u.index: u for u in program.units}
         self.trip_count = 0
         # S indices of each channel's ramp fields: ramp() is on every hybrid trial's path
-        fields = ("prog", "spt", "r0", "rt", "rd", "rn", "ri", "rid", "src", "rdone")
-        self._ramp_ix = {c.cfg.name: tuple(self.ix[c.prefix + f] for f in fields)
+        self._ramp_ix = {c.cfg.name: tuple(self.ix[c.prefix + f] for f in L.RAMP_SLOTS)
                          for c in program.channels}
         self._ramp_end = -1  # tick by which every ramp started so far is done (if running)
         self._sp_end = -1  # tick by which every setpoint change has arrived
-        self._h_ix = tuple(self.ix[k] for k in ("h_run", "h_p", "h_goal", "h_step", "h_next",
-                                                "h_nstep"))
+        self._h_ix = tuple(self.ix[k] for k in L.HSM_SLOTS)
 
     # ----- state access
     def get(self, ident: str):
@@ -122,7 +121,7 @@ class StationRuntime:
     # ----- running
     def attach_recording(self, buffer: RecordingBuffer) -> None:
         self.recording = buffer
-        self.set("_rec", True)
+        self.set(L.RECORDING, True)
 
     def run(self, n: int) -> None:
         """Advance n ticks (the caller paces them for real time)."""
@@ -159,7 +158,8 @@ class StationRuntime:
                 lim = self.cfg.limits[index]
                 side = "upper" if what > 0 else "lower"
                 action = lim.upper_action if what > 0 else lim.lower_action
-                bound = self.get(f"l{index}_{'up' if what > 0 else 'lo'}")  # as set now
+                bound = self.get(L.limit_prefix(index) + (L.LIMIT_UPPER if what > 0
+                                                            else L.LIMIT_LOWER))  # as set now
                 self.trip_count += 1
                 cause = (f'limit {lim.key}: "{lim.signal}" crossed its {side} limit {bound:g} '
                          f"-> {action}")
@@ -191,16 +191,9 @@ class StationRuntime:
         return f"{where}: run-time fault: {what}"
 
     def _span_of_station_line(self, u, lineno: int | None):
-        if lineno is None:
-            return None
-        text = self.program.source.splitlines()
-        # the unit's lines are emitted verbatim; find which one this is by content and order
-        unit_lines = u.result.unit.lines
-        target = text[lineno - 1].strip() if 0 < lineno <= len(text) else ""
-        for _indent, code, span in unit_lines:
-            if code.strip() == target and span is not None:
-                return span
-        return None
+        # the generator kept which script span each generated line came from
+        unit, span = self.program.line_spans.get(lineno, (None, None))
+        return span if unit == u.index else None
 
     # ----- StationControl
     def time(self) -> float:
@@ -223,7 +216,7 @@ class StationRuntime:
         for i, s in enumerate(self.cfg.sensors):
             if s.signal == name:
                 lo, hi = s.range if s.range is not None else (sig.min, sig.max)
-                raw = v + self.get(f"x{i}_off")
+                raw = v + self.get(L.sensor_prefix(i) + L.SENSOR_OFFSET)
                 if raw >= hi or raw <= lo:
                     return "saturated"
         if v > sig.max or v < sig.min:
@@ -236,7 +229,7 @@ class StationRuntime:
         out = []
         for c in self.program.channels:
             modes = tuple(ModeInfo(m.name, m.feedback) for m in c.cfg.modes)
-            active = c.cfg.modes[self.get(c.prefix + "mode")].name
+            active = c.cfg.modes[self.get(c.prefix + L.CH_MODE)].name
             out.append(ChannelInfo(c.cfg.name, modes, active))
         return out
 
@@ -249,7 +242,7 @@ class StationRuntime:
 
     def active_feedback(self, channel: str) -> str:
         c = self._ch(channel)
-        return c.cfg.modes[self.get(c.prefix + "mode")].feedback
+        return c.cfg.modes[self.get(c.prefix + L.CH_MODE)].feedback
 
     def set_control_mode(self, channel: str, mode: str) -> None:
         c = self._ch(channel)
@@ -258,24 +251,24 @@ class StationRuntime:
             raise StationError(f'control channel "{channel}" has no control mode "{mode}" '
                                f"(modes: {', '.join(names)})")
         j = names.index(mode)
-        if j == self.get(c.prefix + "mode"):
+        if j == self.get(c.prefix + L.CH_MODE):
             return
         m = c.cfg.modes[j]
         p = c.prefix
-        self.set(p + "mode", j)
+        self.set(p + L.CH_MODE, j)
         for k in ("P", "I", "D", "F"):
             self.set(p + k, getattr(m, k))
-        self.set(p + "flt", m.lowpass > 0)
-        self.set(p + "a", 1.0 - math.exp(-2.0 * math.pi * m.lowpass / self.system_rate)
+        self.set(p + L.CH_FILTERED, m.lowpass > 0)
+        self.set(p + L.CH_ALPHA, 1.0 - math.exp(-2.0 * math.pi * m.lowpass / self.system_rate)
                  if m.lowpass > 0 else 1.0)
         # bumpless: the new mode starts commanding what it now measures
         fb = self.value(m.feedback)
         cmd_now = self.value(c.cfg.command_signal)
-        self.set(p + "i", 0.0)
-        self.set(p + "first", True)
-        self.set(p + "lp", 0.0)
-        self.set(p + "src", SRC_HOLD)
-        self.set(p + "prog", fb - self.get(p + "sp"))
+        self.set(p + L.CH_INTEGRAL, 0.0)
+        self.set(p + L.CH_FIRST, True)
+        self.set(p + L.CH_LOWPASS, 0.0)
+        self.set(p + L.CH_SOURCE, SRC_HOLD)
+        self.set(p + L.CH_PROGRAM, fb - self.get(p + L.CH_SETPOINT))
         self.log(f'control channel "{channel}": control mode {mode} (command {cmd_now:g} -> '
                  f"{fb:g}, its feedback)")
 
@@ -287,7 +280,7 @@ class StationRuntime:
             self.set(c.prefix + k, float(v))
 
     def hsm_state(self) -> str:
-        p = self.get("h_p")
+        p = self.get(L.HSM_PRESSURE)
         if p >= 1.0:
             return "high"
         if p >= self.cfg.hydraulics.low_pressure:
@@ -308,10 +301,10 @@ class StationRuntime:
         if state not in ("off", "low", "high"):
             raise StationError(f'HSM state must be off, low or high, not "{state}"')
         if state == "off":
-            self.set("h_goal", 0.0)
-            self.set("h_step", math.inf)
+            self.set(L.HSM_GOAL, 0.0)
+            self.set(L.HSM_STEP, math.inf)
             return
-        if self.get("h_ilk"):
+        if self.get(L.INTERLOCKED):
             raise StationError("Cannot turn on hydraulic power: the station is interlocked ("
                                + "; ".join(self._causes or ["interlock"]) + "). Reset first.")
         if self.invalid_feedbacks():
@@ -320,29 +313,29 @@ class StationRuntime:
         h = self.cfg.hydraulics
         low = h.low_pressure
         goal = 1.0 if state == "high" else low
-        now = self.get("h_p")
-        self.set("h_next", 0.0)
+        now = self.get(L.HSM_PRESSURE)
+        self.set(L.HSM_NEXT, 0.0)
         if goal == now:
-            self.set("h_goal", goal)
+            self.set(L.HSM_GOAL, goal)
             return
         if h.turn_on_time <= 0 or goal < now:
-            self.set("h_goal", goal)
-            self.set("h_step", math.inf)
+            self.set(L.HSM_GOAL, goal)
+            self.set(L.HSM_STEP, math.inf)
             return
         # off -> low and low -> high each take the turn-on time, as the HSM's two stages
         ticks = h.turn_on_time * self.system_rate
         if now < low:
-            self.set("h_goal", low)
-            self.set("h_step", low / ticks)
+            self.set(L.HSM_GOAL, low)
+            self.set(L.HSM_STEP, low / ticks)
             if goal > low:
-                self.set("h_next", goal)
-                self.set("h_nstep", (1.0 - low) / ticks)
+                self.set(L.HSM_NEXT, goal)
+                self.set(L.HSM_NEXT_STEP, (1.0 - low) / ticks)
         else:
-            self.set("h_goal", goal)
-            self.set("h_step", (1.0 - low) / ticks)
+            self.set(L.HSM_GOAL, goal)
+            self.set(L.HSM_STEP, (1.0 - low) / ticks)
 
     def interlocks(self) -> list[str]:
-        return list(self._causes) if self.get("h_ilk") else []
+        return list(self._causes) if self.get(L.INTERLOCKED) else []
 
     def reset_interlocks(self) -> list[str]:
         """Interlock Reset: restart stopped calculations, clear latches whose cause is gone.
@@ -351,17 +344,19 @@ class StationRuntime:
         tick, as on the 793.
         """
         for u in self.program.units:
-            if not self.get(u.prefix + "on"):
-                self.set(u.prefix + "on", True)
+            if not self.get(u.prefix + L.UNIT_ON):
+                self.set(u.prefix + L.UNIT_ON, True)
                 self.log(f'calculated signal "{u.name}" restarted by reset')
         remaining: list[str] = []
         blocking: list[str] = []  # limits whose action is an interlock and still beyond
         for i, lim in enumerate(self.cfg.limits):
-            p = f"l{i}_"
+            p = L.limit_prefix(i)
             v = self.value(lim.signal)
-            for side, action, beyond in (("u", lim.upper_action, v > self.get(p + "up")),
-                                         ("l", lim.lower_action, v < self.get(p + "lo"))):
-                if not self.get(p + "t" + side):
+            up, lo = self.get(p + L.LIMIT_UPPER), self.get(p + L.LIMIT_LOWER)
+            for side, action, beyond in (("u", lim.upper_action, v > up),
+                                         ("l", lim.lower_action, v < lo)):
+                tripped = p + (L.LIMIT_TRIPPED_UPPER if side == "u" else L.LIMIT_TRIPPED_LOWER)
+                if not self.get(tripped):
                     continue
                 if beyond:
                     text = (f'limit {lim.key}: "{lim.signal}" = {v:g} is still beyond its '
@@ -370,10 +365,10 @@ class StationRuntime:
                     if action == "interlock":
                         blocking.append(text)
                 else:
-                    self.set(p + "t" + side, False)
-        if self.get("h_ilk"):
+                    self.set(tripped, False)
+        if self.get(L.INTERLOCKED):
             if not blocking:
-                self.set("h_ilk", False)
+                self.set(L.INTERLOCKED, False)
                 self.set(self._signal_ident["Interlock"], 0.0)
                 self._causes = []
             else:
@@ -381,15 +376,15 @@ class StationRuntime:
         return remaining
 
     def program_state(self) -> str:
-        return {RUN: "run", HOLD: "hold", STOP: "stop"}[self.get("h_run")]
+        return {RUN: "run", HOLD: "hold", STOP: "stop"}[self.get(L.PROGRAM_STATE)]
 
     def set_program_state(self, state: str) -> None:
         code = {"run": RUN, "hold": HOLD, "stop": STOP}.get(state)
         if code is None:
             raise StationError(f'program state must be run, hold or stop, not "{state}"')
-        if code == RUN and self.get("h_ilk"):
+        if code == RUN and self.get(L.INTERLOCKED):
             raise StationError("the station is interlocked; reset first")
-        self.set("h_run", code)
+        self.set(L.PROGRAM_STATE, code)
         if code == RUN:  # held ramps resume: they finish this many ticks from now
             self._ramp_end = self.tick + self.ticks_to_finish_ramps()
         self.set(self._signal_ident["Run/Stop"], 1.0 if code == RUN else 0.0)
@@ -432,7 +427,7 @@ class StationRuntime:
             return ramp_id <= self._ramp_seq
         S = self.S
         for ix in chans:
-            if S[ix[7]] == ramp_id and S[ix[9]] != ramp_id:  # still this ramp, not completed
+            if S[ix[L.R_ID]] == ramp_id and S[ix[L.R_DONE]] != ramp_id:  # running, not done
                 return False
         del self._ramps[ramp_id]
         return True
@@ -443,7 +438,7 @@ class StationRuntime:
         ix = self._ramp_ix.get(channel)
         if ix is None:
             self._ch(channel)
-        self.S[ix[8]] = SRC_HOLD
+        self.S[ix[L.R_SOURCE]] = SRC_HOLD
 
     def reader(self, names: Sequence[str]) -> Callable[[], list[float]]:
         """A fast reader of fixed signals (for a port's replies): no lookups per call."""
@@ -453,14 +448,14 @@ class StationRuntime:
 
     def ramping(self) -> bool:
         S = self.S
-        return any(S[ix[8]] == SRC_RAMP for ix in self._ramp_ix.values())
+        return any(S[ix[L.R_SOURCE]] == SRC_RAMP for ix in self._ramp_ix.values())
 
     def ticks_to_finish_ramps(self) -> int:
         S = self.S
         left = 0
         for ix in self._ramp_ix.values():  # (prog, spt, r0, rt, rd, rn, ri, rid, src, rdone)
-            if S[ix[8]] == SRC_RAMP:
-                n = int(S[ix[5]] - S[ix[6]])
+            if S[ix[L.R_SOURCE]] == SRC_RAMP:
+                n = int(S[ix[L.R_TICKS]] - S[ix[L.R_ELAPSED]])
                 if n > left:
                     left = n
         return left
@@ -493,11 +488,11 @@ class StationRuntime:
         value = float(value)
         if value != value:
             raise StationError("setpoint must be a number")
-        delta = abs(value - self.get(p + "sp"))
+        delta = abs(value - self.get(p + L.CH_SETPOINT))
         step = math.inf if ramp_time <= 0 or delta == 0 else delta / (ramp_time *
                                                                       self.system_rate)
-        self.set(p + "sps", step)
-        self.set(p + "spt", value)
+        self.set(p + L.CH_SETPOINT_STEP, step)
+        self.set(p + L.CH_SETPOINT_TARGET, value)
         ticks = 1 if step == math.inf else math.ceil(delta / step) + 1
         self._sp_end = max(self._sp_end, self.tick + ticks)
 
@@ -511,13 +506,13 @@ class StationRuntime:
             if s.signal == signal:
                 sig = self.program.signals[signal]
                 lo, hi = s.range if s.range is not None else (sig.min, sig.max)
-                offset = self.value(signal) + self.get(f"x{i}_off")
+                offset = self.value(signal) + self.get(L.sensor_prefix(i) + L.SENSOR_OFFSET)
                 limit = (hi - lo) / 4.0  # half of the half-span full scale
                 if not math.isfinite(offset) or abs(offset) > limit:
                     raise StationError(f'auto offset of "{signal}" would be {offset:g}, beyond '
                                        f"half its full scale (+-{limit:g})")
-                old = self.get(f"x{i}_off")
-                self.set(f"x{i}_off", offset)
+                old = self.get(L.sensor_prefix(i) + L.SENSOR_OFFSET)
+                self.set(L.sensor_prefix(i) + L.SENSOR_OFFSET, offset)
                 # the reading changes now, not only at the next tick
                 self.set(self._signal_ident[signal], self.value(signal) - (offset - old))
                 self.log(f'auto offset "{signal}": offset {offset:g}')
@@ -534,20 +529,22 @@ class StationRuntime:
                 if not abs(offset) <= limit:
                     raise StationError(f"offset {offset:g} is beyond half the full scale of "
                                        f'"{signal}" (+-{limit:g})')
-                self.set(f"x{i}_off", float(offset))
+                self.set(L.sensor_prefix(i) + L.SENSOR_OFFSET, float(offset))
                 return
         raise StationError(f'"{signal}" is not a conditioned sensor signal')
 
     def limits(self) -> Sequence[LimitInfo]:
         out = []
         for i, lim in enumerate(self.cfg.limits):
-            p = f"l{i}_"
+            p = L.limit_prefix(i)
             if lim.upper is not None:
-                out.append(LimitInfo(lim.signal, "upper", self.get(p + "up"), lim.upper_action,
-                                     bool(self.get(p + "on")), bool(self.get(p + "tu"))))
+                out.append(LimitInfo(lim.signal, "upper", self.get(p + L.LIMIT_UPPER),
+                                     lim.upper_action, bool(self.get(p + L.LIMIT_ON)),
+                                     bool(self.get(p + L.LIMIT_TRIPPED_UPPER))))
             if lim.lower is not None:
-                out.append(LimitInfo(lim.signal, "lower", self.get(p + "lo"), lim.lower_action,
-                                     bool(self.get(p + "on")), bool(self.get(p + "tl"))))
+                out.append(LimitInfo(lim.signal, "lower", self.get(p + L.LIMIT_LOWER),
+                                     lim.lower_action, bool(self.get(p + L.LIMIT_ON)),
+                                     bool(self.get(p + L.LIMIT_TRIPPED_LOWER))))
         return out
 
     def set_limit(self, signal: str, kind: str, value: float, action: str | None = None,
@@ -556,10 +553,10 @@ class StationRuntime:
             raise StationError('limit kind must be "upper" or "lower"')
         for i, lim in enumerate(self.cfg.limits):
             if lim.signal == signal and (getattr(lim, kind) is not None):
-                p = f"l{i}_"
-                self.set(p + ("up" if kind == "upper" else "lo"), float(value))
+                p = L.limit_prefix(i)
+                self.set(p + (L.LIMIT_UPPER if kind == "upper" else L.LIMIT_LOWER), float(value))
                 if enabled is not None:
-                    self.set(p + "on", bool(enabled))
+                    self.set(p + L.LIMIT_ON, bool(enabled))
                 if action is not None and action != (lim.upper_action if kind == "upper"
                                                       else lim.lower_action):
                     raise StationError("changing a limit's action needs a station file change")
@@ -596,7 +593,7 @@ class StationRuntime:
 
     def status_line(self) -> str:
         parts = [f"t={self.time():9.3f}s", f"HSM {self.hsm_state()}", self.program_state()]
-        if self.get("h_ilk"):
+        if self.get(L.INTERLOCKED):
             parts.append("INTERLOCK")
         for c in self.program.channels:
             name = c.cfg.name
