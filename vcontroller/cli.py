@@ -57,6 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("files", nargs="+", metavar="FILE", help="a .calc script or a station .toml")
     p.add_argument("--rate", type=int, default=None, help="system rate in Hz (default 1024)")
     p.add_argument("--quiet", "-q", action="store_true", help="print diagnostics only")
+    p.add_argument("--dump-source", action="store_true",
+                   help="print each station's generated tick function (diagnostics to stderr)")
     p.set_defaults(func=_check)
 
     p = sub.add_parser(

@@ -1,4 +1,9 @@
-"""`vcontroller check FILE...`: every problem in every file, GCC-style, never a traceback."""
+"""`vcontroller check FILE...`: every problem in every file, GCC-style, never a traceback.
+
+``--dump-source`` prints each station's generated tick function instead (valid Python, each
+state slot and signal named in a comment; docs/python-api.md), with the report on stderr so
+the output can be saved and read.
+"""
 
 from __future__ import annotations
 
@@ -22,13 +27,29 @@ def check_station_file(path: str, rate: int | None) -> tuple[int, int, str]:
     return check_station(path)
 
 
+def station_source(path: str) -> str | None:
+    """The generated tick function of a station that builds; None if it has errors."""
+    from vcontroller.station.build import StationBuildError, build_station
+    from vcontroller.station.config import StationConfigError, load_station
+
+    try:
+        return build_station(load_station(path)).source
+    except (StationConfigError, StationBuildError):
+        return None
+
+
 def run(args: argparse.Namespace) -> int:
     errors = warnings = 0
-    out = sys.stdout
+    dump = getattr(args, "dump_source", False)
+    out = sys.stderr if dump else sys.stdout
     for path in args.files:
         try:
             if Path(path).suffix.lower() == ".toml":
                 e, w, text = check_station_file(path, args.rate)
+                if dump and e == 0:
+                    source = station_source(path)
+                    if source is not None:
+                        sys.stdout.write(source)
             else:
                 e, w, text = check_calc(path, args.rate or 1024)
         except Exception as exc:  # a bug must still not look like a crash to the user

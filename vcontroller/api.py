@@ -1,0 +1,918 @@
+"""``vcontroller.Station``: one door to a virtual station from Python (notebooks, tests, sweeps).
+
+Everything ``vcontroller run`` does, as calls: build a station from a file, a TOML string or a
+dict; run ticks; read signals; drive it as the console does (HSM, interlock reset, program
+state, control mode, gains, setpoints, ramps, limits, offsets); record to HDF5; and serve its
+hybrid ports and console from a background thread.  docs/python-api.md shows each with a
+runnable snippet.
+
+The station runs in the caller's process.  ``serve()`` runs the loop in a thread, which suits
+the fast clock (simulated time advances only as clients demand).  A real-time loop competes
+for the interpreter with the caller, so a rehearsal that must keep the system rate belongs in
+its own process, as ``vcontroller run --clock realtime`` does.  An openseespy client holds the
+interpreter while it waits on its socket, so it must run in another process than the station.
+
+Errors raise ``StationConfigError`` / ``StationBuildError`` whose ``str()`` is the text the
+CLI prints, and ``StationError`` for a request the station refuses; never ``SystemExit``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import json
+import math
+import re
+import threading
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from vcontroller.station import layout as L
+from vcontroller.station.build import StationBuildError, build_station
+from vcontroller.station.config import PROTOCOLS, StationConfig, StationConfigError
+from vcontroller.station.control import ChannelInfo, LimitInfo, StationError
+from vcontroller.station.runtime import StationRuntime
+
+__all__ = ["Server", "Station", "StationBuildError", "StationConfigError", "StationError"]
+
+IDLE_WAIT_S = 0.02  # how long the background fast loop waits for clients per turn
+
+
+# ----------------------------------------------------------------------------- loading
+def build_error_text(exc: StationBuildError) -> str:
+    """The text ``vcontroller run`` prints for a station that does not build."""
+    lines = [exc.rendered] if exc.rendered else []
+    lines += [p for p in exc.problems if not p.endswith("has errors")]
+    return "\n".join(lines)
+
+
+def _config_from_text(text: str, path: Path, overrides: Sequence[str]) -> StationConfig:
+    """``load_station`` for text already in hand (station/config.py's steps after reading)."""
+    import tomllib
+
+    from vcontroller.station import config as C
+    from vcontroller.station.toml_lines import key_lines
+
+    name = str(path)
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise StationConfigError([f"{name}: invalid TOML: {exc}"]) from None
+    origins, problems = C.apply_overrides(raw, list(overrides))
+    v = C._Validator(name, key_lines(text), origins)
+    v.problems.extend(problems)
+    v.table("root", raw, "")
+    if v.problems:
+        raise StationConfigError(v.problems)
+    cfg = C._build(raw, path, text, v)
+    if v.problems:
+        raise StationConfigError(v.problems)
+    return cfg
+
+
+_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def _toml_key(key: str) -> str:
+    return key if _BARE_KEY.match(key) else _toml_string(key)
+
+
+def _toml_string(s: str) -> str:
+    return json.dumps(s, ensure_ascii=False).replace("\x7f", "\\u007f")
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if v != v:
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return _toml_string(v)
+    if isinstance(v, Mapping):
+        return "{ " + ", ".join(f"{_toml_key(str(k))} = {_toml_value(x)}"
+                                for k, x in v.items()) + " }"
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise StationConfigError([f"<dict>: cannot write {type(v).__name__} {v!r} as TOML"])
+
+
+def _toml_table(d: Mapping, prefix: str, out: list[str]) -> None:
+    """``d`` as TOML: plain keys, then sub-tables, then arrays of tables."""
+    subs, arrays = [], []
+    for k, v in d.items():
+        key = _toml_key(str(k))
+        if isinstance(v, Mapping):
+            subs.append((key, v))
+        elif isinstance(v, list) and v and all(isinstance(x, Mapping) for x in v):
+            arrays.append((key, v))
+        else:
+            out.append(f"{key} = {_toml_value(v)}")
+    for key, v in subs:
+        out.append(f"\n[{prefix}{key}]")
+        _toml_table(v, f"{prefix}{key}.", out)
+    for key, items in arrays:
+        for item in items:
+            out.append(f"\n[[{prefix}{key}]]")
+            _toml_table(item, f"{prefix}{key}.", out)
+
+
+def toml_text(d: Mapping[str, Any]) -> str:
+    """A station dict as TOML text (what a recording stores as its station file)."""
+    out: list[str] = []
+    _toml_table(d, "", out)
+    return "\n".join(out).lstrip("\n") + "\n"
+
+
+# ----------------------------------------------------------------------------- the station
+class Station:
+    """A virtual station in this process: build it, run ticks, drive it, record, serve.
+
+    Make one with ``Station.from_file``, ``Station.from_toml`` or ``Station.from_dict``.  The
+    station's start-up hydraulics state (``hydraulics.startup``) is requested at once; the
+    pressure rises as ticks run.
+
+    Parameters
+    ----------
+    cfg : StationConfig
+        A validated station (``vcontroller.station.config.load_station``).
+    log : callable, optional
+        Called with each station log line (default: written to stderr, as the CLI does).
+
+    Raises
+    ------
+    StationBuildError
+        The station does not build; ``str()`` is the CLI's report.
+    """
+
+    def __init__(self, cfg: StationConfig, log: Callable[[str], None] | None = None):
+        try:
+            program = build_station(cfg)
+        except StationBuildError as exc:
+            err = StationBuildError(exc.problems, exc.rendered, exc.bags)
+            err.args = (build_error_text(exc),)
+            raise err from None
+        self.diagnostics = "\n".join(b.render() for b in program.bags if b.items)
+        self.runtime = StationRuntime(program, log=log)
+        self._lock = threading.RLock()  # held by the background loop while it works
+        self._server: Server | None = None
+        self.runtime.start()
+
+    # ----- constructors
+    @classmethod
+    def from_file(cls, path: str | Path, overrides: Sequence[str] = (), seed: int | None = None,
+                  log: Callable[[str], None] | None = None) -> Station:
+        """A station from its TOML file.
+
+        Parameters
+        ----------
+        path : str or Path
+            The station file; scripts and profiles are found relative to it.
+        overrides : sequence of str
+            ``"KEY=VALUE"`` changes by dotted path, as ``vcontroller run --set``.
+        seed : int, optional
+            Noise seed (overrides ``station.seed``), as ``--seed``.
+        log : callable, optional
+            Called with each station log line (default: stderr).
+
+        Returns
+        -------
+        Station
+            The built station at tick 0.
+        """
+        from vcontroller.station.config import load_station
+
+        sets = list(overrides) + ([f"station.seed={seed}"] if seed is not None else [])
+        return cls(load_station(path, sets), log=log)
+
+    @classmethod
+    def from_toml(cls, text: str, base_dir: str | Path = ".", overrides: Sequence[str] = (),
+                  seed: int | None = None, log: Callable[[str], None] | None = None) -> Station:
+        """A station from TOML text.
+
+        Parameters
+        ----------
+        text : str
+            The station file's text.
+        base_dir : str or Path
+            Where relative script and profile paths start (the station file's folder).
+        overrides : sequence of str
+            ``"KEY=VALUE"`` changes by dotted path, as ``vcontroller run --set``.
+        seed : int, optional
+            Noise seed (overrides ``station.seed``).
+        log : callable, optional
+            Called with each station log line (default: stderr).
+
+        Returns
+        -------
+        Station
+            The built station at tick 0; messages name the file ``BASE_DIR/<string>``.
+        """
+        sets = list(overrides) + ([f"station.seed={seed}"] if seed is not None else [])
+        return cls(_config_from_text(text, Path(base_dir) / "<string>", sets), log=log)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any], base_dir: str | Path = ".",
+                  overrides: Sequence[str] = (), seed: int | None = None,
+                  log: Callable[[str], None] | None = None) -> Station:
+        """A station from a dict shaped like the parsed station file.
+
+        Parameters
+        ----------
+        d : mapping
+            Tables and values as ``tomllib.load`` would give them (it is not modified).
+        base_dir : str or Path
+            Where relative script and profile paths start.
+        overrides : sequence of str
+            ``"KEY=VALUE"`` changes by dotted path, as ``vcontroller run --set``.
+        seed : int, optional
+            Noise seed (overrides ``station.seed``).
+        log : callable, optional
+            Called with each station log line (default: stderr).
+
+        Returns
+        -------
+        Station
+            The built station at tick 0.  It is built from ``toml_text(d)``, so line numbers
+            in messages refer to that text (``Station.toml`` returns it).
+        """
+        text = toml_text(copy.deepcopy(dict(d)))
+        sets = list(overrides) + ([f"station.seed={seed}"] if seed is not None else [])
+        return cls(_config_from_text(text, Path(base_dir) / "<dict>", sets), log=log)
+
+    # ----- what it is
+    @property
+    def name(self) -> str:
+        """The station's name (``station.name``)."""
+        return self.runtime.name
+
+    @property
+    def system_rate(self) -> int:
+        """Ticks per second."""
+        return self.runtime.system_rate
+
+    @property
+    def tick(self) -> int:
+        """Ticks run so far."""
+        return self.runtime.tick
+
+    @property
+    def time(self) -> float:
+        """Station time in s (simulated time: ticks / system rate)."""
+        return self.runtime.time()
+
+    @property
+    def toml(self) -> str:
+        """The station file's text the station was built from (with no overrides applied)."""
+        return self.runtime.cfg.text
+
+    @property
+    def source(self) -> str:
+        """The generated tick function (as ``vcontroller check --dump-source`` prints it)."""
+        return self.runtime.program.source
+
+    @property
+    def signals(self) -> list[str]:
+        """Names of the station's signals, in state order."""
+        return [s.name for s in self.runtime.signals()]
+
+    @property
+    def faults(self) -> list[str]:
+        """Messages of the calculation faults so far (``file:line:col: run-time fault: ...``)."""
+        return [f.message for f in self.runtime.faults]
+
+    # ----- running
+    def run(self, ticks: int | None = None, seconds: float | None = None) -> int:
+        """Run ticks now, in this thread (give ``ticks`` or ``seconds``, not both).
+
+        Parameters
+        ----------
+        ticks : int, optional
+            How many ticks to run.
+        seconds : float, optional
+            Station time to run, rounded to whole ticks.
+
+        Returns
+        -------
+        int
+            The tick count after the run.
+
+        Raises
+        ------
+        StationError
+            Neither or both given, a negative amount, or the station is being served.
+        """
+        if (ticks is None) == (seconds is None):
+            raise StationError("give ticks or seconds to run")
+        n = ticks if ticks is not None else round(float(seconds) * self.system_rate)
+        if not n >= 0:
+            raise StationError(f"cannot run {n} ticks")
+        if self._server is not None:
+            raise StationError("the station is being served (its loop runs in the background); "
+                               "stop the server first")
+        with self._lock:
+            self.runtime.run(int(n))
+            return self.runtime.tick
+
+    def settle(self, max_seconds: float = 3600.0) -> int:
+        """Run the ticks what was asked needs: ramps, setpoint changes, hydraulics.
+
+        Parameters
+        ----------
+        max_seconds : float
+            Station time after which to give up (a ramp that holds never finishes).
+
+        Returns
+        -------
+        int
+            Ticks run.
+        """
+        start = self.tick
+        end = start + round(max_seconds * self.system_rate)
+        while self.tick < end:
+            with self._lock:
+                need = self.runtime.pending_ticks()
+            if not need:
+                break
+            self.run(min(need, end - self.tick))
+        return self.tick - start
+
+    # ----- signals
+    def value(self, name: str) -> float:
+        """The signal's value now (NaN while INVALID).
+
+        Parameters
+        ----------
+        name : str
+            A signal name, e.g. ``"DOF 1 Force"``.
+
+        Returns
+        -------
+        float
+            Its value in the signal's unit.
+        """
+        with self._lock:
+            return self.runtime.value(name)
+
+    def read(self, names: Sequence[str]) -> list[float]:
+        """Several signals read at the same tick.
+
+        Parameters
+        ----------
+        names : sequence of str
+            Signal names.
+
+        Returns
+        -------
+        list of float
+            Their values, in the order asked.
+        """
+        with self._lock:
+            return self.runtime.read(list(names))
+
+    def signal_status(self, name: str) -> str:
+        """``"ok"``, ``"invalid"``, ``"saturated"`` or ``"out of range"``, as the console shows.
+
+        Parameters
+        ----------
+        name : str
+            A signal name.
+
+        Returns
+        -------
+        str
+            The signal's status.
+        """
+        with self._lock:
+            return self.runtime.signal_status(name)
+
+    # ----- commands
+    def ramp(self, targets: Mapping[str, float], ramp_time: float) -> int:
+        """Ramp each control channel's command to its target (at least one tick).
+
+        Parameters
+        ----------
+        targets : mapping of str to float
+            Control channel name -> command target.
+        ramp_time : float
+            Seconds the ramp takes.
+
+        Returns
+        -------
+        int
+            The ramp's id (``ramp_done(id)``); run ticks (``run``, ``settle``) to move.
+        """
+        with self._lock:
+            return self.runtime.ramp(dict(targets), float(ramp_time))
+
+    def ramp_done(self, ramp_id: int) -> bool:
+        """Whether the ramp reached its targets.
+
+        Parameters
+        ----------
+        ramp_id : int
+            What ``ramp`` returned.
+
+        Returns
+        -------
+        bool
+            True once every channel of that ramp arrived.
+        """
+        with self._lock:
+            return self.runtime.ramp_done(ramp_id)
+
+    def set_setpoint(self, channel: str, value: float, ramp_time: float = 0.0) -> None:
+        """Set a control channel's setpoint (rate-limited over ``ramp_time``), as the console.
+
+        Parameters
+        ----------
+        channel : str
+            Control channel name.
+        value : float
+            The new setpoint.
+        ramp_time : float
+            Seconds to get there (0: next tick).
+        """
+        with self._lock:
+            self.runtime.set_setpoint(channel, float(value), float(ramp_time))
+
+    # ----- control
+    @property
+    def hsm_state(self) -> str:
+        """Hydraulics reached: ``"off"``, ``"low"`` or ``"high"``."""
+        with self._lock:
+            return self.runtime.hsm_state()
+
+    def hsm(self, state: str) -> None:
+        """Request hydraulic pressure (``off``, ``low``, ``high``); it rises as ticks run.
+
+        Parameters
+        ----------
+        state : str
+            ``"off"``, ``"low"`` or ``"high"``.
+
+        Raises
+        ------
+        StationError
+            The station is interlocked or a feedback is INVALID (the 793's messages).
+        """
+        with self._lock:
+            self.runtime.request_hsm(state)
+
+    @property
+    def interlocks(self) -> list[str]:
+        """Why the interlock is latched (empty when it is not)."""
+        with self._lock:
+            return self.runtime.interlocks()
+
+    def reset(self) -> list[str]:
+        """Interlock Reset: restart stopped calculations, clear latches whose cause is gone.
+
+        Returns
+        -------
+        list of str
+            The limits still beyond their bounds (empty when everything cleared).
+        """
+        with self._lock:
+            return self.runtime.reset_interlocks()
+
+    @property
+    def program_state(self) -> str:
+        """``"run"``, ``"hold"`` or ``"stop"``."""
+        with self._lock:
+            return self.runtime.program_state()
+
+    def set_program_state(self, state: str) -> None:
+        """Run, hold or stop the command generators, as the console's run/hold/stop.
+
+        Parameters
+        ----------
+        state : str
+            ``"run"``, ``"hold"`` or ``"stop"``.
+        """
+        with self._lock:
+            self.runtime.set_program_state(state)
+
+    def channels(self) -> list[ChannelInfo]:
+        """Each control channel with its control modes and the active one.
+
+        Returns
+        -------
+        list of ChannelInfo
+            ``name``, ``modes`` (name and feedback each) and ``active_mode``.
+        """
+        with self._lock:
+            return list(self.runtime.channels())
+
+    def control_mode(self, channel: str) -> str:
+        """The active control mode of a channel.
+
+        Parameters
+        ----------
+        channel : str
+            Control channel name.
+
+        Returns
+        -------
+        str
+            The mode's name.
+        """
+        with self._lock:
+            self.runtime.active_feedback(channel)  # raises with the list of channels
+            return next(c.active_mode for c in self.runtime.channels() if c.name == channel)
+
+    def set_control_mode(self, channel: str, mode: str) -> None:
+        """Switch a channel's control mode (bumpless: it commands what it now measures).
+
+        Parameters
+        ----------
+        channel : str
+            Control channel name.
+        mode : str
+            One of the channel's control modes.
+        """
+        with self._lock:
+            self.runtime.set_control_mode(channel, mode)
+
+    def gains(self, channel: str) -> dict[str, float]:
+        """The active mode's PIDF gains.
+
+        Parameters
+        ----------
+        channel : str
+            Control channel name.
+
+        Returns
+        -------
+        dict
+            ``{"P": ..., "I": ..., "D": ..., "F": ...}``.
+        """
+        with self._lock:
+            rt = self.runtime
+            rt.active_feedback(channel)  # raises with the list of channels
+            prefix = next(c.prefix for c in rt.program.channels if c.cfg.name == channel)
+            return {k: float(rt.get(prefix + k)) for k in (L.CH_P, L.CH_I, L.CH_D, L.CH_F)}
+
+    def set_gains(self, channel: str, **gains: float) -> None:
+        """Change the active mode's gains (any of ``P``, ``I``, ``D``, ``F``).
+
+        Parameters
+        ----------
+        channel : str
+            Control channel name.
+        **gains : float
+            The gains to change, e.g. ``P=2.0``.
+        """
+        with self._lock:
+            self.runtime.set_gains(channel, **gains)
+
+    def limits(self) -> list[LimitInfo]:
+        """Every limit detector: signal, kind, value, action, enabled, tripped.
+
+        Returns
+        -------
+        list of LimitInfo
+            One entry per upper or lower limit.
+        """
+        with self._lock:
+            return list(self.runtime.limits())
+
+    def set_limit(self, signal: str, kind: str, value: float,
+                  enabled: bool | None = None) -> None:
+        """Move a limit detector (and switch it on or off), as the console's ``limit``.
+
+        Parameters
+        ----------
+        signal : str
+            The signal the detector watches.
+        kind : str
+            ``"upper"`` or ``"lower"``.
+        value : float
+            The new limit.
+        enabled : bool, optional
+            Switch the detector on or off (unchanged when None).
+        """
+        with self._lock:
+            self.runtime.set_limit(signal, kind, float(value), enabled=enabled)
+
+    def auto_offset(self, signal: str) -> float:
+        """Auto Offset a conditioned sensor signal (zero its reading).
+
+        Parameters
+        ----------
+        signal : str
+            A ``[[sensors]]`` signal.
+
+        Returns
+        -------
+        float
+            The new offset.
+        """
+        with self._lock:
+            return self.runtime.auto_offset(signal)
+
+    def set_offset(self, signal: str, offset: float) -> None:
+        """Set a conditioned sensor signal's offset.
+
+        Parameters
+        ----------
+        signal : str
+            A ``[[sensors]]`` signal.
+        offset : float
+            The offset, within half the full scale.
+        """
+        with self._lock:
+            self.runtime.set_offset(signal, float(offset))
+
+    def status(self) -> str:
+        """The one-line status ``vcontroller run`` shows (time, HSM, program, channels).
+
+        Returns
+        -------
+        str
+            The status line.
+        """
+        with self._lock:
+            return self.runtime.status_line()
+
+    # ----- recording
+    @contextlib.contextmanager
+    def record(self, path: str | Path) -> Iterator[Any]:
+        """Record the station's recorded signals to an HDF5 file while the block runs.
+
+        The file is written by a separate writer process (record/recorder.py) and closed on
+        leaving the block; read it with ``vcontroller.record.read_recording``.  Every row is
+        kept (the station waits for the writer, as ``vcontroller run --clock fast`` does).
+
+        Parameters
+        ----------
+        path : str or Path
+            The HDF5 file (overwritten).
+
+        Returns
+        -------
+        contextlib.AbstractContextManager
+            Yields the ``Recorder`` (``rows_written``, ``dropped_rows``).
+        """
+        with self._lock:
+            if self.runtime.recording is not None:
+                raise StationError("the station is already recording")
+            recorder = _start_recording(self.runtime, str(path), fast=True)
+        try:
+            yield recorder
+        finally:
+            with self._lock:
+                rt = self.runtime
+                if rt.recording is not None:
+                    rt.recording.flush()
+                rt.recording = None
+                rt.set(L.RECORDING, False)
+                recorder.close()
+
+    # ----- serving
+    def serve(self, port: int | None = 0, protocol: str | None = "genericclient",
+              clock: str = "fast", console: str | None = None, udp: bool = False,
+              bind: str | None = None, ports: bool = True) -> Server:
+        """Open the station's hybrid port (and console) and run its loop in the background.
+
+        Use it as a context manager: leaving the block (or ``server.stop()``) stops the loop
+        and closes the ports.  With the fast clock, simulated time advances only as clients
+        demand (a trial's ramp runs at once, then the reply goes out).
+
+        Parameters
+        ----------
+        port : int or None
+            The first ``[[ports]]`` entry's port number (0: any free port, see
+            ``server.port``; None: as the station file says).
+        protocol : str or None
+            The first ``[[ports]]`` entry's protocol (``genericclient``, ``shadowsite``,
+            ``generictcp``, ``csi``; None: as the station file says).
+        clock : str
+            ``"fast"`` (simulated time) or ``"realtime"`` (paced by the wall clock in a
+            thread; for rehearsals that must keep the rate use ``vcontroller run``).
+        console : str, optional
+            Also serve the console: ``"tcp:PORT"`` (``"tcp:0"``: any free port, see
+            ``server.console_port``) or ``"pty"``.
+        udp : bool
+            Put a genericclient port on UDP.
+        bind : str, optional
+            Address the ports and console bind to (default: the station file's, 127.0.0.1).
+        ports : bool
+            Serve the station's ``[[ports]]`` (False: the console only).
+
+        Returns
+        -------
+        Server
+            Running; ``port``, ``ports``, ``console_port``, ``console_pty``, ``stop()``.
+
+        Raises
+        ------
+        StationConfigError
+            Nothing to serve, an unknown protocol, or a port that cannot be opened.
+        """
+        if self._server is not None:
+            raise StationError("the station is already being served")
+        if clock not in ("fast", "realtime"):
+            raise StationConfigError([f'clock must be "fast" or "realtime", not "{clock}"'])
+        if protocol is not None and protocol not in PROTOCOLS:
+            raise StationConfigError([f'unknown protocol "{protocol}" (protocols: '
+                                      f"{', '.join(PROTOCOLS)})"])
+        cfg = self.runtime.cfg
+        port_cfgs = list(cfg.ports) if ports else []
+        if port_cfgs:
+            first = port_cfgs[0]
+            changes: dict[str, Any] = {}
+            if port is not None:
+                changes["port"] = int(port)
+            if protocol is not None:
+                changes["protocol"] = protocol
+            if udp:
+                changes["udp"] = True
+            if bind is not None:
+                changes["bind"] = bind
+            port_cfgs[0] = replace(first, **changes)
+            if udp and port_cfgs[0].protocol != "genericclient":
+                raise StationConfigError([f"{cfg.path}: UDP is for genericclient ports only"])
+        if not port_cfgs and console is None:
+            raise StationConfigError([f"{cfg.path}: nothing to serve: the station has no "
+                                      "[[ports]] entry and no console was asked for"])
+        server = Server(self, port_cfgs, clock, console,
+                        bind if bind is not None else cfg.console.bind)
+        self._server = server
+        try:
+            server._start()
+        except BaseException:
+            self._server = None
+            raise
+        return server
+
+    def __repr__(self) -> str:
+        return f"<Station {self.name!r} at t={self.time:.6f} s>"
+
+
+class Server:
+    """A station served from a background thread: its ports, console and loop.
+
+    Attributes
+    ----------
+    port : int or None
+        The first hybrid port's bound port number.
+    ports : list of int
+        Every hybrid port's bound port number, in ``[[ports]]`` order.
+    console_port : int or None
+        The console's TCP port (with ``console="tcp:..."``).
+    console_pty : str
+        The console's pty device (with ``console="pty"``).
+    """
+
+    def __init__(self, station: Station, port_cfgs: list, clock: str, console: str | None,
+                 bind: str):
+        self.station = station
+        self.clock = clock
+        self._port_cfgs = port_cfgs
+        self._console_spec = console
+        self._bind = bind
+        self.port: int | None = None
+        self.ports: list[int] = []
+        self.console_port: int | None = None
+        self.console_pty = ""
+        self.error: BaseException | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._hub: Any = None
+
+    def _start(self) -> None:
+        from vcontroller.ports.console import Console
+        from vcontroller.ports.server import open_ports
+        from vcontroller.ports.transport import Hub
+
+        rt = self.station.runtime
+        hub = Hub(log=rt.log)
+        try:
+            opened = open_ports(hub, rt, self._port_cfgs, rt.log)
+            if self._console_spec:
+                con = Console(hub, rt, self._console_spec, bind=self._bind, log=rt.log)
+                self.console_port = con.port
+                self.console_pty = con.name if self._console_spec == "pty" else ""
+        except (OSError, ValueError) as exc:
+            hub.close()
+            raise StationConfigError([f"cannot open the ports: {exc}"]) from None
+        self.ports = [p.port for p in opened]
+        self.port = self.ports[0] if self.ports else None
+        self._hub = hub
+        target = self._loop_fast if self.clock == "fast" else self._loop_realtime
+        self._thread = threading.Thread(target=self._guard, args=(target,),
+                                        name=f"station {self.station.name}", daemon=True)
+        self._thread.start()
+
+    def _guard(self, loop: Callable[[], None]) -> None:
+        try:
+            loop()
+        except BaseException as exc:  # reported by stop(); the station's state is kept
+            self.error = exc
+
+    def _loop_fast(self) -> None:
+        """loop/runner.py's ``run_fast`` with services, stoppable from another thread."""
+        rt, hub, lock = self.station.runtime, self._hub, self.station._lock
+        rate = rt.system_rate
+        while not self._stop.is_set():
+            with lock:
+                need = rt.pending_ticks()
+                if need:
+                    rt.run(min(need, rate))
+                    hub.after_ticks()  # answer what the ticks finished
+                else:
+                    hub.service(IDLE_WAIT_S)  # wait for the clients
+
+    def _loop_realtime(self) -> None:
+        """Ticks paced by the wall clock (sleeping, so the caller's thread keeps running)."""
+        from vcontroller.loop.clocks import RealtimeClock
+
+        rt, hub, lock = self.station.runtime, self._hub, self.station._lock
+        clock = RealtimeClock(rt.system_rate, "sleep")
+        clock.start()
+        period = clock.period_ns
+        done = 0
+        while not self._stop.is_set():
+            now = clock.wait(clock.deadline(done))
+            late = now - clock.deadline(done)
+            due = 1 + late // period if late >= period else 1
+            with lock:
+                hub.service(0.0)
+                rt.run(int(due))
+            done += int(due)
+
+    @property
+    def running(self) -> bool:
+        """Whether the background loop is running."""
+        return self._thread is not None and self._thread.is_alive()
+
+    def stop(self, timeout: float = 30.0) -> None:
+        """Stop the loop at its next turn, close the ports and the console.
+
+        Parameters
+        ----------
+        timeout : float
+            Seconds to wait for the loop thread.
+
+        Raises
+        ------
+        Exception
+            What stopped the loop early, if something did.
+        """
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+        if self._hub is not None:
+            with self.station._lock:
+                hub, self._hub = self._hub, None
+                hub.close()
+        if self.station._server is self:
+            self.station._server = None
+        if self.error is not None:
+            err, self.error = self.error, None
+            raise err
+
+    def __enter__(self) -> Server:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+# ----------------------------------------------------------------------------- recording
+def _start_recording(runtime: StationRuntime, path: str, fast: bool = False):
+    """Spawn the HDF5 writer and attach a preallocated block buffer (commands/run.py's)."""
+    import numpy as np
+
+    from vcontroller.record.recorder import Recorder
+    from vcontroller.station.runtime import RecordingBuffer
+
+    prog = runtime.program
+    names = prog.recorded
+    meta = [(n, prog.signals[n].unit, prog.signals[n].dimension) for n in names]
+    attrs = {
+        "station": prog.cfg.name,
+        "system_units": "mm, kN, s",
+        "station_file": prog.cfg.text,
+        "station_path": str(prog.cfg.path),
+        "seed": prog.cfg.seed,
+    }
+    recorder = Recorder(path, meta, runtime.system_rate, decimation=runtime.every,
+                        attrs=attrs, overwrite=True, on_full="wait" if fast else "drop")
+    recorder.start()
+    cols = 1 + len(names)
+
+    def sink(view: memoryview, n: int) -> None:
+        block = np.frombuffer(view, dtype="<f8").reshape(n, cols)
+        recorder.write_decimated(block, n)
+
+    runtime.attach_recording(RecordingBuffer(cols, recorder.slot_rows, sink))
+    return recorder
