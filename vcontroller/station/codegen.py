@@ -246,6 +246,7 @@ class TickGenerator:
         for i in range(0, len(slots), UNPACK_CHUNK):  # one unpacking statement per chunk
             chunk = slots[i : i + UNPACK_CHUNK]
             e(1, "(")
+            self.note(f"_S[{i}:{i + len(chunk)}] unpacked into these locals")
             for j, slot in enumerate(chunk):
                 e(2, f"{slot.ident},")
                 self.note(f"S[{i + j}] {slot.note}".rstrip())
