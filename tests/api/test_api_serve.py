@@ -108,3 +108,13 @@ def test_serve_refuses_what_it_cannot_serve() -> None:
     with st.serve() as server:  # nothing above left the station half-served
         assert server.running
     assert Station.from_toml(IDEAL.read_text(), base_dir=STATIONS, log=lambda _m: None)
+
+
+def test_serve_with_the_realtime_clock_advances_with_the_wall_clock() -> None:
+    st = Station.from_file(IDEAL, log=lambda _m: None)
+    with st.serve(ports=False, console="tcp:0", clock="realtime") as server:
+        assert server.running
+        assert wait_until(lambda: st.time >= 0.05)  # ticks run without any client
+    stopped_at = st.tick
+    time.sleep(0.05)
+    assert st.tick == stopped_at  # and stop when the block ends

@@ -209,3 +209,16 @@ def test_record_writes_an_hdf5_file_read_back_by_the_reader(tmp_path: Path) -> N
     # recording stopped: more ticks do not need a writer
     st.run(ticks=10)
     assert st.runtime.recording is None
+
+
+def test_import_vcontroller_stays_cheap() -> None:
+    """The CLI imports the package first; the facade (and the station build) load on use."""
+    import subprocess
+
+    from api_helpers import PY, REPO, SUBPROCESS_TIMEOUT, env
+
+    code = ("import sys, vcontroller; print(sorted(m for m in sys.modules "
+            "if m.startswith('vcontroller')))")
+    out = subprocess.run([PY, "-c", code], cwd=REPO, env=env(), capture_output=True,
+                         text=True, timeout=SUBPROCESS_TIMEOUT)
+    assert out.stdout.strip() == "['vcontroller']", out.stderr
