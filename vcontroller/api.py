@@ -42,7 +42,18 @@ IDLE_WAIT_S = 0.02  # how long the background fast loop waits for clients per tu
 
 # ----------------------------------------------------------------------------- loading
 def build_error_text(exc: StationBuildError) -> str:
-    """The text ``vcontroller run`` prints for a station that does not build."""
+    """The text ``vcontroller run`` prints for a station that does not build.
+
+    Parameters
+    ----------
+    exc : StationBuildError
+        As ``build_station`` raised it.
+
+    Returns
+    -------
+    str
+        The scripts' diagnostics, then the station's problems, one per line.
+    """
     lines = [exc.rendered] if exc.rendered else []
     lines += [p for p in exc.problems if not p.endswith("has errors")]
     return "\n".join(lines)
@@ -125,7 +136,18 @@ def _toml_table(d: Mapping, prefix: str, out: list[str]) -> None:
 
 
 def toml_text(d: Mapping[str, Any]) -> str:
-    """A station dict as TOML text (what a recording stores as its station file)."""
+    """A station dict as TOML text (what a recording stores as its station file).
+
+    Parameters
+    ----------
+    d : mapping
+        Tables, arrays of tables and values, as ``tomllib.loads`` gives them.
+
+    Returns
+    -------
+    str
+        TOML that ``tomllib.loads`` reads back to ``d``.
+    """
     out: list[str] = []
     _toml_table(d, "", out)
     return "\n".join(out).lstrip("\n") + "\n"

@@ -109,3 +109,25 @@ def test_generator_and_runtime_share_the_layout() -> None:
     with pytest.raises(AttributeError, match="no field 'nope'"):
         _ = L.Names("c0_", L.CHANNEL_FIELDS).nope
     assert f"{L.TWO_OVER_PI!r}" == "0.6366197723675814"
+
+
+def test_a_tick_function_s_source_leaves_linecache_with_it() -> None:
+    import gc
+
+    program = build_station(load_station(IDEAL, ["specimen.stiffness=[[7.0]]"]))
+    fn = program.make_function()
+    filename = fn.__code__.co_filename
+    assert linecache.getline(filename, 1)
+    del fn
+    gc.collect()
+    assert filename not in linecache.cache
+
+
+def test_the_default_operation_budget_is_named_once() -> None:
+    from dataclasses import fields
+
+    from vcontroller.calc.compiler import DEFAULT_BUDGET
+    from vcontroller.station.config import StationConfig
+
+    default = next(f.default for f in fields(StationConfig) if f.name == "calc_budget")
+    assert L.DEFAULT_OPERATION_BUDGET == DEFAULT_BUDGET == default

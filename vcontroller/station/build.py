@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from vcontroller.station.codegen import StationProgram, TickGenerator, _lit
+from vcontroller.station.codegen import StationProgram, TickGenerator
 from vcontroller.station.config import StationConfig
 from vcontroller.station.layout import (
     EV_FAULT,
@@ -59,7 +59,6 @@ __all__ = [
     "StationBuildError",
     "StationProgram",
     "UnitInfo",
-    "_lit",
     "build_station",
     "dimension_of",
     "resolve_reference",

@@ -25,6 +25,7 @@ from __future__ import annotations
 import linecache
 import math
 import re
+import weakref
 import zlib
 from dataclasses import dataclass, field
 from typing import Any
@@ -62,7 +63,13 @@ from vcontroller.station.layout import (
     limit_prefix,
     sensor_prefix,
 )
-from vcontroller.station.signals import ChannelInfo, Signal, SignalCollector, UnitInfo
+from vcontroller.station.signals import (
+    ChannelInfo,
+    Signal,
+    SignalCollector,
+    StationBuildError,
+    UnitInfo,
+)
 
 __all__ = ["StationProgram", "TickGenerator", "comment_text"]
 
@@ -98,23 +105,39 @@ class StationProgram:
         return f"<station {comment_text(self.cfg.name)}>"
 
     def make_function(self):
-        """Compile the tick function; its source goes into ``linecache`` for tracebacks/pdb."""
+        """Compile the tick function; its source goes into ``linecache`` for tracebacks/pdb.
+
+        The entry lives as long as some function compiled from it (a sweep that builds many
+        stations does not keep every source), and stations of one name that differ get
+        ``<station NAME #2>`` and so on.
+        """
         filename = self.filename
-        cached = linecache.cache.get(filename)
-        if cached is not None and "".join(cached[2]) != self.source:
-            # another station of the same name: keep both readable
-            n = 2
-            while (f"{filename[:-1]} #{n}>" in linecache.cache
-                   and "".join(linecache.cache[f"{filename[:-1]} #{n}>"][2]) != self.source):
-                n += 1
-            filename = f"{filename[:-1]} #{n}>"
+        n = 1
+        while filename in _LIVE and "".join(linecache.cache[filename][2]) != self.source:
+            n += 1
+            filename = f"{self.filename[:-1]} #{n}>"
         # mtime None: linecache.checkcache never drops an entry that has no file behind it
         linecache.cache[filename] = (len(self.source), None, self.source.splitlines(True),
                                      filename)
+        _LIVE[filename] = _LIVE.get(filename, 0) + 1
         code = compile(self.source, filename, "exec")
         ns = dict(self.namespace)
         exec(code, ns)  # generated from the parsed station and syntax trees only
-        return ns["_run"]
+        fn = ns.pop("_run")  # no cycle through its globals: freed when its station is
+        weakref.finalize(fn, _release, filename)
+        return fn
+
+
+_LIVE: dict[str, int] = {}  # linecache entries of tick functions -> functions alive
+
+
+def _release(filename: str) -> None:
+    left = _LIVE.get(filename, 0) - 1
+    if left > 0:
+        _LIVE[filename] = left
+    else:
+        _LIVE.pop(filename, None)
+        linecache.cache.pop(filename, None)
 
 
 # a name rebound by an assignment (`x = ...`, `x += ...`, `a = b = ...`; not `==`, `<=`, `:=`)
@@ -173,8 +196,6 @@ class TickGenerator:
         self.notes[len(self.lines) - 1] = text
 
     def program(self) -> StationProgram:
-        from vcontroller.station.signals import StationBuildError
-
         c = self.c
         source = self.generate(c.order, c.recorded)
         if self.problems:  # found while generating (sensor ranges, offsets)
