@@ -287,6 +287,8 @@ class TickGenerator:
             else:
                 self.gen_unit(t, next(u for u in self.units if u.index == idx), sg)
         for ch in self.channels:  # an INVALID active feedback interlocks the station
+            e(t, f'# control channel "{comment_text(ch.cfg.name)}": INVALID active feedback '
+                 "-> interlock")
             fb = self.feedback_expr(ch, sg)
             e(t, f"if ({fb}) != ({fb}) and not {h.ilk}:")
             self.gen_action(t + 1, "interlock", sg)
@@ -295,6 +297,7 @@ class TickGenerator:
             self.gen_limit(t, i, lim, sg)
         if recorded:
             args = ", ".join(sg[n] for n in ["Time", *recorded])
+            e(t, f"# recording: Time and {len(recorded)} signals, every _every-th tick")
             e(t, f"if {RECORDING} and _k % _every == 0:")
             e(t + 1, f"_pack(_REC, _roff, {args})")
             e(t + 1, f"_roff += {8 * (1 + len(recorded))}")
@@ -305,7 +308,7 @@ class TickGenerator:
         e(2, "_k = _k0 + _n")
         # Store back only what the tick rebinds: parameters (gains, limits, ramp plans) are
         # changed by the runtime between calls and only read here; arrays change in place.
-        body = "\n".join(self.lines[body_start:])
+        body = "\n".join(x for x in self.lines[body_start:] if not x.lstrip().startswith("#"))
         rebound = {m.group(1) for m in _ASSIGNED.finditer(body)}
         for i, slot in enumerate(slots):
             if slot.ident in rebound:
@@ -357,6 +360,7 @@ class TickGenerator:
     def gen_hydraulics(self, t: int, sg: dict[str, str]) -> None:
         e, h = self.emit, self.h
         low = float(self.cfg.hydraulics.low_pressure)
+        e(t, "# hydraulics: pressure toward the HSM's goal")
         e(t, f"if {h.p} != {h.goal}:")
         e(t + 1, f"if {h.p} < {h.goal}:")
         e(t + 2, f"{h.p} += {h.step}")
@@ -452,6 +456,7 @@ class TickGenerator:
         dt = 1.0 / rate
         cmd = sg[c.command_signal]
         # --- command: setpoint (rate-limited toward its target) + program
+        e(t, f'# control channel "{comment_text(c.name)}": command = setpoint + program')
         e(t, f"if {n.sp} != {n.spt}:")
         e(t + 1, f"if {n.sp} < {n.spt} - {n.sps}:")
         e(t + 2, f"{n.sp} += {n.sps}")
@@ -460,7 +465,9 @@ class TickGenerator:
         e(t + 1, "else:")
         e(t + 2, f"{n.sp} = {n.spt}")
         e(t, f"if {h.run} == {RUN} and {n.src}:")
+        self.note("RUN and a command generator")
         e(t + 1, f"if {n.src} == {SRC_RAMP}:")
+        self.note("SRC_RAMP")
         e(t + 2, f"{n.ri} += 1.0")
         e(t + 2, f"if {n.ri} >= {n.rn}:")
         e(t + 3, f"{n.prog} = {n.rt}")
@@ -469,6 +476,7 @@ class TickGenerator:
         e(t + 2, "else:")
         e(t + 3, f"{n.prog} = {n.r0} + {n.rd} * ({n.ri} / {n.rn})")
         e(t + 1, f"elif {n.src} == {SRC_CYCLIC}:")
+        self.note("SRC_CYCLIC")
         e(t + 2, f"if {n.gt} >= {n.gn}:")
         e(t + 3, f"{n.prog} = 0.0")
         e(t + 3, f"{n.src} = {SRC_HOLD}")
@@ -482,6 +490,7 @@ class TickGenerator:
         e(t + 4, f"{n.prog} = {n.ga} if _ph >= 0.0 else -{n.ga}")
         e(t + 3, f"{n.gt} += 1.0")
         e(t + 1, f"elif {n.src} == {SRC_TABLE}:")
+        self.note("SRC_TABLE (segments, profile)")
         e(t + 2, f"_ntt = len({n.tt})")
         e(t + 2, f"if {n.trep} and _ntt > 1 and {n.gt} >= {n.tt}[-1]:")
         e(t + 3, f"{n.gt} -= {n.tt}[-1] - {n.tt}[0]")
@@ -498,6 +507,7 @@ class TickGenerator:
                  f"({n.tt}[{n.ti} + 1] - _t0))")
         e(t + 3, f"{n.gt} += 1.0")
         e(t + 1, f"elif {n.src} == {SRC_EXTERNAL}:")
+        self.note("SRC_EXTERNAL")
         if c.command.type == "external":
             e(t + 2, f"{n.prog} = {n.eg} * {sg[c.command.signal]}")
         else:
@@ -506,6 +516,7 @@ class TickGenerator:
         # --- PIDF on the active mode's feedback
         fb = self.feedback_expr(ch, sg)
         out = sg[c.output]
+        e(t, "# PIDF on the active control mode's feedback -> valve Output")
         e(t, f"{n.fb} = {fb}")
         e(t, f"{n.e} = {cmd} - {n.fb}")
         e(t, f"{sg[c.error_signal]} = {n.e}")
@@ -552,6 +563,7 @@ class TickGenerator:
         if math.isfinite(lo) and math.isfinite(hi) and abs(s.offset) > (hi - lo) / 4.0:
             self.problems.append(f"{self.where(f'{s.key}.offset')}: {s.offset:g} is beyond half "
                                  f"the full scale (+-{(hi - lo) / 4.0:g}); the 793 refuses it")
+        e(t, f'# sensor {s.key}: "{comment_text(s.input)}" -> "{comment_text(s.signal)}"')
         src = sg[s.input]
         expr = src if s.gain == 1.0 else f"({src} * {_lit(s.gain)})"
         e(t, f"_x = {expr}")
@@ -613,6 +625,9 @@ class TickGenerator:
             if (side == "u" and lim.upper is None) or (side == "l" and lim.lower is None):
                 continue
             bound, tripped = getattr(n, bound), getattr(n, "t" + side)
+            kind = "upper" if side == "u" else "lower"
+            e(t, f'# limit {lim.key} on "{comment_text(lim.signal)}": {kind} -> '
+                 f"{comment_text(action)}")
             e(t, f"if {v} {op} {bound} and {n.on} and not {tripped}:")
             e(t + 1, f"{tripped} = True")
             self.gen_action(t + 1, action, sg)
