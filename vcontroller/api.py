@@ -153,6 +153,12 @@ def toml_text(d: Mapping[str, Any]) -> str:
     return "\n".join(out).lstrip("\n") + "\n"
 
 
+def _sets(overrides: Sequence[str] | str, seed: int | None) -> list[str]:
+    """--set overrides (one string is one override) plus the seed's."""
+    sets = [overrides] if isinstance(overrides, str) else list(overrides)
+    return sets + ([f"station.seed={seed}"] if seed is not None else [])
+
+
 # ----------------------------------------------------------------------------- the station
 class Station:
     """A virtual station in this process: build it, run ticks, drive it, record, serve.
@@ -189,15 +195,15 @@ class Station:
 
     # ----- constructors
     @classmethod
-    def from_file(cls, path: str | Path, overrides: Sequence[str] = (), seed: int | None = None,
-                  log: Callable[[str], None] | None = None) -> Station:
+    def from_file(cls, path: str | Path, overrides: Sequence[str] | str = (),
+                  seed: int | None = None, log: Callable[[str], None] | None = None) -> Station:
         """A station from its TOML file.
 
         Parameters
         ----------
         path : str or Path
             The station file; scripts and profiles are found relative to it.
-        overrides : sequence of str
+        overrides : sequence of str or str
             ``"KEY=VALUE"`` changes by dotted path, as ``vcontroller run --set``.
         seed : int, optional
             Noise seed (overrides ``station.seed``), as ``--seed``.
@@ -211,12 +217,13 @@ class Station:
         """
         from vcontroller.station.config import load_station
 
-        sets = list(overrides) + ([f"station.seed={seed}"] if seed is not None else [])
+        sets = _sets(overrides, seed)
         return cls(load_station(path, sets), log=log)
 
     @classmethod
-    def from_toml(cls, text: str, base_dir: str | Path = ".", overrides: Sequence[str] = (),
-                  seed: int | None = None, log: Callable[[str], None] | None = None) -> Station:
+    def from_toml(cls, text: str, base_dir: str | Path = ".",
+                  overrides: Sequence[str] | str = (), seed: int | None = None,
+                  log: Callable[[str], None] | None = None) -> Station:
         """A station from TOML text.
 
         Parameters
@@ -225,7 +232,7 @@ class Station:
             The station file's text.
         base_dir : str or Path
             Where relative script and profile paths start (the station file's folder).
-        overrides : sequence of str
+        overrides : sequence of str or str
             ``"KEY=VALUE"`` changes by dotted path, as ``vcontroller run --set``.
         seed : int, optional
             Noise seed (overrides ``station.seed``).
@@ -237,12 +244,12 @@ class Station:
         Station
             The built station at tick 0; messages name the file ``BASE_DIR/<string>``.
         """
-        sets = list(overrides) + ([f"station.seed={seed}"] if seed is not None else [])
+        sets = _sets(overrides, seed)
         return cls(_config_from_text(text, Path(base_dir) / "<string>", sets), log=log)
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], base_dir: str | Path = ".",
-                  overrides: Sequence[str] = (), seed: int | None = None,
+                  overrides: Sequence[str] | str = (), seed: int | None = None,
                   log: Callable[[str], None] | None = None) -> Station:
         """A station from a dict shaped like the parsed station file.
 
@@ -252,7 +259,7 @@ class Station:
             Tables and values as ``tomllib.load`` would give them (it is not modified).
         base_dir : str or Path
             Where relative script and profile paths start.
-        overrides : sequence of str
+        overrides : sequence of str or str
             ``"KEY=VALUE"`` changes by dotted path, as ``vcontroller run --set``.
         seed : int, optional
             Noise seed (overrides ``station.seed``).
@@ -266,7 +273,7 @@ class Station:
             in messages refer to that text (``Station.toml`` returns it).
         """
         text = toml_text(copy.deepcopy(dict(d)))
-        sets = list(overrides) + ([f"station.seed={seed}"] if seed is not None else [])
+        sets = _sets(overrides, seed)
         return cls(_config_from_text(text, Path(base_dir) / "<dict>", sets), log=log)
 
     # ----- what it is
@@ -333,8 +340,13 @@ class Station:
         """
         if (ticks is None) == (seconds is None):
             raise StationError("give ticks or seconds to run")
-        n = ticks if ticks is not None else round(float(seconds) * self.system_rate)
-        if not n >= 0:
+        if seconds is not None:
+            if not (math.isfinite(seconds) and seconds >= 0):
+                raise StationError(f"cannot run {seconds} s")
+            n = round(float(seconds) * self.system_rate)
+        else:
+            n = int(ticks)  # type: ignore[arg-type]
+        if n < 0:
             raise StationError(f"cannot run {n} ticks")
         if self._server is not None:
             raise StationError("the station is being served (its loop runs in the background); "
@@ -686,7 +698,12 @@ class Station:
         with self._lock:
             if self.runtime.recording is not None:
                 raise StationError("the station is already recording")
-            recorder = _start_recording(self.runtime, str(path), fast=True)
+            try:
+                recorder = _start_recording(self.runtime, str(path), fast=True)
+            except Exception as exc:  # the CLI's message; the station stays as it was
+                self.runtime.recording = None
+                self.runtime.set(L.RECORDING, False)
+                raise StationError(f"cannot record to {path}: {exc}") from exc
         try:
             yield recorder
         finally:

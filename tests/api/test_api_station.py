@@ -222,3 +222,15 @@ def test_import_vcontroller_stays_cheap() -> None:
     out = subprocess.run([PY, "-c", code], cwd=REPO, env=env(), capture_output=True,
                          text=True, timeout=SUBPROCESS_TIMEOUT)
     assert out.stdout.strip() == "['vcontroller']", out.stderr
+
+
+def test_bad_amounts_and_paths_raise_station_errors(tmp_path: Path) -> None:
+    st = Station.from_file(IDEAL, overrides="specimen.stiffness=[[100.0]]",  # one string
+                           log=lambda _m: None)
+    for seconds in (math.nan, math.inf, -1.0):
+        with pytest.raises(StationError, match="cannot run"):
+            st.run(seconds=seconds)
+    with pytest.raises(StationError, match="cannot record to"), st.record(tmp_path / "no" / "x"):
+        pass
+    st.run(ticks=5)  # the station stays up, not recording
+    assert st.tick == 5 and st.runtime.recording is None
