@@ -131,3 +131,25 @@ def test_the_default_operation_budget_is_named_once() -> None:
 
     default = next(f.default for f in fields(StationConfig) if f.name == "calc_budget")
     assert L.DEFAULT_OPERATION_BUDGET == DEFAULT_BUDGET == default
+
+
+def test_pdb_steps_through_the_tick_source() -> None:
+    import subprocess
+
+    from api_helpers import PY, REPO, SUBPROCESS_TIMEOUT, env
+
+    script = (
+        "import pdb\n"
+        "from vcontroller import Station\n"
+        "st = Station.from_file('stations/ideal.toml', log=lambda m: None)\n"
+        "rt = st.runtime\n"
+        "pdb.Pdb(nosigint=True).runcall(rt.fn, rt.S, 0, 1, None, 0, 1, None, [])\n"
+        "print('tick done', rt.S[0] == 0.0)\n"
+    )
+    out = subprocess.run([PY, "-c", script], input="l\nc\n", cwd=REPO, env=env(),
+                         capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT)
+    assert out.returncode == 0, out.stderr
+    assert "> <station Ideal virtual test system>(" in out.stdout
+    assert "-> _sqrt = _H_sqrt" in out.stdout  # the current line, from linecache
+    assert "def _run(_S, _k0, _n, _REC, _roff, _every, _pack, _ev):" in out.stdout  # `l`
+    assert "tick done True" in out.stdout
