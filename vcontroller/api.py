@@ -20,9 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import json
 import math
-import re
 import threading
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import replace
@@ -33,6 +31,7 @@ from vcontroller.station import layout as L
 from vcontroller.station.build import StationBuildError, build_station
 from vcontroller.station.config import PROTOCOLS, StationConfig, StationConfigError
 from vcontroller.station.control import ChannelInfo, LimitInfo, StationError
+from vcontroller.station.loading import config_from_text, toml_text
 from vcontroller.station.runtime import StationRuntime
 
 __all__ = ["Server", "Station", "StationBuildError", "StationConfigError", "StationError"]
@@ -57,100 +56,6 @@ def build_error_text(exc: StationBuildError) -> str:
     lines = [exc.rendered] if exc.rendered else []
     lines += [p for p in exc.problems if not p.endswith("has errors")]
     return "\n".join(lines)
-
-
-def _config_from_text(text: str, path: Path, overrides: Sequence[str]) -> StationConfig:
-    """``load_station`` for text already in hand (station/config.py's steps after reading)."""
-    import tomllib
-
-    from vcontroller.station import config as C
-    from vcontroller.station.toml_lines import key_lines
-
-    name = str(path)
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise StationConfigError([f"{name}: invalid TOML: {exc}"]) from None
-    origins, problems = C.apply_overrides(raw, list(overrides))
-    v = C._Validator(name, key_lines(text), origins)
-    v.problems.extend(problems)
-    v.table("root", raw, "")
-    if v.problems:
-        raise StationConfigError(v.problems)
-    cfg = C._build(raw, path, text, v)
-    if v.problems:
-        raise StationConfigError(v.problems)
-    return cfg
-
-
-_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
-
-
-def _toml_key(key: str) -> str:
-    return key if _BARE_KEY.match(key) else _toml_string(key)
-
-
-def _toml_string(s: str) -> str:
-    return json.dumps(s, ensure_ascii=False).replace("\x7f", "\\u007f")
-
-
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if v != v:
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return _toml_string(v)
-    if isinstance(v, Mapping):
-        return "{ " + ", ".join(f"{_toml_key(str(k))} = {_toml_value(x)}"
-                                for k, x in v.items()) + " }"
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise StationConfigError([f"<dict>: cannot write {type(v).__name__} {v!r} as TOML"])
-
-
-def _toml_table(d: Mapping, prefix: str, out: list[str]) -> None:
-    """``d`` as TOML: plain keys, then sub-tables, then arrays of tables."""
-    subs, arrays = [], []
-    for k, v in d.items():
-        key = _toml_key(str(k))
-        if isinstance(v, Mapping):
-            subs.append((key, v))
-        elif isinstance(v, list) and v and all(isinstance(x, Mapping) for x in v):
-            arrays.append((key, v))
-        else:
-            out.append(f"{key} = {_toml_value(v)}")
-    for key, v in subs:
-        out.append(f"\n[{prefix}{key}]")
-        _toml_table(v, f"{prefix}{key}.", out)
-    for key, items in arrays:
-        for item in items:
-            out.append(f"\n[[{prefix}{key}]]")
-            _toml_table(item, f"{prefix}{key}.", out)
-
-
-def toml_text(d: Mapping[str, Any]) -> str:
-    """A station dict as TOML text (what a recording stores as its station file).
-
-    Parameters
-    ----------
-    d : mapping
-        Tables, arrays of tables and values, as ``tomllib.loads`` gives them.
-
-    Returns
-    -------
-    str
-        TOML that ``tomllib.loads`` reads back to ``d``.
-    """
-    out: list[str] = []
-    _toml_table(d, "", out)
-    return "\n".join(out).lstrip("\n") + "\n"
 
 
 def _sets(overrides: Sequence[str] | str, seed: int | None) -> list[str]:
@@ -245,7 +150,7 @@ class Station:
             The built station at tick 0; messages name the file ``BASE_DIR/<string>``.
         """
         sets = _sets(overrides, seed)
-        return cls(_config_from_text(text, Path(base_dir) / "<string>", sets), log=log)
+        return cls(config_from_text(text, Path(base_dir) / "<string>", sets), log=log)
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], base_dir: str | Path = ".",
@@ -274,7 +179,7 @@ class Station:
         """
         text = toml_text(copy.deepcopy(dict(d)))
         sets = _sets(overrides, seed)
-        return cls(_config_from_text(text, Path(base_dir) / "<dict>", sets), log=log)
+        return cls(config_from_text(text, Path(base_dir) / "<dict>", sets), log=log)
 
     # ----- what it is
     @property
