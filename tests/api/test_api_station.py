@@ -234,3 +234,17 @@ def test_bad_amounts_and_paths_raise_station_errors(tmp_path: Path) -> None:
         pass
     st.run(ticks=5)  # the station stays up, not recording
     assert st.tick == 5 and st.runtime.recording is None
+
+
+def test_toml_text_reads_back_to_the_dict() -> None:
+    from vcontroller.station.loading import toml_text
+
+    d = {
+        "station": {"name": 'q"uote\\ new\nline \u00e9 \x7f', "system_rate": 1024},
+        "a key": {"x.y": [1, 2.5, -0.0, math.inf, True], "nested": {"deep": [[1.0, 2.0]]}},
+        "rows": [{"bind": {"In put": "Out", "k": 2.0}, "m": [{"i": 1}, 3]}, {"n": "x"}],
+        "empty": [],
+    }
+    back = tomllib.loads(toml_text(d))
+    assert back == d
+    assert math.isnan(tomllib.loads(toml_text({"v": math.nan}))["v"])
