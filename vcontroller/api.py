@@ -22,6 +22,7 @@ import contextlib
 import copy
 import math
 import threading
+import time as _time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -37,6 +38,31 @@ from vcontroller.station.runtime import StationRuntime
 __all__ = ["Server", "Station", "StationBuildError", "StationConfigError", "StationError"]
 
 IDLE_WAIT_S = 0.02  # how long the background fast loop waits for clients per turn
+
+
+class _Gate:
+    """The lock between the caller's thread and the background loop, with turns.
+
+    A plain lock is not fair: the loop would take it back at once, turn after turn.  Callers
+    say they are waiting, and the loop steps aside for them between its turns.
+    """
+
+    def __init__(self) -> None:
+        self.lock = threading.RLock()
+        self.waiting = 0
+
+    def __enter__(self) -> None:
+        self.waiting += 1
+        self.lock.acquire()
+        self.waiting -= 1
+
+    def __exit__(self, *exc: object) -> None:
+        self.lock.release()
+
+    def step_aside(self) -> None:
+        """Called by the loop without the lock: let a waiting caller in."""
+        while self.waiting > 0:
+            _time.sleep(0.0005)
 
 
 # ----------------------------------------------------------------------------- loading
@@ -94,7 +120,7 @@ class Station:
             raise err from None
         self.diagnostics = "\n".join(b.render() for b in program.bags if b.items)
         self.runtime = StationRuntime(program, log=log)
-        self._lock = threading.RLock()  # held by the background loop while it works
+        self._lock = _Gate()  # held by the background loop while it works
         self._server: Server | None = None
         self.runtime.start()
 
@@ -767,13 +793,14 @@ class Server:
         rt, hub, lock = self.station.runtime, self._hub, self.station._lock
         rate = rt.system_rate
         while not self._stop.is_set():
-            with lock:
+            with lock.lock:
                 need = rt.pending_ticks()
                 if need:
                     rt.run(min(need, rate))
                     hub.after_ticks()  # answer what the ticks finished
                 else:
                     hub.service(IDLE_WAIT_S)  # wait for the clients
+            lock.step_aside()
 
     def _loop_realtime(self) -> None:
         """Ticks paced by the wall clock (sleeping, so the caller's thread keeps running)."""
@@ -788,10 +815,11 @@ class Server:
             now = clock.wait(clock.deadline(done))
             late = now - clock.deadline(done)
             due = 1 + late // period if late >= period else 1
-            with lock:
+            with lock.lock:
                 hub.service(0.0)
                 rt.run(int(due))
             done += int(due)
+            lock.step_aside()
 
     @property
     def running(self) -> bool:

@@ -63,6 +63,8 @@ def test_serve_then_stop_and_drive_the_station_from_this_thread() -> None:
         client = GcClient(server.port, 1)
         assert client.force([0.125]) == [12.5]
         assert st.value("DOF 1 Displacement") == 0.125  # read while the loop runs
+        # the loop steps aside between its turns: calls from this thread never starve
+        assert all(st.value("DOF 1 Force") == 12.5 for _ in range(200))
         client.sock.close()
     finally:
         server.stop()
