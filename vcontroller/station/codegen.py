@@ -43,6 +43,7 @@ from vcontroller.station.layout import (
     EV_LIMIT,
     HOLD,
     HSM_FIELDS,
+    HSM_PREFIX,
     LIMIT_FIELDS,
     RECORDING,
     RUN,
@@ -183,7 +184,7 @@ class TickGenerator:
         self.lines: list[str] = []  # code only: comments are added when the source is joined
         self.notes: dict[int, str] = {}  # line index -> comment
         self.spans: dict[int, tuple[int, Span]] = {}
-        self.h = Names("h_", HSM_FIELDS)
+        self.h = Names(HSM_PREFIX, HSM_FIELDS)
 
     def state_var(self, ident: str, value: Any, note: str = "") -> str:
         return self.state.add(ident, value, note)

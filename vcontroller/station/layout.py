@@ -67,6 +67,7 @@ WAVE = {"sine": 0, "triangle": 1, "square": 2}
 EV_FAULT, EV_LIMIT, EV_INVALID, EV_HSM = 1, 2, 3, 4
 
 # ----------------------------------------------------------------- station-wide slots
+HSM_PREFIX = "h_"  # the hydraulics and program-state slots: HSM_PREFIX + one of HSM_FIELDS
 HSM_FIELDS = frozenset({"p", "goal", "step", "next", "nstep", "ilk", "run"})
 HSM_PRESSURE = "h_p"  # pressure fraction reached (0 off .. 1 high)
 HSM_GOAL = "h_goal"  # fraction requested
@@ -169,7 +170,7 @@ LIMIT_FIELDS = frozenset({LIMIT_ON, LIMIT_UPPER, LIMIT_LOWER, LIMIT_TRIPPED_UPPE
                           LIMIT_TRIPPED_LOWER})
 UNIT_FIELDS = frozenset({UNIT_ON})
 assert {HSM_PRESSURE, HSM_GOAL, HSM_STEP, HSM_NEXT, HSM_NEXT_STEP, INTERLOCKED,
-        PROGRAM_STATE} == {"h_" + f for f in HSM_FIELDS}
+        PROGRAM_STATE} == {HSM_PREFIX + f for f in HSM_FIELDS}
 
 
 class Names:
