@@ -740,6 +740,19 @@ class Server:
         The console's TCP port (with ``console="tcp:..."``).
     console_pty : str
         The console's pty device (with ``console="pty"``).
+
+    Parameters
+    ----------
+    station : Station
+        The station to serve (``Station.serve`` makes the server; users do not).
+    port_cfgs : list
+        The ``[[ports]]`` entries to open, after ``serve``'s arguments were applied.
+    clock : str
+        ``"fast"`` or ``"realtime"``.
+    console : str or None
+        The console's spec (``tcp:PORT``, ``pty`` or a pyserial URL), or None.
+    bind : str
+        The address the ports and the console bind to.
     """
 
     def __init__(self, station: Station, port_cfgs: list, clock: str, console: str | None,

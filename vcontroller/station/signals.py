@@ -31,7 +31,17 @@ __all__ = [
 
 
 class StationBuildError(Exception):
-    """Every problem found while building a station (``rendered``: the scripts' diagnostics)."""
+    """Every problem found while building a station.
+
+    Parameters
+    ----------
+    problems : list of str
+        One message per problem, each naming its station-file key.
+    rendered : str
+        The calculation scripts' diagnostics, GCC-style with carets ("" when none).
+    bags : list, optional
+        The scripts' diagnostic bags, for callers that render them their own way.
+    """
 
     def __init__(self, problems: list[str], rendered: str = "", bags=None):
         self.problems = problems
