@@ -4,11 +4,37 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from pathlib import Path
 
+EXIT_OK = 0
+EXIT_ERROR = 1  # the station file, the ports or the recording could not be set up
+EXIT_STATION_FAULT = 3  # a calculation fault, an interlock or a stopping limit (docs/running.md)
+EXIT_RECORDING_LOST = 4  # the recording writer died; the file keeps what it wrote before
+
+EPILOG = """\
+how a run ends:
+  --duration S ends the run after S s of simulated time, with either clock.  With the fast
+  clock and hybrid ports open, simulated time advances as the connected clients ask; while no
+  client is connected the fast clock runs freely to the end of the duration (the channels a
+  port owns hold their command).  Without --duration the run ends on Ctrl-C or SIGTERM, and
+  with ports open the fast clock waits for clients.
+
+exit status:
+  0  the run ended as asked (--duration, Ctrl-C, SIGTERM) without a station fault
+  1  the station file, the ports or the recording could not be set up
+  3  a station fault: a calculation's run-time fault, an interlock, or a limit whose action
+     is "interlock", "station power off" or "program stop" tripped during the run
+  4  the recording was lost (its writer process died); the file keeps the rows written
+     before, and the run itself went on to its end
+  A station fault (3) takes precedence over a lost recording (4).  See docs/running.md.
+"""
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.epilog = EPILOG
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
     p.add_argument("station", metavar="STATION.toml")
     p.add_argument("--clock", choices=("realtime", "fast"), default="realtime",
                    help="realtime: ticks paced by the wall clock; fast: simulated time as fast "
@@ -16,7 +42,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--strategy", choices=("sleep", "sleep-spin", "spin"), default="sleep-spin",
                    help="how the real-time clock waits for a deadline (default sleep-spin)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="seconds to run (default: until Ctrl-C or SIGTERM)")
+                   help="simulated seconds to run (default: until Ctrl-C or SIGTERM); with "
+                   "ports open and no client connected the fast clock runs freely to the end")
     p.add_argument("--record", metavar="FILE.h5", help="record signals to an HDF5 file")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a station-file value by its dotted path (TOML value)")
@@ -38,15 +65,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="write the run summary (ticks, lateness, faults) as JSON")
 
 
+def effective_overrides(overrides: list[str], seed: int | None) -> list[str]:
+    """The --set list load_runtime applies: the given ones, then --seed."""
+    return [*overrides, *([f"station.seed={seed}"] if seed is not None else [])]
+
+
 def load_runtime(station: str, overrides: list[str], seed: int | None, log=None):
     """Station file -> running StationRuntime; errors print and raise SystemExit(1)."""
     from vcontroller.station.build import StationBuildError, build_station
     from vcontroller.station.config import StationConfigError, load_station
     from vcontroller.station.runtime import StationRuntime
 
-    sets = list(overrides)
-    if seed is not None:
-        sets.append(f"station.seed={seed}")
+    sets = effective_overrides(overrides, seed)
     try:
         cfg = load_station(station, sets)
         program = build_station(cfg)
@@ -65,10 +95,16 @@ def load_runtime(station: str, overrides: list[str], seed: int | None, log=None)
     return StationRuntime(program, log=log)
 
 
-def start_recording(runtime, path: str, fast: bool = False):
-    """Spawn the HDF5 writer and attach a preallocated block buffer to the station."""
+def start_recording(runtime, path: str, fast: bool = False, overrides: list[str] | None = None,
+                    command_line: str = ""):
+    """Spawn the HDF5 writer and attach a preallocated block buffer to the station.
+
+    The file's attributes hold the recording's provenance (vcontroller.record.provenance):
+    the station as it ran after every override, the overrides, the seed, the command line.
+    """
     import numpy as np
 
+    from vcontroller.record.provenance import to_toml
     from vcontroller.record.recorder import Recorder
     from vcontroller.station.runtime import RecordingBuffer
 
@@ -81,6 +117,9 @@ def start_recording(runtime, path: str, fast: bool = False):
         "station_file": prog.cfg.text,
         "station_path": str(prog.cfg.path),
         "seed": prog.cfg.seed,
+        "station_effective": to_toml(prog.cfg.raw),
+        "overrides": json.dumps(list(overrides or [])),
+        "command_line": command_line,
     }
     # the fast clock waits for the writer (every row kept, runs reproducible); real time never
     # waits for a disk and drops a block instead (counted and reported)
@@ -96,6 +135,19 @@ def start_recording(runtime, path: str, fast: bool = False):
 
     runtime.attach_recording(RecordingBuffer(cols, rows, sink))
     return recorder
+
+
+def command_line() -> str:
+    """This process's command line as a shell would take it (provenance of a recording)."""
+    return shlex.join(["vcontroller", *sys.argv[1:]])
+
+
+def hybrid_clients(ports) -> int:
+    """Clients connected to the station's hybrid and CSI ports (not the console)."""
+    n = 0
+    for p in ports:
+        n += len(getattr(p, "clients", ())) + len(getattr(p, "conns", ()))
+    return n
 
 
 def port_overrides(args: argparse.Namespace, station: str) -> list[str]:
@@ -144,6 +196,7 @@ def open_services(runtime, args: argparse.Namespace):
 
 def run(args: argparse.Namespace) -> int:
     from vcontroller.loop.runner import StatusLine, run_fast, run_realtime
+    from vcontroller.loop.watch import GrowthWatch
 
     sets = list(args.set)
     if any(v is not None for v in (args.port, args.protocol, args.bind)) or args.udp:
@@ -152,34 +205,40 @@ def run(args: argparse.Namespace) -> int:
     if (args.port is not None or args.protocol or args.udp) and not runtime.cfg.ports:
         sys.stderr.write(f"vcontroller run: {args.station} has no [[ports]] entry for --port, "
                          "--protocol or --udp to change\n")
-        return 1
+        return EXIT_ERROR
     try:
-        hub, _ports = open_services(runtime, args)
+        hub, ports = open_services(runtime, args)
     except (OSError, ValueError) as exc:
         sys.stderr.write(f"vcontroller run: cannot open the ports: {exc}\n")
-        return 1
+        return EXIT_ERROR
     services = [hub] if hub is not None else []
     recorder = None
     if args.record:
         try:
-            recorder = start_recording(runtime, args.record, fast=args.clock == "fast")
+            recorder = start_recording(runtime, args.record, fast=args.clock == "fast",
+                                       overrides=effective_overrides(sets, args.seed),
+                                       command_line=command_line())
         except Exception as exc:
+            if hub is not None:
+                hub.close()
             sys.stderr.write(f"vcontroller run: cannot record to {args.record}: {exc}\n")
-            return 1
+            return EXIT_ERROR
     status = None if args.quiet else StatusLine(runtime)
+    watch = GrowthWatch(runtime, runtime.log)
     runtime.start()
     try:
         if args.clock == "fast":
-            result = run_fast(runtime, args.duration, services, status=status)
+            result = run_fast(runtime, args.duration, services, status=status,
+                              clients=lambda: hybrid_clients(ports), watch=watch)
         else:
-            result = run_realtime(runtime, args.duration, args.strategy, services, status=status)
+            result = run_realtime(runtime, args.duration, args.strategy, services,
+                                  status=status, watch=watch)
     finally:
         if hub is not None:
             hub.close()
         if runtime.recording is not None:
             runtime.recording.flush()
-        if recorder is not None:
-            recorder.close()
+        recording_error = close_recording(recorder)
     summary = {
         "station": runtime.name,
         "clock": args.clock,
@@ -189,13 +248,17 @@ def run(args: argparse.Namespace) -> int:
         "stopped_by": result.stopped_by,
         "faults": result.faults,
         "interlocks": runtime.interlocks(),
+        "interlocks_during_run": result.interlocks,
+        "stopping_limits": result.stops,
         "limit_trips": runtime.trip_count,
+        "growing_oscillations": result.oscillations,
     }
     if result.lateness:
         summary["lateness"] = result.lateness
     if recorder is not None:
         summary["recording"] = {"path": args.record, "rows": recorder.rows_written,
-                                "dropped_rows": recorder.dropped_rows}
+                                "dropped_rows": recorder.dropped_rows,
+                                "error": recording_error}
     lines = [f"{runtime.name}: {result.ticks} ticks, {result.sim_s:.3f} s simulated in "
              f"{result.wall_s:.3f} s ({result.stopped_by})"]
     if result.lateness:
@@ -206,7 +269,33 @@ def run(args: argparse.Namespace) -> int:
                      f"{lat['lateness_max_us']:.0f} us")
     if runtime.interlocks():
         lines.append("  interlocked: " + "; ".join(runtime.interlocks()))
+    code = EXIT_OK
+    if recording_error is not None:
+        lines.append(f"  recording lost: {recording_error}; {args.record} keeps the "
+                     f"{recorder.rows_written} rows written before (vcontroller plot reads it; "
+                     "vcontroller.record.repair_recording makes a plain-HDF5 copy)")
+        code = EXIT_RECORDING_LOST
+    if result.station_fault:
+        what = [f"{len(result.faults)} calculation fault(s)"] if result.faults else []
+        what += [f"interlock ({c})" for c in result.interlocks]
+        what += [f"limit {s}" for s in result.stops]
+        lines.append("  station fault: " + "; ".join(what))
+        code = EXIT_STATION_FAULT
     sys.stderr.write("\n".join(lines) + "\n")
     if args.summary_json:
+        summary["exit_status"] = code
         Path(args.summary_json).write_text(json.dumps(summary, indent=2) + "\n")
-    return 0
+    return code
+
+
+def close_recording(recorder) -> str | None:
+    """Finish the recording; the writer's failure as a message (None when it went well)."""
+    if recorder is None:
+        return None
+    from vcontroller.record.recorder import RecorderError
+
+    try:
+        recorder.close()
+    except RecorderError as exc:
+        return str(exc)
+    return recorder.error

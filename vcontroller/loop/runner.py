@@ -2,10 +2,14 @@
 
 ``--clock fast`` runs simulated time as fast as the CPU allows (deterministic for a seed); with
 hybrid ports attached, simulated time advances only as clients demand: a trial starts a ramp,
-the ticks to finish it run at once, and the reply goes out.  ``--clock realtime`` paces every
-tick by the wall clock with absolute deadlines and services the ports between ticks without
-blocking.  Either way the loop runs single-threaded with the garbage collector frozen after
-set-up, and Ctrl-C or SIGTERM ends it cleanly at the next tick boundary.
+the ticks to finish it run at once, and the reply goes out.  With a ``--duration`` and no
+client connected it runs freely to the end (the channels hold their command).
+``--clock realtime`` paces every tick by the wall clock with absolute deadlines and services
+the ports between ticks without blocking.  Either way the loop runs single-threaded with the
+garbage collector frozen after set-up, and Ctrl-C or SIGTERM ends it cleanly at the next tick
+boundary.  Every few ticks, between ticks, the loop notes latched interlocks and stopping
+limits and feeds the growth watch (vcontroller.loop.watch).  The station is anything that
+implements ``LoopStation`` (StationControl plus the loop's own needs).
 """
 
 from __future__ import annotations
@@ -21,7 +25,32 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from vcontroller.loop.clocks import RealtimeClock
-from vcontroller.station.runtime import StationRuntime
+from vcontroller.loop.watch import GrowthWatch
+from vcontroller.station.control import StationControl
+
+__all__ = ["LoopStation", "RunResult", "Service", "StatusLine", "run_fast", "run_realtime"]
+
+# Limit actions that end what the station was doing (reported as a station fault).
+STOPPING_ACTIONS = ("interlock", "station power off", "program stop")
+
+
+class LoopStation(StationControl, Protocol):
+    """What the loop needs of a station beyond what its ports may ask (StationControl)."""
+
+    tick: int
+    trip_count: int
+    faults: Sequence  # records with a ``message``
+    log: Callable[[str], None]
+
+    def run(self, n: int) -> None:
+        """Advance exactly n ticks."""
+        ...
+
+    def pending_ticks(self) -> int:
+        """Ticks the fast clock must run for what clients asked to finish."""
+        ...
+
+    def status_line(self) -> str: ...
 
 
 class Service(Protocol):
@@ -42,6 +71,14 @@ class RunResult:
     stopped_by: str
     lateness: dict | None = None
     faults: list[str] = field(default_factory=list)
+    interlocks: list[str] = field(default_factory=list)  # every cause latched during the run
+    stops: list[str] = field(default_factory=list)  # limits tripped whose action stops the test
+    oscillations: int = 0  # growing oscillations logged by the watch
+
+    @property
+    def station_fault(self) -> bool:
+        """A calculation fault, an interlock or a stopping limit ended what the run did."""
+        return bool(self.faults or self.interlocks or self.stops)
 
 
 class _StopFlag:
@@ -60,10 +97,61 @@ def _install_stop_handlers(flag: _StopFlag) -> list:
     return previous
 
 
+class _Driver:
+    """Advances the station and looks at it between ticks: the growth watch every ``stride``
+    ticks, and what latched (interlocks, stopping limits) at the same moments, so nothing
+    runs per tick in Python beyond one comparison."""
+
+    def __init__(self, station: LoopStation, watch: GrowthWatch | None) -> None:
+        self.station = station
+        self.watch = watch
+        self.stride = watch.stride if watch is not None else 64
+        self.next_look = station.tick + self.stride
+        self.trips = station.trip_count
+        self.interlocks: list[str] = []
+        self.stops: list[str] = []
+
+    def advance(self, n: int) -> None:
+        st = self.station
+        end = st.tick + n
+        while st.tick < end:
+            if self.next_look >= end:
+                st.run(end - st.tick)
+                if st.tick >= self.next_look:
+                    self.look()
+                return
+            st.run(self.next_look - st.tick)
+            self.look()
+
+    def look(self) -> None:
+        st = self.station
+        tick = st.tick
+        self.next_look = tick + self.stride
+        if self.watch is not None:
+            self.watch.sample(tick)
+        for cause in st.interlocks():
+            if cause not in self.interlocks:
+                self.interlocks.append(cause)
+        if st.trip_count != self.trips:
+            self.trips = st.trip_count
+            for lim in st.limits():
+                text = f'"{lim.signal}" {lim.kind} limit {lim.value:g} -> {lim.action}'
+                if lim.tripped and lim.action in STOPPING_ACTIONS and text not in self.stops:
+                    self.stops.append(text)
+
+    def result(self, ticks: int, wall: float, reason: str, lateness: dict | None = None
+               ) -> RunResult:
+        self.look()
+        st = self.station
+        return RunResult(ticks, wall, st.time(), reason, lateness,
+                         [f.message for f in st.faults], list(self.interlocks),
+                         list(self.stops), self.watch.episodes if self.watch else 0)
+
+
 class StatusLine:
     """A one-line live status on a terminal, rewritten in place; periodic lines otherwise."""
 
-    def __init__(self, runtime: StationRuntime, every_s: float = 0.5, stream=None):
+    def __init__(self, runtime: LoopStation, every_s: float = 0.5, stream=None):
         self.runtime = runtime
         self.every_ns = int(every_s * 1e9)
         self.stream = stream if stream is not None else sys.stderr
@@ -96,18 +184,30 @@ class StatusLine:
 
 
 def run_fast(
-    runtime: StationRuntime,
+    runtime: LoopStation,
     duration: float | None,
     services: Sequence[Service] = (),
     status: StatusLine | None = None,
     idle_timeout: float = 0.05,
+    *,
+    clients: Callable[[], int] | None = None,
+    watch: GrowthWatch | None = None,
 ) -> RunResult:
-    """Simulated time as fast as the CPU allows; with services, only as clients demand."""
+    """Simulated time as fast as the CPU allows; with services, only as clients demand.
+
+    With a ``duration`` and services whose ``clients()`` count is zero, nobody demands
+    anything: simulated time then runs freely (the channels a port owns hold their command)
+    until a client connects or the duration is reached.  Without a duration the loop waits
+    for clients as long as it runs.
+    """
     flag = _StopFlag()
     previous = _install_stop_handlers(flag)
     rate = runtime.system_rate
     start_tick = runtime.tick
     end_tick = None if duration is None else runtime.tick + round(duration * rate)
+    drive = _Driver(runtime, watch)
+    free_run = end_tick is not None and bool(services)
+    freely: bool | None = None  # logged when it changes
     gc.collect()
     gc.freeze()
     t0 = time.perf_counter()
@@ -119,14 +219,18 @@ def run_fast(
                 break
             room = chunk if end_tick is None else min(chunk, end_tick - runtime.tick)
             if not services:
-                runtime.run(room)
+                drive.advance(room)
             else:
                 need = runtime.pending_ticks()
-                if need:
-                    runtime.run(min(need, room))
+                idle = free_run and not need and (clients is None or clients() == 0)
+                if free_run and not need and idle != freely:
+                    freely = idle
+                    runtime.log(_free_run_text(idle, runtime.time(), duration))
+                if need or idle:
+                    drive.advance(min(need, room) if need else min(room, max(1, rate // 8)))
                     for s in services:  # answer what the ticks finished, then wait again
                         after = getattr(s, "after_ticks", None)
-                        if after is not None:
+                        if after is not None and not idle:
                             after()
                         else:
                             s.service(0.0)
@@ -142,16 +246,26 @@ def run_fast(
         if status is not None:
             status.done()
     wall = time.perf_counter() - t0
-    return RunResult(runtime.tick - start_tick, wall, runtime.time(), flag.reason,
-                     faults=[f.message for f in runtime.faults])
+    return drive.result(runtime.tick - start_tick, wall, flag.reason)
+
+
+def _free_run_text(idle: bool, now: float, duration: float | None) -> str:
+    if idle:
+        return (f"fast clock at t = {now:.3f} s: no client connected; simulated time runs "
+                f"freely to the end of --duration {duration:g} s (the channels hold their "
+                "command)")
+    return (f"fast clock at t = {now:.3f} s: a client is connected; simulated time advances "
+            "as it asks")
 
 
 def run_realtime(
-    runtime: StationRuntime,
+    runtime: LoopStation,
     duration: float | None,
     strategy: str = "sleep-spin",
     services: Sequence[Service] = (),
     status: StatusLine | None = None,
+    *,
+    watch: GrowthWatch | None = None,
 ) -> RunResult:
     """Pace ticks by the wall clock with absolute deadlines; service ports between ticks."""
     flag = _StopFlag()
@@ -160,11 +274,13 @@ def run_realtime(
     rate = runtime.system_rate
     start_tick = runtime.tick
     end = None if duration is None else round(duration * rate)
+    drive = _Driver(runtime, watch)
+    advance = drive.advance
     gc.collect()
     gc.freeze()
     # Tick 0 runs first and the schedule starts after it: a script's load-time work (a matrix
     # exponential computed on its first tick, say) must not count as a late tick.
-    runtime.run(1)
+    advance(1)
     done = 1
     clock.start()
     wait, add = clock.wait, clock.stats.add
@@ -190,7 +306,7 @@ def run_realtime(
                 add(late - j * period)
             for s in services:
                 s.service(0.0)
-            runtime.run(due)
+            advance(due)
             done += due
             if status is not None:
                 status.maybe(now, clock)
@@ -204,5 +320,4 @@ def run_realtime(
     lat = clock.stats.summary()
     lat["strategy"] = strategy
     lat["system_rate"] = rate
-    return RunResult(runtime.tick - start_tick, wall, runtime.time(), flag.reason, lat,
-                     [f.message for f in runtime.faults])
+    return drive.result(runtime.tick - start_tick, wall, flag.reason, lat)

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from vcontroller.record import layout
+from vcontroller.record.provenance import Provenance
 
 STATE_WRITER_LOST = "writer lost"  # set by repair_recording on a file its writer never finished
 
@@ -75,6 +76,11 @@ class Recording:
     @property
     def state(self) -> str:
         return str(self.attrs.get("state", ""))
+
+    @property
+    def provenance(self) -> Provenance:
+        """The station as it ran, the overrides, version, seed and command line."""
+        return Provenance.from_attrs(self.attrs)
 
     def __getitem__(self, name: str) -> np.ndarray:
         try:
@@ -145,6 +151,13 @@ def _whole_rows(f: Any, datasets: list[str]) -> int:
     tail = f[layout.TIME][max(0, n - 65536) : n]
     written = np.flatnonzero(~np.isnan(tail))
     return n - len(tail) + (int(written[-1]) + 1 if len(written) else 0)
+
+
+def read_provenance(path: str | os.PathLike[str]) -> Provenance:
+    """How ``path`` was made (its file attributes), without loading any signal."""
+    with open_recording(path) as f:
+        _catalogue(f)
+        return Provenance.from_attrs({k: _attr(v) for k, v in f.attrs.items()})
 
 
 def read_recording(path: str | os.PathLike[str], signals: Iterable[str] | None = None) -> Recording:
