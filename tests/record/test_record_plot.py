@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from record_helpers import png_size
 
-from vcontroller.record.plot import _envelope, add_arguments, plot_recording, run
+from vcontroller.commands.plot import add_arguments, run
+from vcontroller.record.plot import _envelope, plot_recording
 from vcontroller.record.reader import RecordingError, UnknownSignalError
 from vcontroller.record.recorder import Recorder
 
