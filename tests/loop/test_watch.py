@@ -1,0 +1,53 @@
+"""The growth watch on a real station: stations/uniaxial.toml with its displacement gain far
+too high oscillates at about 16 Hz with a growing amplitude (until the valve saturates), and
+the watch says so once; with its own gain, or a sweep of stable gains, it says nothing."""
+
+from __future__ import annotations
+
+import pytest
+from loop_helpers import UNIAXIAL, runtime
+
+from vcontroller.loop.runner import run_fast, run_realtime
+from vcontroller.loop.watch import GrowthWatch
+
+P = "channels[0].modes[0].P"
+
+
+def growing(log) -> list[str]:
+    return log.having("oscillation growing")
+
+
+@pytest.mark.parametrize("gain", [4.5, 6.0, 15.0])
+def test_a_gain_far_too_high_logs_one_growing_oscillation(gain):
+    rt = runtime(UNIAXIAL, [f"{P}={gain}"])
+    watch = GrowthWatch(rt, rt.log)
+    res = run_fast(rt, 5.0, watch=watch)
+    (line,) = growing(rt.log)  # once per episode: the saturated oscillation goes on
+    assert line.startswith('control channel "Ch 1": oscillation growing: "Ch 1 Error" swings')
+    assert "mm peak to peak over 4 swings" in line and "may be unstable" in line
+    assert res.oscillations == 1 == watch.episodes
+
+
+@pytest.mark.parametrize("gain", [0.5, 1.0, 1.5, 2.0])
+def test_a_stable_loop_logs_nothing(gain):
+    rt = runtime(UNIAXIAL, [f"{P}={gain}"])
+    res = run_fast(rt, 20.0, watch=GrowthWatch(rt, rt.log))
+    assert growing(rt.log) == [] and res.oscillations == 0
+
+
+def test_the_watch_runs_between_ticks_of_the_realtime_clock_too():
+    rt = runtime(UNIAXIAL, [f"{P}=15"])
+    res = run_realtime(rt, 0.6, "sleep", watch=GrowthWatch(rt, rt.log))
+    assert res.ticks == round(0.6 * 1024)
+    assert len(growing(rt.log)) == 1
+
+
+def test_the_watch_is_sized_by_the_station():
+    rt = runtime(UNIAXIAL)
+    watch = GrowthWatch(rt, rt.log)
+    (ch,) = watch.channels
+    assert (ch.name, ch.signal, ch.unit) == ("Ch 1", "Ch 1 Error", "mm")
+    assert ch.floor == pytest.approx(2e-4 * 500.0)  # of the LVDT's +-250 mm
+    assert watch.stride % 2 == 1 and watch.stride == 11  # about 100 samples a second
+    with pytest.raises(ValueError):
+        GrowthWatch(rt, rt.log, factor=1.0)
