@@ -4,11 +4,13 @@ What the recorder promises (vcontroller.record.recorder): if the station dies, e
 handed over is in the file and the writer closes the file cleanly (plain h5py opens it), so at
 most one block (0.25 s) is lost; if the writer dies, every block it acknowledged is readable
 (SWMR), and ``repair_recording`` makes a plain-h5py copy.
+
+Every bound here is counted in blocks the processes reported, never in wall time: how fast a
+writer keeps up is measured by tools/bench_recorder.py, not asserted on a shared machine.
 """
 
 from __future__ import annotations
 
-import math
 import signal
 import subprocess
 import sys
@@ -27,7 +29,6 @@ from vcontroller.record.recorder import Recorder, RecorderError
 HERE = Path(__file__).resolve().parent
 RATE = 2048
 BLOCK = 512  # 0.25 s
-SLACK = int(0.05 * RATE)  # scheduling latency allowed on top of one block
 NSIG = len(SIGNALS)
 
 
@@ -66,14 +67,24 @@ class Producer:
             assert ok == 1
             self.handed, self.acked = handed, acked
 
-    def produced_at(self, when: float) -> int:
-        """Ticks the station had produced by ``when`` (monotonic clock)."""
-        return math.floor((when - self.start) * RATE)
-
     def reap(self) -> None:
+        """Wait for the killed producer and take in every report it printed before it died."""
         self.proc.wait(timeout=10)
         assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            key, *rest = line.split()
+            if key == "handed" and len(rest) == 3:
+                self.handed, self.acked = int(rest[0]), int(rest[2])
         self.proc.stdout.close()
+
+
+def wait_acked(rec: Recorder, rows: int, timeout: float = 60.0) -> int:
+    """Poll until the writer has acknowledged ``rows`` rows (or the timeout: a test failure)."""
+    deadline = time.monotonic() + timeout
+    while rec.poll() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert rec.rows_written == rows, f"writer acknowledged {rec.rows_written} of {rows} rows"
+    return rec.rows_written
 
 
 def check_values(time_: np.ndarray, columns: dict[str, np.ndarray]) -> None:
@@ -91,7 +102,7 @@ def test_kill9_station_loses_at_most_one_block(tmp_path: Path, into_block: float
     prod = Producer(path)
     prod.run_until(2 * RATE)
     time.sleep(into_block * BLOCK / RATE)  # kill part-way into a block
-    t_kill = kill(prod.proc.pid, signal.SIGKILL)
+    kill(prod.proc.pid, signal.SIGKILL)
     prod.reap()
     wait_gone(prod.writer)  # the writer saw end-of-file and finished the file
 
@@ -105,10 +116,10 @@ def test_kill9_station_loses_at_most_one_block(tmp_path: Path, into_block: float
             assert ds.shape == (n,)
             columns[name] = ds[:]
         check_values(f["time"][:], columns)
-    produced = prod.produced_at(t_kill)
     assert n >= prod.handed, "a block the station handed over is missing"
-    assert n % BLOCK == 0 and n <= produced
-    assert produced - n <= BLOCK + SLACK, f"lost {(produced - n) / RATE:.3f} s"
+    # at most the one block in hand is lost: the kill may fall between a block's hand-over
+    # and its report, never after a later one
+    assert n % BLOCK == 0 and n <= prod.handed + BLOCK
 
 
 def test_kill9_station_and_writer_together(tmp_path: Path) -> None:
@@ -117,7 +128,7 @@ def test_kill9_station_and_writer_together(tmp_path: Path) -> None:
     prod.run_until(2 * RATE)
     time.sleep(0.1)
     kill(prod.writer, signal.SIGKILL)
-    t_kill = kill(prod.proc.pid, signal.SIGKILL)
+    kill(prod.proc.pid, signal.SIGKILL)
     prod.reap()
     wait_gone(prod.writer)
 
@@ -130,8 +141,7 @@ def test_kill9_station_and_writer_together(tmp_path: Path) -> None:
     n = len(rec)
     check_values(rec.time, rec.signals)
     assert n >= prod.acked, "a block the writer acknowledged is missing"
-    # In practice the writer flushes a block within milliseconds of getting it.
-    assert prod.produced_at(t_kill) - n <= BLOCK + SLACK
+    assert n % BLOCK == 0 and n <= prod.handed + BLOCK  # nothing the station did not hand over
 
     fixed = repair_recording(path)
     assert fixed == tmp_path / "both killed.repaired.h5"
@@ -155,10 +165,8 @@ def test_kill9_writer_station_keeps_running(tmp_path: Path) -> None:
         ticks += BLOCK
         time.sleep(max(0.0, start + ticks / RATE - time.monotonic()))
         assert rec.write(block)
-    time.sleep(0.05)
-    rec.poll()
-    acked = rec.rows_written
-    assert acked == ticks  # the writer keeps up at real time
+    acked = wait_acked(rec, ticks)
+    assert acked == ticks  # every block handed over is acknowledged
     live = read_recording(path)  # readable while being written (SWMR)
     assert len(live) == acked
     check_values(live.time, live.signals)
@@ -167,9 +175,8 @@ def test_kill9_writer_station_keeps_running(tmp_path: Path) -> None:
     kill(pid, signal.SIGKILL)
     wait_gone(pid)
     fill(block, ticks, BLOCK, RATE)
-    t0 = time.perf_counter()
-    assert not rec.write(block)  # noticed at the next block, without waiting
-    assert time.perf_counter() - t0 < 0.01
+    assert rec.error is None
+    assert not rec.write(block)  # noticed at the next block: dropped, not waited for
     assert rec.error is not None and "not recording" in rec.error
     assert not rec.write(block) and rec.dropped_rows == 2 * BLOCK
     with pytest.raises(RecorderError, match="killed by SIGKILL"):

@@ -2,20 +2,24 @@
 kill -9 of the station, the real-time clock's summary and clean ends on SIGTERM and SIGINT,
 and `vcontroller plot` of a station recording.  Real subprocesses, real HDF5 files.
 
-No wall-time assertions: the machine is shared.  The kill -9 test measures the run it kills
-from the station's first status line (printed at its first tick) to the kill.
+No wall-time assertions: the machine is shared.  The kill -9 test bounds what it lost by the
+last status line the station printed before the kill (the status shows simulated time).
 """
 
 from __future__ import annotations
 
+import os
+import re
+import shlex
 import signal
 import subprocess
 import time
+from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
-from station_helpers import STATIONS, VC, read_json, run_cli
+from station_helpers import ROOT, STATIONS, VC, read_json, run_cli
 
 from vcontroller.record.reader import read_recording
 
@@ -60,23 +64,30 @@ def test_fast_clock_runs_are_identical_for_a_seed_and_differ_across_seeds(tmp_pa
 
 
 # ------------------------------------------------------------------ kill -9
+def last_status_time(text: str) -> float:
+    """Simulated time of the last status line (``t=   1.234s ...``) in a run's stderr."""
+    times = [float(m) for m in re.findall(r"\bt=\s*([0-9.]+)s\s", text)]
+    assert times, text
+    return times[-1]
+
+
 def test_recording_survives_kill_9_of_the_station(tmp_path):
     h5 = tmp_path / "r.h5"
     proc = subprocess.Popen([*VC, "run", UNIAXIAL, "--clock", "realtime", "--no-ports",
                              "--record", h5], stderr=subprocess.PIPE, text=True)
     try:
         first = proc.stderr.readline()  # the status line of the first tick
-        t0 = time.monotonic()
         assert "t=" in first, first
         time.sleep(3.0)
         proc.kill()
-        ran = time.monotonic() - t0
         proc.wait(timeout=10)
+        rest = proc.stderr.read()  # every line the station printed before it died
     finally:
         if proc.poll() is None:
             proc.kill()
         proc.stderr.close()
     assert proc.returncode == -signal.SIGKILL
+    ran = last_status_time(first + rest)  # the station had run this far, at least
     # the writer finishes the file on its own once the station is gone
     deadline = time.monotonic() + 20
     while True:
@@ -97,9 +108,9 @@ def test_recording_survives_kill_9_of_the_station(tmp_path):
     assert len(t) > 0 and not np.isnan(t).any()
     rate = 1024
     np.testing.assert_array_equal(t, np.arange(len(t)) / rate)  # every tick, in order
-    # all but at most one 0.25 s block (and the status line's scheduling slack) is there
-    assert t[-1] >= ran - 0.25 - 0.1, (t[-1], ran)
-    assert t[-1] <= ran + 0.1
+    # every tick up to the last status line is there but for at most the one 0.25 s block
+    # the loop had in hand (the status shows the time to 1 ms)
+    assert t[-1] >= ran - 0.25 - 2 / rate - 0.0005, (t[-1], ran)
     # sane values: the 10 mm, 0.5 Hz sine and an actuator following it
     assert np.all(np.isfinite(x)) and np.max(np.abs(x)) < 12.0
     k = np.arange(len(t))
@@ -186,3 +197,222 @@ def test_plot_of_a_station_recording_writes_pngs(tmp_path):
     # an unknown signal is refused with the names there are, and nothing crashes
     proc = run_cli("plot", h5, "--xy", "Ch 1 Displacement,Ch 1 Forse", "--out", out)
     assert proc.returncode == 2 and "Ch 1 Forse" in proc.stderr and "Traceback" not in proc.stderr
+
+
+# ------------------------------------------------------------------ documented commands
+def documented_runs(text: str) -> list[str]:
+    """The `vcontroller run ... --duration ...` commands of a doc or a station file's comment."""
+    out = []
+    for line in text.splitlines():
+        line = line.strip().lstrip("#").strip()
+        if line.startswith("vcontroller run ") and "--duration" in line:
+            out.append(line.split("  #")[0].strip())
+    return out
+
+
+def run_as_documented(command: str, cwd) -> subprocess.CompletedProcess:
+    """Run a documented command from a directory where its relative paths hold (stations/
+    and calcs/ linked in), so its outputs land there; retried while another test holds the
+    station's port (the command names a fixed one)."""
+    for name in ("stations", "calcs"):
+        if not (cwd / name).exists():
+            (cwd / name).symlink_to(ROOT / name)
+    argv = shlex.split(command)
+    assert argv[0] == "vcontroller"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    for _attempt in range(10):
+        proc = subprocess.run([*VC, *argv[1:]], capture_output=True, text=True, timeout=120,
+                              cwd=cwd, env=env)
+        if "cannot open the ports" not in proc.stderr:
+            return proc
+        time.sleep(2.0)
+    return proc
+
+
+def check_documented_fast_run(command: str, cwd) -> None:
+    proc = run_as_documented(command, cwd)
+    assert proc.returncode == 0, proc.stderr
+    argv = shlex.split(command)
+    seconds = float(argv[argv.index("--duration") + 1])
+    ticks = round(seconds * 1024)
+    assert f"{ticks} ticks, {seconds:.3f} s simulated" in proc.stderr
+    assert "(duration)" in proc.stderr and "Traceback" not in proc.stderr
+    # the station's port is open and nobody connects: the fast clock says it runs freely
+    assert "no client connected; simulated time runs freely to the end of --duration" \
+        in proc.stderr
+    assert "the channels hold their command" in proc.stderr
+    rec = read_recording(cwd / argv[argv.index("--record") + 1])
+    assert len(rec) == ticks and rec.state == "closed"
+
+
+def test_the_documented_fast_run_ends_after_its_duration(tmp_path):
+    (command,) = documented_runs((ROOT / "docs" / "running.md").read_text())
+    assert command == ("vcontroller run stations/uniaxial.toml --clock fast --duration 2 "
+                       "--record x.h5")
+    check_documented_fast_run(command, tmp_path)
+
+
+def test_the_run_in_the_uniaxial_station_comment_ends(tmp_path):
+    (command,) = documented_runs(UNIAXIAL.read_text())
+    assert "--clock fast" in command and "--record" in command
+    check_documented_fast_run(command, tmp_path)
+
+
+def test_run_help_says_how_a_run_ends_and_its_exit_status():
+    proc = run_cli("run", "--help", check=True)
+    text = " ".join(proc.stdout.split())
+    assert "while no client is connected the fast clock runs freely to the end of the " \
+        "duration" in text
+    for code in ("0 the run ended as asked", "1 the station file", "3 a station fault",
+                 "4 the recording was lost"):
+        assert code in text
+
+
+# ------------------------------------------------------------------ exit status
+FAULT_CALC = """\
+// divides by zero at tick 100: 0/0 is NaN, assigned to an output signal (a run-time fault)
+// @output "Out"  -
+"Out" = 0.0 / (real("System Tick Count") - 100.0);
+"""
+
+
+@pytest.mark.parametrize("cause", ["calculation", "interlock"])
+def test_a_station_fault_exits_3(tmp_path, scripts, cause):
+    from station_helpers import header, valve_loop, write_station
+
+    text = header(startup="high") + valve_loop(scripts, P=1.0, command="""\
+  type = "cyclic"
+  shape = "sine"
+  amplitude = 2.0
+  frequency = 1.0
+""")
+    if cause == "calculation":
+        (tmp_path / "divide.calc").write_text(FAULT_CALC)
+        text += f"""
+[[calculated]]
+name = "Divider"
+script = "{tmp_path / 'divide.calc'}"
+bind = {{ "Out" = "Quotient" }}
+"""
+    else:
+        text += """
+[[limits]]
+signal = "Pos"
+upper = 1.0
+action = "interlock"
+"""
+    station = write_station(tmp_path, text)
+    js = tmp_path / "s.json"
+    proc = run_cli("run", station, "--clock", "fast", "--duration", "1", "-q",
+                   "--summary-json", js)
+    assert proc.returncode == 3, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert "1000 ticks, 1.000 s simulated" in proc.stderr  # the summary line
+    s = read_json(js)
+    assert s["exit_status"] == 3
+    if cause == "calculation":
+        assert 'run-time fault: NaN assigned to output signal "Out"' in proc.stderr
+        assert "station fault: 1 calculation fault(s)" in proc.stderr
+        (fault,) = s["faults"]
+        assert "divide.calc:3:" in fault
+    else:
+        (cause_text,) = s["interlocks_during_run"]
+        assert '"Pos" crossed its upper limit 1' in cause_text
+        assert "station fault: interlock (" in proc.stderr
+
+
+def test_a_killed_recording_writer_ends_the_run_with_a_summary_and_exit_4(tmp_path):
+    h5, js = tmp_path / "w.h5", tmp_path / "w.json"
+    proc = subprocess.Popen([*VC, "run", UNIAXIAL, "--clock", "realtime", "--no-ports",
+                             "--duration", "5", "--record", h5, "--summary-json", js],
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        assert "t=" in proc.stderr.readline()  # running, the writer started before
+        (writer,) = (int(p) for p in
+                     Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split())
+        deadline = time.monotonic() + 60
+        while len(read_recording(h5)) < 512:  # the writer has written something
+            assert time.monotonic() < deadline and proc.poll() is None
+            time.sleep(0.05)
+        before = read_recording(h5)
+        os.kill(writer, signal.SIGKILL)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 4, err
+    assert "Traceback" not in err and "RecorderError" not in err
+    assert "5120 ticks, 5.000 s simulated" in err  # the summary, and the run went on
+    assert "recording lost: recording writer for" in err and "killed by SIGKILL" in err
+    s = read_json(js)
+    assert s["exit_status"] == 4 and s["ticks"] == 5120
+    assert "SIGKILL" in s["recording"]["error"]
+    # what the writer had written before the kill is kept, whole rows, every tick in order
+    after = read_recording(h5)
+    assert len(after) >= len(before) > 0
+    np.testing.assert_array_equal(after.time, np.arange(len(after)) / 1024)
+    np.testing.assert_array_equal(after["Ch 1 Command"][: len(before)],
+                                  before["Ch 1 Command"])
+
+
+# ------------------------------------------------------------------ provenance
+def test_a_recording_keeps_its_provenance_and_reruns_from_it(tmp_path):
+    import tomllib
+
+    from vcontroller import __version__
+    from vcontroller.station.config import load_station
+
+    h5 = tmp_path / "p.h5"
+    sets = ["channels[0].modes[0].P=1.25", "sensors[0].noise=0.01"]
+    args = ["run", str(UNIAXIAL), "--clock", "fast", "--no-ports", "--duration", "1",
+            "--record", str(h5), "--set", sets[0], "--set", sets[1], "--seed", "9", "-q"]
+    run_cli(*args, check=True)
+    prov = read_recording(h5).provenance
+    applied = [*sets, "station.seed=9"]
+    assert prov.overrides == applied
+    assert prov.seed == 9 and prov.version == __version__
+    assert prov.command_line == shlex.join(["vcontroller", *args])
+    assert prov.station_file == UNIAXIAL.read_text()
+    assert prov.station_path == str(UNIAXIAL)
+    effective = tomllib.loads(prov.effective_station)
+    assert effective == load_station(UNIAXIAL, applied).raw
+    assert effective["channels"][0]["modes"][0]["P"] == 1.25
+    assert effective["station"]["seed"] == 9
+
+    # the effective station, beside a calcs/ as the original has one, reruns the recording
+    (tmp_path / "stations").mkdir()
+    (tmp_path / "calcs").symlink_to(ROOT / "calcs")
+    again = tmp_path / "stations" / "again.toml"
+    again.write_text(prov.effective_station)
+    run_cli("run", again, "--clock", "fast", "--no-ports", "--duration", "1", "--record",
+            tmp_path / "again.h5", "-q", check=True)
+    a, b = arrays(h5), arrays(tmp_path / "again.h5")
+    assert a.keys() == b.keys()
+    for key in a:
+        assert a[key].tobytes() == b[key].tobytes(), key
+
+    # vcontroller plot --info prints it, plotting nothing
+    proc = run_cli("plot", h5, "--info", "--out", tmp_path / "none", check=True)
+    out = proc.stdout
+    assert f"command line:  {prov.command_line}" in out
+    assert "overrides:     --set channels[0].modes[0].P=1.25 --set sensors[0].noise=0.01 " \
+        "--set station.seed=9" in out
+    assert "seed:          9" in out and f"vcontroller:   {__version__}" in out
+    assert "\nP = 1.25\n" in out  # the station as it ran
+    assert not (tmp_path / "none").exists()
+
+
+# ------------------------------------------------------------------ growing oscillation
+def test_an_unstable_loop_gets_a_log_line_and_a_stable_one_none(tmp_path):
+    js = tmp_path / "u.json"
+    proc = run_cli("run", UNIAXIAL, "--clock", "fast", "--no-ports", "--duration", "4", "-q",
+                   "--set", "channels[0].modes[0].P=6", "--summary-json", js)
+    assert proc.returncode == 0, proc.stderr  # a warning, not a fault (the error detector
+    lines = [x for x in proc.stderr.splitlines() if "oscillation growing" in x]  # holds it)
+    assert len(lines) == 1 and lines[0].startswith('vcontroller: control channel "Ch 1"')
+    assert read_json(js)["growing_oscillations"] == 1
+    proc = run_cli("run", UNIAXIAL, "--clock", "fast", "--no-ports", "--duration", "10", "-q",
+                   "--summary-json", js, check=True)
+    assert "oscillation growing" not in proc.stderr
+    assert read_json(js)["growing_oscillations"] == 0
