@@ -4,6 +4,10 @@ Two runs through the real ``Recorder`` and writer process:
 
 * ``paced``: real time (default 4096 Hz x 30 signals, 0.25 s blocks): what ``write()`` costs
   the loop per block and per tick when the writer is keeping up, the case that matters.
+* ``ack``: how soon the writer has a block in the file: per block, the time from ``write()``
+  to its acknowledgement (flushed), paced at real time; and after a ``kill -9`` of the writer,
+  what the next ``write()`` costs (it must notice and drop, not wait).  The crash tests in
+  tests/record count blocks, not milliseconds; these are the milliseconds.
 * ``fast``: a long synthetic run (default 30 minutes of 4096 Hz x 20 signals) pushed as fast as
   the writer takes it (``on_full="wait"``): writer throughput, and RSS of the loop process and
   of the writer sampled through the run, to show memory stays flat.
@@ -14,8 +18,11 @@ Usage: ``python tools/bench_recorder.py [--minutes 30] [--rate 4096] [--signals 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import resource
+import signal
 import sys
 import tempfile
 import time
@@ -23,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vcontroller.record.recorder import Recorder, block_rows_for
+from vcontroller.record.recorder import Recorder, RecorderError, block_rows_for
 
 
 def _rss_mb(pid: int | str = "self", field: str = "VmRSS") -> float:
@@ -87,6 +94,50 @@ def paced(out: Path, rate: int, nsig: int, seconds: float) -> dict[str, object]:
     }
     result.update(_stats(costs[1:], rows))
     return result
+
+
+def ack(out: Path, rate: int, nsig: int, blocks: int) -> dict[str, object]:
+    """Write-to-acknowledgement latency per block at real time; a killed writer's next write."""
+    rows = block_rows_for(rate)
+    rec = Recorder(out, _signals(nsig), rate, block_rows=rows, attrs={"station": "bench"})
+    rec.start()
+    block = np.random.default_rng(3).standard_normal((rows, 1 + nsig))
+    latency_ms: list[float] = []
+    start = time.monotonic()
+    for k in range(blocks):
+        block[:, 0] = (np.arange(rows) + k * rows) / rate
+        assert rec.write(block), rec.error
+        t0 = time.perf_counter()
+        while rec.poll():  # until the writer has flushed it
+            time.sleep(0.0002)
+        latency_ms.append((time.perf_counter() - t0) * 1e3)
+        wait = start + (k + 1) * rows / rate - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+    assert rec.writer_pid is not None
+    pid = rec.writer_pid
+    os.kill(pid, signal.SIGKILL)
+    stat = Path(f"/proc/{pid}/stat")
+    while stat.exists() and stat.read_text().rsplit(")", 1)[1].split()[0] not in "ZX":
+        time.sleep(0.001)  # dead (a zombie: the recorder reaps it) and its pipes closed
+    t0 = time.perf_counter_ns()
+    ok = rec.write(block)
+    lost_us = (time.perf_counter_ns() - t0) / 1000
+    with contextlib.suppress(RecorderError):
+        rec.close()
+    lat = np.asarray(latency_ms)
+    block_ms = rows / rate * 1e3
+    return {
+        "rate_hz": rate,
+        "signals": nsig,
+        "block_ms": round(block_ms, 1),
+        "ack_median_ms": round(float(np.median(lat)), 2),
+        "ack_p99_ms": round(float(np.percentile(lat, 99)), 2),
+        "ack_max_ms": round(float(lat.max()), 2),
+        "acked_within_one_block": float(np.mean(lat < block_ms)),
+        "write_after_writer_killed_us": round(lost_us, 1),
+        "write_after_writer_killed_returned": ok,
+    }
 
 
 def fast(out: Path, rate: int, nsig: int, minutes: float) -> dict[str, object]:
@@ -157,6 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--minutes", type=float, default=30.0, help="station time of the long run")
     ap.add_argument("--paced-signals", type=int, default=30)
     ap.add_argument("--paced-seconds", type=float, default=20.0)
+    ap.add_argument("--ack-blocks", type=int, default=40, help="blocks in the latency run")
     ap.add_argument("--dir", type=Path, help="where the files go (default: a temporary dir)")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
@@ -165,6 +217,7 @@ def main(argv: list[str] | None = None) -> int:
             "paced": paced(
                 Path(tmp) / "paced.h5", args.rate, args.paced_signals, args.paced_seconds
             ),
+            "ack": ack(Path(tmp) / "ack.h5", args.rate, args.paced_signals, args.ack_blocks),
             "fast": fast(Path(tmp) / "fast.h5", args.rate, args.signals, args.minutes),
         }
     print(json.dumps(report, indent=2))

@@ -4,9 +4,11 @@
 ``fast``      µs per tick of the fast clock (``run_fast``, the loop ``vcontroller run --clock
               fast`` uses, in this process) for stations/uniaxial.toml (target <= 6 µs) and
               stations/rths-benchmark-2020.toml (target <= 3 µs), rounds interleaved so both see
-              the same machine load, min and median over the rounds; and a 60 s El Centro-length
-              run of the benchmark at 4096 Hz from a fresh station (target < 1 s of loop wall
-              time), in process and as ``vcontroller run --clock fast --duration 60``.
+              the same machine load, min and median over the rounds, without and with the
+              growth watch (vcontroller.loop.watch, which ``vcontroller run`` attaches); and a
+              60 s El Centro-length run of the benchmark at 4096 Hz from a fresh station
+              (target < 1 s of loop wall time), in process and as ``vcontroller run --clock
+              fast --duration 60``.
 ``realtime``  lateness p50/p99/max and the late-tick fraction of ``vcontroller run --clock
               realtime --duration S --summary-json`` for each strategy (sleep, sleep-spin,
               spin), at 1024 Hz (stations/uniaxial.toml) and 4096 Hz
@@ -71,18 +73,23 @@ def _runtime(path: Path):
 # ------------------------------------------------------------------ fast clock
 def bench_fast(rounds: int, seconds_per_round: float) -> dict:
     from vcontroller.loop.runner import run_fast
+    from vcontroller.loop.watch import GrowthWatch
 
     stations = {"uniaxial": UNIAXIAL, "rths-benchmark-2020": BENCHMARK}
     runtimes = {name: _runtime(path) for name, path in stations.items()}
     for rt in runtimes.values():
         run_fast(rt, 1.0)  # warm-up: hydraulics up, caches warm
     per_tick: dict[str, list[float]] = {name: [] for name in stations}
+    watched: dict[str, list[float]] = {name: [] for name in stations}  # as `vcontroller run`
     el_centro: list[float] = []
     for _ in range(rounds):
         for name, rt in runtimes.items():
             before = rt.tick  # RunResult.ticks of run_fast is the station's tick count
             res = run_fast(rt, seconds_per_round)
             per_tick[name].append(res.wall_s / (rt.tick - before) * 1e6)
+            before = rt.tick
+            res = run_fast(rt, seconds_per_round, watch=GrowthWatch(rt, _quiet))
+            watched[name].append(res.wall_s / (rt.tick - before) * 1e6)
         fresh = _runtime(BENCHMARK)  # El Centro length from a fresh station
         res = run_fast(fresh, 60.0)
         assert fresh.tick == 60 * 4096, fresh.tick
@@ -96,6 +103,8 @@ def bench_fast(rounds: int, seconds_per_round: float) -> dict:
             "rounds": rounds,
             "us_per_tick_min": round(min(samples), 3),
             "us_per_tick_median": round(statistics.median(samples), 3),
+            "with_growth_watch_us_per_tick_min": round(min(watched[name]), 3),
+            "with_growth_watch_us_per_tick_median": round(statistics.median(watched[name]), 3),
             "target_us": TARGET_US[name],
             "ok": min(samples) <= TARGET_US[name],
         }

@@ -111,9 +111,16 @@ class _Driver:
         self.interlocks: list[str] = []
         self.stops: list[str] = []
 
-    def advance(self, n: int) -> None:
+    def advance(self, n: int, split: bool = True) -> None:
+        """Run n ticks, looking every ``stride`` ticks; ``split=False`` runs them in one call
+        and looks at the end (a hybrid step: its ticks are few, and a call costs a few µs)."""
         st = self.station
         end = st.tick + n
+        if not split:
+            st.run(n)
+            if st.tick >= self.next_look:
+                self.look()
+            return
         while st.tick < end:
             if self.next_look >= end:
                 st.run(end - st.tick)
@@ -227,7 +234,10 @@ def run_fast(
                     freely = idle
                     runtime.log(_free_run_text(idle, runtime.time(), duration))
                 if need or idle:
-                    drive.advance(min(need, room) if need else min(room, max(1, rate // 8)))
+                    if need:
+                        drive.advance(min(need, room), split=False)
+                    else:
+                        drive.advance(min(room, max(1, rate // 8)))
                     for s in services:  # answer what the ticks finished, then wait again
                         after = getattr(s, "after_ticks", None)
                         if after is not None and not idle:

@@ -3,7 +3,8 @@
 A station can go unstable without tripping a limit for a long time: gains set too high make
 the servo loop oscillate, and a hybrid model coupled to the station can self-excite (each
 step's force feeding the next step's command).  ``GrowthWatch`` samples every control
-channel's error signal (``"<channel> Error"``) about 100 times a second, between the loop's calls to
+channel's error signal (``"<channel> Error"``) about 100 times a second (once per model step
+while a hybrid client drives the fast clock), between the loop's calls to
 the tick function, never inside it, and follows its swings with a hysteresis of
 ``floor_fraction`` of the active feedback's full-scale span (a zigzag: a swing ends when the
 error retreats from its extreme by more than that).  A run of ``swings`` successive swings,
