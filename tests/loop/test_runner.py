@@ -99,6 +99,9 @@ def test_without_a_duration_the_fast_clock_waits_for_clients(process_state):
     ports = Ports(clients=0, stop_after=2)
     res = run_fast(rt, None, [ports], clients=lambda: 0, idle_timeout=0.001)
     assert res.stopped_by == "SIGTERM" and res.ticks == 1025  # the hydraulics, no more
+    (line,) = rt.log.having("waiting for clients")
+    assert line.startswith("fast clock at t = 1.001 s: waiting for clients; simulated time "
+                           "advances only as they ask")
 
 
 def test_an_error_in_a_service_still_restores_the_process(process_state):

@@ -215,6 +215,7 @@ def run_fast(
     drive = _Driver(runtime, watch)
     free_run = end_tick is not None and bool(services)
     freely: bool | None = None  # logged when it changes
+    waiting_said = False
     gc.collect()
     gc.freeze()
     t0 = time.perf_counter()
@@ -245,6 +246,11 @@ def run_fast(
                         else:
                             s.service(0.0)
                 else:
+                    if not waiting_said and end_tick is None:
+                        waiting_said = True
+                        runtime.log(f"fast clock at t = {runtime.time():.3f} s: waiting for "
+                                    "clients; simulated time advances only as they ask "
+                                    "(with --duration it runs freely while none is connected)")
                     for i, s in enumerate(services):  # wait for the clients (one blocking wait)
                         s.service(idle_timeout if i == 0 else 0.0)
             if status is not None:
