@@ -51,3 +51,17 @@ def test_the_watch_is_sized_by_the_station():
     assert watch.stride % 2 == 1 and watch.stride == 11  # about 100 samples a second
     with pytest.raises(ValueError):
         GrowthWatch(rt, rt.log, factor=1.0)
+
+
+def test_a_control_mode_change_starts_the_channel_afresh():
+    rt = runtime(UNIAXIAL)
+    watch = GrowthWatch(rt, rt.log)
+    run_fast(rt, 2.0, watch=watch)
+    before = watch.channels[0]
+    assert before.direction != 0  # following the displacement error's swings
+    rt.set_control_mode("Ch 1", "Force")
+    run_fast(rt, 2.0, watch=watch)
+    (after,) = watch.channels
+    assert after is not before
+    assert after.floor == pytest.approx(2e-4 * 1000.0)  # of the load cell's +-500 kN
+    assert growing(rt.log) == []

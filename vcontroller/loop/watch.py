@@ -68,22 +68,42 @@ class GrowthWatch:
         self.stride = stride
         self.rate = station.system_rate
         info = {s.name: s for s in station.signals()}
+        self.floor_fraction = floor_fraction
+        self._info = info
         self.channels: list[_Channel] = []
+        self._modes: list[str] = []
         for ch in station.channels():
             error = f"{ch.name} Error"
-            if error not in info:
-                continue
-            feedback = next(m.feedback for m in ch.modes if m.name == ch.active_mode)
-            fb = info.get(feedback)
-            span = fb.fullscale_max - fb.fullscale_min if fb is not None else math.nan
-            if not (math.isfinite(span) and span > 0):
-                continue  # no full scale to size the hysteresis by
-            self.channels.append(_Channel(ch.name, error, info[error].unit,
-                                          floor_fraction * span))
+            floor = self._floor(ch)
+            if error not in info or floor is None:
+                continue  # no error signal, or no full scale to size the hysteresis by
+            self.channels.append(_Channel(ch.name, error, info[error].unit, floor))
+            self._modes.append(ch.active_mode)
+        self._samples = 0
         names = [c.signal for c in self.channels]
         reader = getattr(station, "reader", None)
         self._read: Callable[[], list[float]] = (
             reader(names) if reader is not None else (lambda: station.read(names)))
+
+    def _floor(self, ch) -> float | None:
+        """The hysteresis for a channel's active mode: a fraction of its feedback's span."""
+        feedback = next(m.feedback for m in ch.modes if m.name == ch.active_mode)
+        fb = self._info.get(feedback)
+        span = fb.fullscale_max - fb.fullscale_min if fb is not None else math.nan
+        return self.floor_fraction * span if math.isfinite(span) and span > 0 else None
+
+    def _check_modes(self) -> None:
+        """A control mode change changes the error's unit: start that channel afresh."""
+        by_name = {ch.name: ch for ch in self.station.channels()}
+        for i, c in enumerate(self.channels):
+            ch = by_name[c.name]
+            if ch.active_mode != self._modes[i]:
+                self._modes[i] = ch.active_mode
+                floor = self._floor(ch)
+                unit = self._info[c.signal].unit
+                fresh = _Channel(c.name, c.signal, unit, floor if floor else c.floor)
+                fresh.episodes = c.episodes
+                self.channels[i] = fresh
 
     @property
     def episodes(self) -> int:
@@ -92,6 +112,9 @@ class GrowthWatch:
 
     def sample(self, tick: int) -> None:
         """Take one sample of every channel's error (called every ``stride`` ticks)."""
+        self._samples += 1
+        if self._samples % 128 == 0:  # about every second
+            self._check_modes()
         for c, v in zip(self.channels, self._read(), strict=True):
             if v != v:
                 continue
