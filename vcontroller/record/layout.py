@@ -20,6 +20,11 @@ File attributes: ``format``/``format_version``, ``station`` (station name), ``sy
 tick is recorded), ``sample_rate`` (``system_rate / decimation``), ``signal_names`` (original
 names in column order), ``signal_datasets`` (their dataset names), ``started`` (ISO 8601),
 ``state`` and, once the writer finishes, ``rows``, ``dropped_rows`` and ``ended``.
+
+A recording made by ``vcontroller run`` also holds its provenance (vcontroller.record.provenance,
+docs/running.md): ``station_path``, ``station_effective`` (TOML text of the station as it ran,
+after every override), ``overrides`` (a JSON list of the ``KEY=VALUE`` overrides in the order
+applied), ``seed``, ``command_line`` and ``vcontroller_version``.
 """
 
 from __future__ import annotations
