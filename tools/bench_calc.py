@@ -4,10 +4,14 @@
 - µs per tick of calcs/reference.calc as compiled, side by side (interleaved rounds, one
   process) with hand-written Python doing the same work, and their ratio;
 - parse and compile time of the reference script (ms);
-- wall time of `vcontroller check` on every script in calcs/ (a fresh process each time).
+- wall time of `vcontroller check` on every script in calcs/ (a fresh process each time);
+- check time (compile with every diagnostic) of hostile scripts of about 100 KB: runs of empty
+  statements with syntax errors, a stray character per line, both inside a block, and a
+  script declaring more state than the cap (``hostile_*`` keys, s).
 
 Targets (issue 2): ≤ 0.5 µs/tick and within 2x of hand-written; compile ≤ 50 ms;
-`vcontroller check` ≤ 0.3 s wall.  The machine is shared: compare the ratios.
+`vcontroller check` ≤ 0.3 s wall; a 100 KB hostile script checks in about 1 s.  The machine
+is shared: compare the ratios.
 """
 
 from __future__ import annotations
@@ -177,6 +181,33 @@ def bench_check(rounds: int) -> dict:
             "check_files": len(files)}
 
 
+def hostile_scripts() -> dict[str, str]:
+    """The pathological scripts of the hostile-input review, at full size."""
+    block = ["{\n", ";" * 50_000, "\n", '"o" = 1.0 $;\n' * 2000, '"p" = = 2.0;\n' * 5, "}\n"]
+    return {
+        "semicolons_100k_10_errors": ";" * 100_000 + "\n" + '"o" = = 1.0;\n' * 10,
+        "stray_char_2000_lines": '"o" = 1.0 $;\n' * 2000,
+        "stray_char_100kb": "".join(f'"o{k}" = {k}.0 $;\n' for k in range(8000)),
+        "mixed_in_a_block": "".join(block),
+        "state_400_arrays_of_2e20": "".join(f"real a{k}[1048576];\n" for k in range(400)),
+    }
+
+
+def bench_hostile(rounds: int) -> dict:
+    out: dict[str, float | int] = {}
+    compile_source("x = 1;", "warm.calc")  # grammar load is measured above
+    for name, text in hostile_scripts().items():
+        walls = []
+        for _ in range(rounds):
+            t0 = time.perf_counter()
+            result = compile_source(text, f"{name}.calc")
+            walls.append(time.perf_counter() - t0)
+        out[f"hostile_{name}_s"] = round(min(walls), 3)
+        out[f"hostile_{name}_kb"] = round(len(text) / 1000, 1)
+        out[f"hostile_{name}_errors"] = len(result.bag.errors)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--rounds", type=int, default=7)
@@ -186,8 +217,9 @@ def main() -> None:
     result.update(bench_tick(args.rounds, args.ticks))
     result.update(bench_compile(args.rounds * 3))
     result.update(bench_check(args.rounds))
+    result.update(bench_hostile(max(1, args.rounds // 3)))
     result["targets"] = {"us_per_tick": 0.5, "ratio_to_hand": 2.0, "compile_ms": 50,
-                         "check_wall_s": 0.3}
+                         "check_wall_s": 0.3, "hostile_100kb_s": 1.0}
     print(json.dumps(result, indent=2))
 
 

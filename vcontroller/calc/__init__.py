@@ -11,17 +11,11 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from vcontroller.calc.compiler import (
-    BUILTIN_FUNCTIONS,
-    BUILTIN_SIGNALS,
-    CalcContext,
-    CalcUnit,
-    Pragmas,
-    compile_program,
-    scan_pragmas,
-)
+from vcontroller.calc.builtins import BUILTIN_FUNCTIONS
+from vcontroller.calc.compiler import BUILTIN_SIGNALS, CalcContext, CalcUnit, compile_program
 from vcontroller.calc.diagnostics import CalcCompileError, Diagnostic, DiagnosticBag, Span
 from vcontroller.calc.parser import decode_source, parse
+from vcontroller.calc.pragmas import Pragmas, scan_pragmas
 
 __all__ = [
     "BUILTIN_FUNCTIONS",
@@ -32,9 +26,11 @@ __all__ = [
     "CalcUnit",
     "Diagnostic",
     "DiagnosticBag",
+    "Pragmas",
     "Span",
     "compile_file",
     "compile_source",
+    "read_script",
 ]
 
 

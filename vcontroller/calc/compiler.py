@@ -16,33 +16,43 @@ from __future__ import annotations
 
 import contextlib
 import math
-import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from vcontroller.calc import ast
+from vcontroller.calc.builtins import BUILTIN_FUNCTIONS, BUILTINS
 from vcontroller.calc.diagnostics import DiagnosticBag, Span
-from vcontroller.calc.runtime import (
-    NoiseSource,
-    c_ceil,
-    c_cosh,
-    c_exp,
-    c_floor,
-    c_fmod,
-    c_log,
-    c_log10,
-    c_pow,
-    c_quantize,
-    c_sinh,
-    div0,
-    to_int,
-    wrap32,
-)
+from vcontroller.calc.folding import fold_binary
+from vcontroller.calc.pragmas import ParamDoc, Pragmas, SignalDoc, scan_pragmas
+from vcontroller.calc.runtime import to_int, wrap32
+from vcontroller.calc.values import Abort, Val, lit
+
+__all__ = [
+    "BUILTIN_FUNCTIONS",
+    "BUILTIN_SIGNALS",
+    "DEFAULT_BUDGET",
+    "MAX_ARRAY",
+    "MAX_STATE",
+    "CalcContext",
+    "CalcUnit",
+    "Compiler",
+    "FaultSite",
+    "ParamDoc",
+    "Pragmas",
+    "SignalDoc",
+    "StateVar",
+    "compile_program",
+    "scan_pragmas",
+]
 
 BUILTIN_SIGNALS = ("Time", "System Tick Count")
 DEFAULT_BUDGET = 100_000
 MAX_ARRAY = 1 << 20
-_UNROLL = 16
+# All the state one script may hold, in elements: declared variables and arrays, delay()
+# buffers, filter() states and parameter arrays indexed at run time.  Each element is a slot
+# in a Python list (8 bytes, more for distinct values); without a cap a few hundred array
+# declarations asked for gigabytes at load.  See docs/calc-language.md, Limits.
+MAX_STATE = 1 << 21
 # Nesting limits.  The compiler recurses over the tree and Python refuses generated code with
 # more than 200 nested brackets, 100 indentation levels or 20 nested loops/try blocks, so a
 # script beyond these gets a diagnostic instead of a RecursionError or a SyntaxError at load.
@@ -101,36 +111,6 @@ class CalcUnit:
         return "\n".join(pad * (indent + i) + code for i, code, _ in self.lines)
 
 
-# ---------------------------------------------------------------- values
-@dataclass(slots=True)
-class Val:
-    code: str
-    type: str  # "int" or "real"
-    wrapped: bool = True  # int only: value already in [-2**31, 2**31)
-    boolean: bool = False  # Python bool (result of a comparison or logical operator)
-    const: float | int | None = None  # known at compile time
-    simple: bool = False  # a name or literal: safe to repeat without a temporary
-
-    @property
-    def is_const(self) -> bool:
-        return self.const is not None
-
-
-def _lit(value: float | int, typ: str) -> Val:
-    if typ == "int":
-        value = int(value)
-        code = str(value) if value >= 0 else f"({value})"
-        return Val(code, "int", True, False, value, True)
-    value = float(value)
-    if value != value:
-        code = "_nan"
-    elif value in (math.inf, -math.inf):
-        code = "_inf" if value > 0 else "(-_inf)"
-    else:
-        code = repr(value) if math.copysign(1.0, value) > 0 else f"({value!r})"
-    return Val(code, "real", True, False, value, True)
-
-
 _BINARY_INT_ONLY = {"%", "<<", ">>", "&", "|", "^"}
 _COMPARE = {"<", ">", "<=", ">=", "==", "!="}
 
@@ -150,147 +130,6 @@ class _Loop:
         self.step = step  # lines to run before `continue` (a for statement's step)
 
 
-def _fold_binary(op: str, a: float | int, b: float | int, typ: str) -> float | int | None:
-    """Compile-time value of ``a op b`` with exactly the run-time semantics, or None."""
-    if typ == "int":
-        a, b = int(a), int(b)
-        if op == "+":
-            return wrap32(a + b)
-        if op == "-":
-            return wrap32(a - b)
-        if op == "*":
-            return wrap32(a * b)
-        if op in ("/", "%"):
-            if b == 0:
-                return None  # leave it to run time, which faults with a position
-            q = abs(a) // abs(b)
-            if op == "/":
-                return wrap32(q if (a < 0) == (b < 0) else -q)
-            r = abs(a) % abs(b)
-            return -r if a < 0 else r
-        if op == "<<":
-            return wrap32(a << (b & 31))
-        if op == ">>":
-            return a >> (b & 31)
-        if op == "&":
-            return a & b
-        if op == "|":
-            return a | b
-        if op == "^":
-            return a ^ b
-    else:
-        a, b = float(a), float(b)
-        if op == "+":
-            return a + b
-        if op == "-":
-            return a - b
-        if op == "*":
-            return a * b
-        if op == "/":
-            return a / b if b != 0.0 else div0(a, b)
-    if op == "<":
-        return int(a < b)
-    if op == ">":
-        return int(a > b)
-    if op == "<=":
-        return int(a <= b)
-    if op == ">=":
-        return int(a >= b)
-    if op == "==":
-        return int(a == b)
-    if op == "!=":
-        return int(a != b)
-    return None
-
-
-# Pure one-argument real functions: (inline template using {t}, folding function).
-_MATH1: dict[str, tuple[str, Callable[[float], float]]] = {
-    "sqrt": ("(_sqrt({t}) if ({t} := {x}) >= 0.0 else _nan)",
-             lambda x: math.sqrt(x) if x >= 0.0 else math.nan),
-    "exp": ("(_exp({t}) if ({t} := {x}) < 709.0 else _c_exp({t}))", c_exp),
-    "log": ("(_log({t}) if ({t} := {x}) > 0.0 else _c_log({t}))", c_log),
-    "log10": ("(_log10({t}) if ({t} := {x}) > 0.0 else _c_log10({t}))", c_log10),
-    "sin": ("(_sin({t}) if ({t} := {x}) - {t} == 0.0 else _nan)",
-            lambda x: math.sin(x) if x - x == 0.0 else math.nan),
-    "cos": ("(_cos({t}) if ({t} := {x}) - {t} == 0.0 else _nan)",
-            lambda x: math.cos(x) if x - x == 0.0 else math.nan),
-    "tan": ("(_tan({t}) if ({t} := {x}) - {t} == 0.0 else _nan)",
-            lambda x: math.tan(x) if x - x == 0.0 else math.nan),
-    "asin": ("(_asin({t}) if -1.0 <= ({t} := {x}) <= 1.0 else _nan)",
-             lambda x: math.asin(x) if -1.0 <= x <= 1.0 else math.nan),
-    "acos": ("(_acos({t}) if -1.0 <= ({t} := {x}) <= 1.0 else _nan)",
-             lambda x: math.acos(x) if -1.0 <= x <= 1.0 else math.nan),
-    "atan": ("_atan({x})", math.atan),
-    "sinh": ("_c_sinh({x})", c_sinh),
-    "cosh": ("_c_cosh({x})", c_cosh),
-    "tanh": ("_tanh({x})", math.tanh),
-    # copysign keeps C's sign of a zero result: floor(-0.0) and ceil(-0.5) are -0.0
-    "floor": ("(_copysign(_floor({t}), {t}) if ({t} := {x}) - {t} == 0.0 else {t})", c_floor),
-    "ceil": ("(_copysign(_ceil({t}), {t}) if ({t} := {x}) - {t} == 0.0 else {t})", c_ceil),
-    "fabs": ("_fabs({x})", math.fabs),
-}
-_MATH2: dict[str, tuple[str, Callable[[float, float], float]]] = {
-    "pow": ("_c_pow({x}, {y})", c_pow),
-    "atan2": ("_atan2({x}, {y})", math.atan2),
-    "fmod": ("_c_fmod({x}, {y})", c_fmod),
-}
-# name -> (min args, max args); None max means "see handler"
-_ARITY: dict[str, tuple[int, int]] = {
-    **{n: (1, 1) for n in _MATH1},
-    **{n: (2, 2) for n in _MATH2},
-    "abs": (1, 1),
-    "min": (2, 2),
-    "max": (2, 2),
-    "sign": (1, 1),
-    "clamp": (3, 3),
-    "shift": (2, 2),
-    "avg": (2, 2),
-    "sum": (2, 2),
-    "SystemRate": (0, 0),
-    "dt": (0, 0),
-    "Pi": (0, 0),
-    "e": (0, 0),
-    "deriv": (1, 1),
-    "integ": (1, 1),
-    "lowpass": (2, 2),
-    "highpass": (2, 2),
-    "delay": (2, 2),
-    "ratelimit": (2, 2),
-    "deadband": (2, 2),
-    "filter": (3, 3),
-    "noise": (1, 1),
-    "quantize": (2, 2),
-}
-BUILTIN_FUNCTIONS = frozenset(_ARITY)
-_SIGNATURES = {
-    "pow": "pow(x, y)",
-    "atan2": "atan2(y, x)",
-    "fmod": "fmod(x, y)",
-    "min": "min(a, b)",
-    "max": "max(a, b)",
-    "lowpass": "lowpass(x, fc)",
-    "highpass": "highpass(x, fc)",
-    "ratelimit": "ratelimit(x, rate)",
-    "deadband": "deadband(x, width)",
-    "noise": "noise(sigma)",
-    "quantize": "quantize(x, lsb)",
-    "SystemRate": "SystemRate()",
-    "dt": "dt()",
-    "Pi": "Pi()",
-    "e": "e()",
-    "shift": "shift(array, x)",
-    "avg": "avg(array, n)",
-    "sum": "sum(array, n)",
-    "filter": "filter(x, b, a)",
-    "delay": "delay(x, n)",
-    "clamp": "clamp(x, lo, hi)",
-}
-
-
-class _Abort(Exception):
-    """An expression could not be typed; its error is already reported."""
-
-
 def _suggest(name: str, options) -> str:
     import difflib
 
@@ -299,7 +138,9 @@ def _suggest(name: str, options) -> str:
 
 
 # ---------------------------------------------------------------- the compiler
-class _Compiler:
+class Compiler:
+    """The tree walker: checks one calculation and emits its per-tick Python."""
+
     def __init__(
         self,
         bag: DiagnosticBag,
@@ -331,6 +172,23 @@ class _Compiler:
         self.stmt_span: Span | None = None
         self.expr_depth = 0
         self.stmt_depth = 0
+        self.state_elements = 0  # against MAX_STATE
+        self.state_full = False
+
+    def reserve(self, n: int, span: Span) -> bool:
+        """Count ``n`` more elements of state; False (reported once) beyond MAX_STATE."""
+        self.state_elements += n
+        if self.state_elements <= MAX_STATE:
+            return True
+        if not self.state_full:
+            self.state_full = True
+            self.bag.error(
+                f"the script holds too much state: {self.state_elements} elements so far "
+                f"(variables, arrays, delay buffers and filter states) exceed the limit of "
+                f"{MAX_STATE} per script",
+                span,
+            )
+        return False
 
     # ----- small helpers
     def tmp(self) -> str:
@@ -400,7 +258,7 @@ class _Compiler:
             return v
         v = self.canon(v)
         if v.is_const:
-            return _lit(float(v.const), "real")
+            return lit(float(v.const), "real")
         return Val(f"({v.code} + 0.0)", "real")  # exact for 32-bit ints, cheaper than float()
 
     def truth(self, v: Val) -> str:
@@ -434,7 +292,7 @@ class _Compiler:
             f"implicit conversion from real to int in assignment to {what} (truncates)", span
         )
         if v.is_const:
-            return _lit(to_int(float(v.const)), "int")
+            return lit(to_int(float(v.const)), "int")
         return Val(f"_toint({v.code})", "int")
 
     # ----- expressions
@@ -447,13 +305,13 @@ class _Compiler:
                     "split it with variables",
                     e.span,
                 )
-                raise _Abort
+                raise Abort
             v = getattr(self, "x_" + type(e).__name__)(e)
         finally:
             self.expr_depth -= 1
         if v.type == "void":
             self.bag.error(f"{e.func}() does not return a value", e.span)  # type: ignore[attr-defined]
-            raise _Abort
+            raise Abort
         return self.bounded(v)
 
     def bounded(self, v: Val) -> Val:
@@ -470,31 +328,31 @@ class _Compiler:
         for e in es:
             if e is None:
                 continue
-            with contextlib.suppress(_Abort):
+            with contextlib.suppress(Abort):
                 self.expr(e)
         del self.pre[mark:]
 
     def x_Num(self, e: ast.Num) -> Val:
-        return _lit(e.value, "int" if e.is_int else "real")
+        return lit(e.value, "int" if e.is_int else "real")
 
     def x_Name(self, e: ast.Name) -> Val:
         if self.literal_only:
             self.bag.error(f"'{e.name}' is not a constant; an array size must be a literal", e.span)
-            raise _Abort
+            raise Abort
         if not e.quoted:
             sym = self.lookup(e.name)
             if sym is not None:
                 if sym.array:
                     self.bag.error(f"array '{e.name}' needs an index here", e.span)
-                    raise _Abort
+                    raise Abort
                 return Val(sym.ident, sym.type, True, False, None, True)
         if e.name in self.ctx.params:
             value = self.ctx.params[e.name]
             self.params_used[e.name] = value
             if isinstance(value, tuple):
                 self.bag.error(f"calculation parameter '{e.name}' is an array; index it", e.span)
-                raise _Abort
-            return _lit(value, "real")
+                raise Abort
+            return lit(value, "real")
         return Val(self.signal(e.name, e.span, write=False), "real", simple=True)
 
     def array_ref(self, name: ast.Name, *, writable: bool) -> tuple[str, int, str, tuple | None]:
@@ -504,28 +362,28 @@ class _Compiler:
             if sym is not None:
                 if not sym.array:
                     self.bag.error(f"'{name.name}' is not an array", name.span)
-                    raise _Abort
+                    raise Abort
                 return sym.ident, sym.size or 0, sym.type, None
         if name.name in self.ctx.params and isinstance(self.ctx.params[name.name], tuple):
             values = self.ctx.params[name.name]
             self.params_used[name.name] = values
             if writable:
                 self.bag.error(f"cannot modify calculation parameter '{name.name}'", name.span)
-                raise _Abort
+                raise Abort
             ident = self.param_arrays.get(name.name, "")
             return ident, len(values), "real", values
         self.bag.error(f"undeclared array '{name.name}'", name.span)
-        raise _Abort
+        raise Abort
 
     def x_Index(self, e: ast.Index) -> Val:
         if self.literal_only:
             self.bag.error("an array size must be a literal", e.span)
-            raise _Abort
+            raise Abort
         ident, size, typ, values = self.array_ref(e.target, writable=False)
         idx = self.expr(e.index)
         if idx.type != "int":
             self.bag.error("array index must be an int; convert it with int(...)", e.index.span)
-            raise _Abort
+            raise Abort
         idx = self.canon(idx)
         if idx.is_const:
             k = int(idx.const)
@@ -533,9 +391,9 @@ class _Compiler:
                 self.bag.error(
                     f"index {k} is out of bounds for '{e.target.name}' (size {size})", e.index.span
                 )
-                raise _Abort
+                raise Abort
             if values is not None:
-                return _lit(values[k], "real")
+                return lit(values[k], "real")
             return Val(f"{ident}[{k}]", typ)
         if values is not None and not ident:  # a parameter array indexed at run time
             ident = self.new_state(tuple(values), array=True, kind="p")
@@ -554,7 +412,7 @@ class _Compiler:
         if v.type == "int":
             return self.canon(v)
         if v.is_const:
-            return _lit(to_int(float(v.const)), "int")
+            return lit(to_int(float(v.const)), "int")
         return Val(f"_toint({v.code})", "int")
 
     def x_Unary(self, e: ast.Unary) -> Val:
@@ -563,18 +421,18 @@ class _Compiler:
             return v
         if e.op == "-":
             if v.is_const:
-                return _lit(wrap32(-int(v.const)) if v.type == "int" else -float(v.const), v.type)
+                return lit(wrap32(-int(v.const)) if v.type == "int" else -float(v.const), v.type)
             return Val(f"(-{v.code})", v.type, v.type != "int")
         if e.op == "!":
             if v.is_const:
-                return _lit(int(not v.const), "int")
+                return lit(int(not v.const), "int")
             return Val(f"(not {self.truth(v)})", "int", True, True)
         # "~"
         if v.type != "int":
             self.bag.error("operand of '~' must be an int", e.operand.span)
-            raise _Abort
+            raise Abort
         if v.is_const:
-            return _lit(~int(v.const), "int")
+            return lit(~int(v.const), "int")
         return Val(f"(~{v.code})", "int", v.wrapped)
 
     def x_Binary(self, e: ast.Binary) -> Val:
@@ -590,14 +448,14 @@ class _Compiler:
         rights = [n.right for n in chain]
         try:
             a = self.expr(chain[0].left)
-        except _Abort:
+        except Abort:
             self.check_only(*rights)
             raise
         for k, node in enumerate(chain):
             try:
                 b = self.expr(node.right)
                 a = self.bounded(self.binary(node.op, a, b, node))
-            except _Abort:
+            except Abort:
                 self.check_only(*rights[k + 1 :])
                 raise
         return a
@@ -608,14 +466,14 @@ class _Compiler:
         if op in _BINARY_INT_ONLY and not both_int:
             hint = "; use fmod() for reals" if op == "%" else ""
             self.bag.error(f"operands of '{op}' must be ints{hint}", span)
-            raise _Abort
+            raise Abort
         typ = "int" if both_int else "real"
         if op in _COMPARE:
             typ = "int"
         if a.is_const and b.is_const:
-            folded = _fold_binary(op, a.const, b.const, "int" if both_int else "real")
+            folded = fold_binary(op, a.const, b.const, "int" if both_int else "real")
             if folded is not None:
-                return _lit(folded, typ)
+                return lit(folded, typ)
         if op in _COMPARE:
             a, b = self.canon(a), self.canon(b)
             return Val(f"({a.code} {op} {b.code})", "int", True, True)
@@ -662,13 +520,13 @@ class _Compiler:
     def logical(self, e: ast.Binary) -> Val:
         try:
             a = self.expr(e.left)
-        except _Abort:
+        except Abort:
             self.check_only(e.right)
             raise
         b, prep = self.guarded(e.right)
         if a.is_const and b.is_const and not prep:
             ta, tb = a.const != 0, b.const != 0
-            return _lit(int(ta and tb) if e.op == "&&" else int(ta or tb), "int")
+            return lit(int(ta and tb) if e.op == "&&" else int(ta or tb), "int")
         pyop = "and" if e.op == "&&" else "or"
         if not prep:
             return Val(f"({self.as_bool(a)} {pyop} {self.as_bool(b)})", "int", True, True)
@@ -683,12 +541,12 @@ class _Compiler:
     def x_Ternary(self, e: ast.Ternary) -> Val:
         try:
             c = self.expr(e.cond)
-        except _Abort:
+        except Abort:
             self.check_only(e.then, e.other)
             raise
         try:
             a, prep_a = self.guarded(e.then)
-        except _Abort:
+        except Abort:
             self.check_only(e.other)
             raise
         b, prep_b = self.guarded(e.other)
@@ -714,191 +572,53 @@ class _Compiler:
     # ----- calls
     def x_Call(self, e: ast.Call) -> Val:
         name = e.func
-        if name not in _ARITY:
-            hint = _suggest(name, _ARITY)
+        builtin = BUILTINS.get(name)
+        if builtin is None:
+            hint = _suggest(name, BUILTINS)
             self.bag.error(f"unknown function '{name}'{hint}", e.func_span)
             self.check_only(*e.args)
-            raise _Abort
-        lo, hi = _ARITY[name]
+            raise Abort
+        lo, hi = builtin.min_args, builtin.max_args
         if not lo <= len(e.args) <= hi:
-            sig = _SIGNATURES.get(name, f"{name}({', '.join(['x', 'y', 'z'][:lo])})")
             want = f"{lo}" if lo == hi else f"{lo} to {hi}"
             self.bag.error(
                 f"{name}() takes {want} argument{'s' if hi != 1 else ''} "
-                f"({len(e.args)} given); usage: {sig}",
+                f"({len(e.args)} given); usage: {builtin.signature}",
                 e.func_span,
             )
             self.check_only(*e.args)
-            raise _Abort
-        if name in _MATH1:
-            return self.math1(name, e)
-        if name in _MATH2:
-            return self.math2(name, e)
-        return getattr(self, "b_" + name)(e)
+            raise Abort
+        return builtin.emit(self, e)
 
     def real_arg(self, e: ast.Expr) -> Val:
         return self.as_real(self.expr(e))
-
-    def math1(self, name: str, e: ast.Call) -> Val:
-        x = self.real_arg(e.args[0])
-        template, fold = _MATH1[name]
-        if x.is_const:
-            return _lit(fold(float(x.const)), "real")
-        if "{t}" in template:
-            if x.simple:
-                code = template.replace("({t} := {x})", "{x}").format(t=x.code, x=x.code)
-            else:
-                code = template.format(t=self.tmp(), x=x.code)
-        else:
-            code = template.format(x=x.code)
-        return Val(code, "real")
-
-    def math2(self, name: str, e: ast.Call) -> Val:
-        x, y = self.real_arg(e.args[0]), self.real_arg(e.args[1])
-        template, fold = _MATH2[name]
-        if x.is_const and y.is_const:
-            return _lit(fold(float(x.const), float(y.const)), "real")
-        return Val(template.format(x=x.code, y=y.code), "real")
 
     def unify(self, vals: list[Val]) -> tuple[str, list[Val]]:
         if all(v.type == "int" for v in vals):
             return "int", [self.canon(v) for v in vals]
         return "real", [self.as_real(v) for v in vals]
 
-    def b_abs(self, e: ast.Call) -> Val:
-        v = self.expr(e.args[0])
-        if v.type == "real":
-            return self.math1("fabs", e)
-        v = self.canon(v)
-        if v.is_const:
-            return _lit(wrap32(abs(int(v.const))), "int")
-        first, later = self.reuse(v)
-        return Val(f"({later} if {first} >= 0 else -{later})", "int", False)
-
-    def _minmax(self, e: ast.Call, op: str) -> Val:
-        typ, (a, b) = self.unify([self.expr(e.args[0]), self.expr(e.args[1])])
-        if a.is_const and b.is_const:
-            return _lit(a.const if (a.const < b.const) == (op == "<") else b.const, typ)
-        fa, la = self.reuse(a)
-        fb, lb = self.reuse(b)
-        return Val(f"({la} if {fa} {op} {fb} else {lb})", typ)
-
-    def b_min(self, e: ast.Call) -> Val:
-        return self._minmax(e, "<")
-
-    def b_max(self, e: ast.Call) -> Val:
-        return self._minmax(e, ">")
-
-    def b_sign(self, e: ast.Call) -> Val:
-        v = self.canon(self.expr(e.args[0]))
-        one, zero = ("1", "0") if v.type == "int" else ("1.0", "0.0")
-        if v.is_const:
-            c = v.const
-            return _lit(1 if c > 0 else (-1 if c < 0 else (0 if c == 0 else c)), v.type)
-        first, later = self.reuse(v)
-        tail = zero if v.type == "int" else f"({zero} if {later} == 0.0 else {later})"
-        return Val(f"({one} if {first} > {zero} else (-{one} if {later} < {zero} else {tail}))",
-                   v.type)
-
-    def b_clamp(self, e: ast.Call) -> Val:
-        typ, (x, lo, hi) = self.unify([self.expr(a) for a in e.args])
-        if x.is_const and lo.is_const and hi.is_const:
-            c = lo.const if x.const < lo.const else (hi.const if x.const > hi.const else x.const)
-            return _lit(c, typ)
-        fx, lx = self.reuse(x)
-        flo, llo = self.reuse(lo)
-        fhi, lhi = self.reuse(hi)
-        return Val(f"({llo} if {fx} < {flo} else ({lhi} if {lx} > {fhi} else {lx}))", typ)
-
-    def b_SystemRate(self, e: ast.Call) -> Val:
-        return _lit(self.ctx.rate, "int")
-
-    def b_dt(self, e: ast.Call) -> Val:
-        return _lit(1.0 / self.ctx.rate, "real")
-
-    def b_Pi(self, e: ast.Call) -> Val:
-        return _lit(math.pi, "real")
-
-    def b_e(self, e: ast.Call) -> Val:
-        return _lit(math.e, "real")
-
     def const_int_arg(self, e: ast.Expr, what: str, minimum: int = 0) -> int:
         v = self.expr(e)
         if not v.is_const:
             self.bag.error(f"{what} must be a constant (a literal or a parameter)", e.span)
-            raise _Abort
+            raise Abort
         c = v.const
         if isinstance(c, float):
             if c != c or abs(c) > MAX_ARRAY or c != math.floor(c):
                 self.bag.error(f"{what} must be a whole number (got {c!r})", e.span)
-                raise _Abort
+                raise Abort
             c = int(c)
         if not minimum <= c <= MAX_ARRAY:
             self.bag.error(f"{what} must be between {minimum} and {MAX_ARRAY} (got {c})", e.span)
-            raise _Abort
+            raise Abort
         return c
 
     def array_arg(self, e: ast.Expr, fname: str, *, writable: bool):
         if not isinstance(e, ast.Name):
             self.bag.error(f"{fname}() needs an array name here", e.span)
-            raise _Abort
+            raise Abort
         return self.array_ref(e, writable=writable)
-
-    def b_shift(self, e: ast.Call) -> Val:
-        ident, size, typ, _ = self.array_arg(e.args[0], "shift", writable=True)
-        x = self.expr(e.args[1])
-        x = self.convert(x, typ, e.args[1].span, f"an element of '{e.args[0].name}'")
-        if size <= 8:
-            if not x.simple:  # evaluate the argument before shifting: shift(h, h[1])
-                t = self.tmp()
-                self.pre.append((0, f"{t} = {x.code}"))
-                x = Val(t, x.type, simple=True)
-            for k in range(size - 1, 0, -1):
-                self.pre.append((0, f"{ident}[{k}] = {ident}[{k - 1}]"))
-            self.pre.append((0, f"{ident}[0] = {x.code}"))
-        else:
-            t = self.tmp()
-            self.pre.append((0, f"{t} = {x.code}"))
-            self.pre.append((0, f"{ident}.pop()"))
-            self.pre.append((0, f"{ident}.insert(0, {t})"))
-        return Val("None", "void")
-
-    def _avgsum(self, e: ast.Call, fname: str) -> Val:
-        ident, size, typ, values = self.array_arg(e.args[0], fname, writable=False)
-        n = self.expr(e.args[1])
-        if n.type != "int":
-            self.bag.error(f"{fname}(): n must be an int", e.args[1].span)
-            raise _Abort
-        n = self.canon(n)
-        if n.is_const:
-            k = int(n.const)
-            low = 1 if fname == "avg" else 0
-            if not low <= k <= size:
-                self.bag.error(
-                    f"{fname}(): n = {k} is outside {low}..{size} (the size of "
-                    f"'{e.args[0].name}')",
-                    e.args[1].span,
-                )
-                raise _Abort
-            if values is not None:
-                total = sum(values[:k])
-                return _lit(total / k if fname == "avg" else total, "real")
-            if k <= _UNROLL:
-                terms = " + ".join(f"{ident}[{i}]" for i in range(k)) or "0.0"
-                if typ == "int":
-                    terms = f"_float({terms})"
-                return Val(f"(({terms}) / {k}.0)" if fname == "avg" else f"({terms})", "real")
-            return Val(f"_{fname}_n({ident}, {k})", "real")
-        if values is not None and not ident:  # a parameter array with a run-time n
-            ident = self.new_state(tuple(values), array=True, kind="p")
-            self.param_arrays[e.args[0].name] = ident
-        return Val(f"_{fname}_n({ident}, {n.code})", "real")
-
-    def b_avg(self, e: ast.Call) -> Val:
-        return self._avgsum(e, "avg")
-
-    def b_sum(self, e: ast.Call) -> Val:
-        return self._avgsum(e, "sum")
 
     def once(self, v: Val) -> str:
         """A name holding ``v`` for a built-in that uses it several times (no copy if it is
@@ -910,192 +630,6 @@ class _Compiler:
         return t
 
     # stateful built-ins: each textual call owns locals that persist from tick to tick
-    def b_deriv(self, e: ast.Call) -> Val:
-        x = self.real_arg(e.args[0])
-        prev, first = self.new_state(0.0), self.new_state(False)
-        t, r = self.once(x), self.tmp()
-        rate = float(self.ctx.rate)
-        self.pre += [
-            (0, f"{r} = ({t} - {prev}) * {rate!r} if {first} else 0.0"),
-            (0, f"{prev} = {t}"),
-            (0, f"{first} = True"),
-        ]
-        return Val(r, "real", simple=True)
-
-    def b_integ(self, e: ast.Call) -> Val:
-        x = self.real_arg(e.args[0])
-        acc, prev, first = self.new_state(0.0), self.new_state(0.0), self.new_state(False)
-        t = self.once(x)
-        half_dt = 0.5 / self.ctx.rate
-        self.pre += [
-            (0, f"if {first}:"),
-            (1, f"{acc} += ({t} + {prev}) * {half_dt!r}"),
-            (0, f"{prev} = {t}"),
-            (0, f"{first} = True"),
-        ]
-        return Val(acc, "real", simple=True)
-
-    def _alpha(self, fc: Val, highpass: bool) -> Val:
-        """1 - exp(-2*pi*fc/rate) for a low-pass, exp(-2*pi*fc/rate) for a high-pass."""
-        k = -2.0 * math.pi / self.ctx.rate
-        if fc.is_const:
-            beta = c_exp(k * float(fc.const))
-            return _lit(beta if highpass else 1.0 - beta, "real")
-        t = self.tmp()
-        self.pre.append((0, f"{t} = _c_exp({k!r} * {fc.code})"))
-        return Val(t if highpass else f"(1.0 - {t})", "real", simple=highpass)
-
-    def b_lowpass(self, e: ast.Call) -> Val:
-        x = self.real_arg(e.args[0])
-        a = self._alpha(self.real_arg(e.args[1]), highpass=False)
-        y = self.new_state(0.0)
-        self.pre.append((0, f"{y} += {a.code} * ({x.code} - {y})"))
-        return Val(y, "real", simple=True)
-
-    def b_highpass(self, e: ast.Call) -> Val:
-        x = self.real_arg(e.args[0])
-        b = self._alpha(self.real_arg(e.args[1]), highpass=True)
-        y, xp = self.new_state(0.0), self.new_state(0.0)
-        t = self.once(x)
-        self.pre += [
-            (0, f"{y} = {b.code} * ({y} + {t} - {xp})"),
-            (0, f"{xp} = {t}"),
-        ]
-        return Val(y, "real", simple=True)
-
-    def b_delay(self, e: ast.Call) -> Val:
-        x = self.real_arg(e.args[0])
-        n = self.const_int_arg(e.args[1], "delay(): the number of ticks")
-        if n == 0:
-            return x
-        buf, pos = self.new_state([0.0] * n, array=True), self.new_state(0)
-        r = self.tmp()
-        self.pre += [
-            (0, f"{r} = {buf}[{pos}]"),
-            (0, f"{buf}[{pos}] = {x.code}"),
-            (0, f"{pos} = {pos} + 1 if {pos} < {n - 1} else 0"),
-        ]
-        return Val(r, "real", simple=True)
-
-    def b_ratelimit(self, e: ast.Call) -> Val:
-        x = self.real_arg(e.args[0])
-        r = self.real_arg(e.args[1])
-        y = self.new_state(0.0)
-        if r.is_const:
-            step = _lit(abs(float(r.const)) / self.ctx.rate, "real")
-        else:
-            step = Val(self.tmp(), "real", simple=True)
-            self.pre.append((0, f"{step.code} = _fabs({r.code}) * {1.0 / self.ctx.rate!r}"))
-        t, d = self.once(x), self.tmp()
-        s = step.code
-        self.pre += [
-            (0, f"{d} = {t} - {y}"),
-            (0, f"if {d} > {s}:"),
-            (1, f"{y} += {s}"),
-            (0, f"elif {d} < -{s}:"),
-            (1, f"{y} -= {s}"),
-            (0, "else:"),
-            (1, f"{y} = {t}"),
-        ]
-        return Val(y, "real", simple=True)
-
-    def b_deadband(self, e: ast.Call) -> Val:
-        x = self.real_arg(e.args[0])
-        w = self.real_arg(e.args[1])
-        y = self.new_state(0.0)
-        if w.is_const:
-            hw = _lit(abs(float(w.const)) / 2.0, "real")
-        else:
-            hw = Val(self.tmp(), "real", simple=True)
-            self.pre.append((0, f"{hw.code} = _fabs({w.code}) * 0.5"))
-        t = self.once(x)
-        h = hw.code
-        self.pre += [
-            (0, f"if {y} < {t} - {h}:"),
-            (1, f"{y} = {t} - {h}"),
-            (0, f"elif {y} > {t} + {h}:"),
-            (1, f"{y} = {t} + {h}"),
-            (0, f"elif {t} != {t}:"),
-            (1, f"{y} = {t}"),
-        ]
-        return Val(y, "real", simple=True)
-
-    def b_quantize(self, e: ast.Call) -> Val:
-        x = self.real_arg(e.args[0])
-        q = self.real_arg(e.args[1])
-        if x.is_const and q.is_const:
-            return _lit(c_quantize(float(x.const), float(q.const)), "real")
-        if q.is_const and float(q.const) != 0.0 and math.isfinite(float(q.const)):
-            t = self.tmp()
-            qc = q.code
-            return Val(f"(_round({t} / {qc}) * {qc} if ({t} := {x.code}) - {t} == 0.0 "
-                       f"and abs({t} / {qc}) < 4.5e15 else {t})", "real")
-        return Val(f"_c_quantize({x.code}, {q.code})", "real")
-
-    def b_noise(self, e: ast.Call) -> Val:
-        sigma = self.real_arg(e.args[0])
-        site = len(self.noise)
-        src = f"{self.p}g{site}"
-        self.noise.append((src, site))
-        buf, pos = self.new_state([], kind="n"), self.new_state(1 << 30)  # buf is rebound
-        r = self.tmp()
-        self.pre += [
-            (0, f"if {pos} >= {NoiseSource.BLOCK}:"),
-            (1, f"{buf} = {src}.block()"),
-            (1, f"{pos} = 0"),
-            (0, f"{r} = {buf}[{pos}] * {sigma.code}"),
-            (0, f"{pos} += 1"),
-        ]
-        return Val(r, "real", simple=True)
-
-    def b_filter(self, e: ast.Call) -> Val:
-        x = self.real_arg(e.args[0])
-        bi, nb, _bt, bv = self.array_arg(e.args[1], "filter", writable=False)
-        ai, na, _at, av = self.array_arg(e.args[2], "filter", writable=False)
-        if nb < 1 or na < 1:
-            self.bag.error("filter(): the coefficient arrays must not be empty", e.span)
-            raise _Abort
-        order = max(nb, na) - 1
-        t, y = self.tmp(), self.tmp()
-        zs = [self.new_state(0.0) for _ in range(order)]
-
-        def coef(ident: str, values, k: int, n: int) -> Val | None:
-            if k >= n:
-                return None
-            if values is not None:
-                return _lit(values[k], "real")
-            return Val(f"{ident}[{k}]", "real")
-
-        if av is not None and bv is not None:
-            a0 = float(av[0])
-            if a0 == 0.0:
-                self.bag.error("filter(): a[0] must not be zero (it normalises)", e.args[2].span)
-                raise _Abort
-            norm = lambda v: None if v is None else _lit(float(v.const) / a0, "real")  # noqa: E731
-        else:
-            inv = self.tmp()
-            a0c = coef(ai, av, 0, na).code
-            self.pre.append((0, f"{inv} = 1.0 / {a0c} if {a0c} else _nan"))
-            norm = lambda v: None if v is None else Val(f"({v.code} * {inv})", "real")  # noqa: E731
-
-        def term(c: Val | None, var: str) -> str:
-            if c is None or (c.is_const and c.const == 0.0):
-                return ""
-            return f" + {c.code} * {var}"
-
-        b = [norm(coef(bi, bv, k, nb)) for k in range(order + 1)]
-        a = [norm(coef(ai, av, k, na)) for k in range(order + 1)]
-        self.pre.append((0, f"{t} = {x.code}"))
-        first = (f"{zs[0]}" if order else "0.0") + term(b[0], t)
-        self.pre.append((0, f"{y} = {first}"))
-        for k in range(order):
-            rest = zs[k + 1] if k + 1 < order else "0.0"
-            negated = None if a[k + 1] is None else (
-                _lit(-float(a[k + 1].const), "real") if a[k + 1].is_const
-                else Val(f"(-{a[k + 1].code})", "real"))
-            self.pre.append((0, f"{zs[k]} = {rest}{term(b[k + 1], t)}{term(negated, y)}"))
-        return Val(y, "real", simple=True)
-
     # ----- statements
     def stmt(self, s: ast.Stmt) -> None:
         self.stmt_span = s.span
@@ -1106,7 +640,7 @@ class _Compiler:
                                s.span)
                 return
             getattr(self, "s_" + type(s).__name__)(s)
-        except _Abort:
+        except Abort:
             self.pre = []
         finally:
             self.stmt_depth -= 1
@@ -1147,7 +681,7 @@ class _Compiler:
             self.literal_only = True
             try:
                 v = self.expr(d.size)
-            except _Abort:
+            except Abort:
                 v = None
             finally:
                 self.literal_only = False
@@ -1162,6 +696,9 @@ class _Compiler:
                 self.bag.error(f"array size must be between 1 and {MAX_ARRAY}", d.size.span)
                 return
         zero: float | int = 0.0 if typ == "real" else 0
+        if not self.reserve(size or 1, d.span):  # nothing is generated: do not allocate
+            scope[d.name] = _Symbol(d.name, typ, f"{self.p}v0", d.span, size)
+            return
         init: float | int | list = [zero] * size if size is not None else zero
         if d.init is not None:
             values = self.initializer(typ, d, size)
@@ -1189,7 +726,7 @@ class _Compiler:
             mark = len(self.pre)
             try:
                 v = self.expr(item)
-            except _Abort:
+            except Abort:
                 return None
             if not v.is_const or len(self.pre) > mark:
                 del self.pre[mark:]
@@ -1240,7 +777,7 @@ class _Compiler:
     def assign_element(self, s: ast.Assign, target: ast.Index) -> None:
         try:
             ident, size, typ, _ = self.array_ref(target.target, writable=True)
-        except _Abort:
+        except Abort:
             self.check_only(target.index, s.value)
             return
         idx = self.expr(target.index)
@@ -1284,9 +821,9 @@ class _Compiler:
     def s_If(self, s: ast.If) -> None:
         try:
             c = self.expr(s.cond)
-        except _Abort:  # keep checking the branches
+        except Abort:  # keep checking the branches
             self.pre = []
-            c = _lit(1, "int")
+            c = lit(1, "int")
         self.flush_pre()
         if c.is_const:  # still check both branches; emit only the one that runs
             self.emit("if True:" if c.const != 0 else "if False:")
@@ -1331,9 +868,9 @@ class _Compiler:
         if cond is not None:
             try:
                 c = self.expr(cond)
-            except _Abort:  # keep checking the body
+            except Abort:  # keep checking the body
                 self.pre = []
-                c = _lit(1, "int")
+                c = lit(1, "int")
             self.flush_pre()
             if c.is_const:
                 if c.const == 0:
@@ -1445,124 +982,6 @@ def _count(s: ast.Stmt | None) -> int:
     return 1
 
 
-# ---------------------------------------------------------------- pragmas (@param docs)
-_PRAGMA = re.compile(r"@(param|input|output)\b[ \t]*(.*)")
-_PARAM = re.compile(
-    r'^(?P<name>"[^"\n]+"|[A-Za-z_][A-Za-z0-9_]*)\s*=?\s*'
-    r"(?P<value>\[[^\]\n]*\]|[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]+)?)"
-    r"\s*(?P<rest>.*)$"
-)
-
-
-@dataclass(slots=True)
-class ParamDoc:
-    name: str
-    default: float | tuple[float, ...]
-    unit: str
-    description: str
-    span: Span
-
-
-@dataclass(slots=True)
-class SignalDoc:
-    name: str
-    direction: str  # "input" or "output"
-    unit: str
-    description: str
-
-
-@dataclass(slots=True)
-class Pragmas:
-    params: dict[str, ParamDoc] = field(default_factory=dict)
-    signals: list[SignalDoc] = field(default_factory=list)
-
-
-def _comment_texts(text: str):
-    """(line, col, text) of each line inside comments."""
-    i, n = 0, len(text)
-    while i < n:
-        ch = text[i]
-        if ch == '"':
-            j = text.find('"', i + 1)
-            nl = text.find("\n", i + 1)
-            i = (j if j >= 0 and (nl < 0 or j < nl) else (nl if nl >= 0 else n)) + 1
-        elif text.startswith("//", i):
-            end = text.find("\n", i)
-            end = n if end < 0 else end
-            yield i + 2, text[i + 2 : end]
-            i = end
-        elif text.startswith("/*", i):
-            end = text.find("*/", i + 2)
-            end = n if end < 0 else end
-            start = i + 2
-            for part in text[start:end].split("\n"):
-                yield start, part
-                start += len(part) + 1
-            i = end + 2
-        else:
-            i += 1
-
-
-def scan_pragmas(text: str, bag: DiagnosticBag) -> Pragmas:
-    """Read ``@param name = value unit description`` (and @input/@output) from comments.
-
-    The 793 keeps calculation parameters beside the expression; a file needs them written down,
-    so a script documents its parameters and their defaults in comments the 793 editor ignores.
-    """
-    out = Pragmas()
-    for offset, line_text in _comment_texts(text):
-        m = _PRAGMA.search(line_text)
-        if not m:
-            continue
-        pos = offset + m.start()
-        line = text.count("\n", 0, pos) + 1
-        col = pos - (text.rfind("\n", 0, pos) + 1) + 1
-        span = Span.at(line, col, len(m.group(0)))
-        kind, body = m.group(1), m.group(2).strip()
-        if kind == "param":
-            pm = _PARAM.match(body)
-            if not pm:
-                bag.error("malformed @param; expected '@param name = value unit description'", span)
-                continue
-            name = pm.group("name").strip('"')
-            raw = pm.group("value")
-            try:
-                if raw.startswith("["):
-                    inner = raw[1:-1].strip()
-                    value: float | tuple[float, ...] = tuple(
-                        float(v) for v in inner.split(",") if v.strip()
-                    )
-                    if not value:
-                        raise ValueError
-                else:
-                    value = float(raw)
-            except ValueError:
-                bag.error(f"@param {name}: cannot read the value {raw!r}", span)
-                continue
-            rest = pm.group("rest").split(None, 1)
-            unit = rest[0] if rest else ""
-            desc = rest[1] if len(rest) > 1 else ""
-            if name in out.params:
-                bag.error(f"@param {name} is documented twice", span)
-                continue
-            out.params[name] = ParamDoc(name, value, unit, desc, span)
-        else:
-            sm = re.match(r'^("[^"\n]+"|[A-Za-z_][A-Za-z0-9_]*)\s*(.*)$', body)
-            if not sm:
-                bag.error(f"malformed @{kind}; expected '@{kind} \"Signal Name\" unit text'", span)
-                continue
-            rest = sm.group(2).split(None, 1)
-            out.signals.append(
-                SignalDoc(
-                    sm.group(1).strip('"'),
-                    kind,
-                    rest[0] if rest else "",
-                    rest[1] if len(rest) > 1 else "",
-                )
-            )
-    return out
-
-
 def compile_program(
     prog: ast.Program,
     bag: DiagnosticBag,
@@ -1570,7 +989,7 @@ def compile_program(
     signal_ident: Callable[[str], str],
 ) -> CalcUnit | None:
     """Check and generate one calculation; None when it has errors (they are in ``bag``)."""
-    comp = _Compiler(bag, ctx, signal_ident)
+    comp = Compiler(bag, ctx, signal_ident)
     try:
         comp.program(prog)
     except RecursionError:  # the limits above should prevent this; never a traceback

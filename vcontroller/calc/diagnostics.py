@@ -6,7 +6,10 @@ allowed to escape as a Python traceback.
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from dataclasses import dataclass, field
+
+__all__ = ["CalcCompileError", "Diagnostic", "DiagnosticBag", "LineIndex", "Span"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -21,6 +24,29 @@ class Span:
     @staticmethod
     def at(line: int, col: int, length: int = 1) -> Span:
         return Span(line, col, line, col + max(1, length))
+
+
+class LineIndex:
+    """Offset -> (line, column) by bisection over the line starts.
+
+    Counting newlines from the start of the text for every diagnostic made a script with
+    thousands of errors quadratic; this is O(log lines) per position.
+    """
+
+    __slots__ = ("starts",)
+
+    def __init__(self, text: str):
+        starts = [0]
+        find = text.find
+        i = find("\n")
+        while i >= 0:
+            starts.append(i + 1)
+            i = find("\n", i + 1)
+        self.starts = starts
+
+    def line_col(self, offset: int) -> tuple[int, int]:
+        i = bisect_right(self.starts, offset) - 1
+        return i + 1, offset - self.starts[i] + 1
 
 
 @dataclass(frozen=True, slots=True)

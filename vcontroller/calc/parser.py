@@ -17,7 +17,7 @@ from lark import Lark, Token, Transformer, v_args
 from lark.exceptions import UnexpectedCharacters, UnexpectedInput, UnexpectedToken, VisitError
 
 from vcontroller.calc import ast
-from vcontroller.calc.diagnostics import DiagnosticBag, Span
+from vcontroller.calc.diagnostics import DiagnosticBag, LineIndex, Span
 
 _ALLOWED = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_")
 _ALLOWED |= set(" \t\r\n\f+-*/%<>=!~&|^?:;,()[]{}.\"")
@@ -117,85 +117,213 @@ def decode_source(data: bytes, bag: DiagnosticBag) -> str | None:
     return text[1:] if text.startswith("\ufeff") else text  # a byte-order mark is not code
 
 
-def _prescan(text: str, bag: DiagnosticBag) -> tuple[str, list[int]]:
+def _blank(text: str) -> str:
+    """``text`` with every character but newlines replaced by a space (positions kept)."""
+    return "\n".join(" " * len(part) for part in text.split("\n"))
+
+
+_PRESCAN = re.compile(
+    r'//[^\n]*|/\*|"[^"\n]*"?'
+    r'|[^A-Za-z0-9_ \t\r\n\f+\-*/%<>=!~&|^?:;,()\[\]{}."]'
+)
+
+
+def _prescan(text: str, bag: DiagnosticBag, where: LineIndex) -> tuple[str, list[int]]:
     """Blank out comments, and report and blank characters no token can start with.
 
-    Positions stay intact, so lark's line/column numbers are the file's.
+    Positions stay intact, so lark's line/column numbers are the file's.  One regular
+    expression finds everything of interest, so a long script costs C speed, not a Python
+    step per character.
     """
-    out = list(text)
+    out: list[str] = []  # pieces of the cleaned text
     bad: list[int] = []
-    i, n, line, col = 0, len(text), 1, 1
-
-    def advance(k: int = 1) -> None:
-        nonlocal i, line, col
-        for _ in range(k):
-            if i < n and text[i] == "\n":
-                line, col = line + 1, 1
-            else:
-                col += 1
-            i += 1
-
-    while i < n:
-        ch = text[i]
-        if ch == "/" and text.startswith("//", i):
-            while i < n and text[i] != "\n":
-                out[i] = " "
-                advance()
-        elif ch == "/" and text.startswith("/*", i):
-            end = text.find("*/", i + 2)
-            if end < 0:
-                bag.error("unterminated comment ('/*' without '*/')", Span.at(line, col, 2))
-                end = n
-            for j in range(i, min(end + 2, n)):
-                if out[j] != "\n":
-                    out[j] = " "
-            if end >= n:
+    i = 0
+    search = _PRESCAN.search
+    while True:
+        m = search(text, i)
+        if m is None:
+            out.append(text[i:])
+            break
+        lo, hi = m.span()
+        out.append(text[i:lo])
+        tok = m.group()
+        if tok.startswith("//"):
+            out.append(" " * (hi - lo))
+        elif tok == "/*":
+            close = text.find("*/", lo + 2)
+            if close < 0:
+                bag.error("unterminated comment ('/*' without '*/')",
+                          Span.at(*where.line_col(lo), 2))
+                out.append(_blank(text[lo:]))
                 break
-            advance(end + 2 - i)
-        elif ch == '"':
-            end = i + 1
-            while end < n and text[end] not in '"\n':
-                end += 1
-            if end >= n or text[end] == "\n":
-                bag.error("unterminated quoted name (missing closing '\"')", Span.at(line, col))
-                for j in range(i, end):
-                    out[j] = " "
-            advance(end + 1 - i)
-        elif ch not in _ALLOWED:
-            shown = repr(ch) if ch.isprintable() else f"U+{ord(ch):04X}"
-            bag.error(f"unexpected character {shown}", Span.at(line, col))
-            out[i] = " "
-            bad.append(i)
-            advance()
+            hi = close + 2
+            out.append(_blank(text[lo:hi]))
+        elif tok[0] == '"':
+            if len(tok) < 2 or tok[-1] != '"':
+                bag.error("unterminated quoted name (missing closing '\"')",
+                          Span.at(*where.line_col(lo)))
+                out.append(" " * (hi - lo))
+            else:
+                out.append(tok)
         else:
-            advance()
+            ch = tok
+            shown = repr(ch) if ch.isprintable() else f"U+{ord(ch):04X}"
+            bag.error(f"unexpected character {shown}", Span.at(*where.line_col(lo)))
+            out.append(" ")
+            bad.append(lo)
+        i = hi
     return "".join(out), bad
 
 
+_BRACES_SEMI = re.compile(r"[{};]")
+
+
+def _statement_around(text: str, pos: int) -> tuple[int, int]:
+    """The offsets of the statement containing ``pos``, braces kept balanced."""
+    start = max(text.rfind(";", 0, pos), text.rfind("{", 0, pos), text.rfind("}", 0, pos)) + 1
+    depth = 0
+    for m in _BRACES_SEMI.finditer(text, start):  # blanks between are skipped at C speed
+        ch, i = m.group(), m.start()
+        if ch == "{":
+            depth += 1
+        elif ch == "}":
+            if depth == 0:  # the enclosing block ends: keep its brace unless it is the error
+                stray = i == pos and not text[start:i].strip()
+                return start, i + 1 if stray else i
+            depth -= 1
+            if depth == 0 and i >= pos:
+                return start, i + 1
+        elif depth == 0 and i >= pos:
+            return start, i + 1
+    return start, len(text)
+
+
+def _blank_regions(text: str, regions: list[tuple[int, int]]) -> str:
+    """Blank every (start, end) region of ``text`` in one pass (regions sorted by start)."""
+    if not regions:
+        return text
+    out: list[str] = []
+    at = 0
+    for lo, hi in regions:
+        lo = max(lo, at)
+        if hi <= lo:
+            continue
+        out.append(text[at:lo])
+        out.append(_blank(text[lo:hi]))
+        at = hi
+    out.append(text[at:])
+    return "".join(out)
+
+
+def _drop_stray_statements(text: str, bad: list[int]) -> str:
+    """One stray character costs one diagnostic: drop its whole statement.
+
+    A stray character inside a statement already dropped adds nothing.
+    """
+    regions: list[tuple[int, int]] = []
+    covered = -1
+    for pos in bad:
+        if pos < covered:
+            continue
+        lo, hi = _statement_around(text, pos)
+        regions.append((lo, hi))
+        covered = hi
+    regions.sort()
+    return _blank_regions(text, regions)
+
+
 _FOR_DECL = re.compile(r"\bfor\s*\(\s*(int|real)\b")
+_PARENS = re.compile(r"[()]")
 
 
-def _reject_for_declarations(text: str, bag: DiagnosticBag) -> str:
+def _reject_for_declarations(text: str, bag: DiagnosticBag, where: LineIndex) -> str:
     """``for (int i = 0; ...)`` would run its initializer only once, at load: refuse it clearly."""
+    regions: list[tuple[int, int]] = []
+    covered = -1
     for m in _FOR_DECL.finditer(text):
         if text.count('"', text.rfind("\n", 0, m.start()) + 1, m.start()) % 2:
             continue  # inside a quoted name (they never span lines)
-        line = text.count("\n", 0, m.start(1)) + 1
-        col = m.start(1) - (text.rfind("\n", 0, m.start(1)) + 1) + 1
         bag.error(
             "a declaration is not allowed in a for statement (variables are static and "
             "initialised once, at load); declare the variable before the loop",
-            Span.at(line, col, len(m.group(1))),
+            Span.at(*where.line_col(m.start(1)), len(m.group(1))),
         )
-        depth, j = 0, m.end(0) - len(m.group(1)) - 1  # at the '('
-        while j < len(text):
-            depth += {"(": 1, ")": -1}.get(text[j], 0)
+        if m.start() < covered:
+            continue  # inside the header of an earlier one, already blanked
+        depth, j = 0, len(text)
+        for p in _PARENS.finditer(text, m.end(0) - len(m.group(1)) - 1):  # from the '('
+            depth += 1 if p.group() == "(" else -1
             if depth == 0:
+                j = p.start() + 1
                 break
-            j += 1
-        lo, hi = m.start(0), min(j + 1, len(text))
-        text = text[:lo] + "".join(c if c == "\n" else " " for c in text[lo:hi]) + text[hi:]
-    return text
+        regions.append((m.start(0), j))
+        covered = j
+    return _blank_regions(text, regions)
+
+
+# Tokens that matter for finding where one top-level item ends and the next begins; a run
+# of ';' (blanks between) is one token.
+_STRUCTURE = re.compile(r'"[^"\n]*"|;(?:[ \t\r\n\f]*;)*|[{}()]|\bfor\b')
+_ELSE_NEXT = re.compile(r"[ \t\r\n\f]*else\b")
+_SEGMENT = 512  # characters of script per separate parse, at least
+
+
+def _segments(text: str) -> tuple[str, list[int]]:
+    """Drop redundant empty statements and find where the text may be parsed in pieces.
+
+    A cut is made after a ';' that ends a top-level item (outside braces and parentheses, not
+    followed by 'else'), so each piece parses on its own exactly as it does in the whole
+    text: a syntax error costs a parse of its piece, not of the whole script.  A ';' that
+    follows such a ';' is an empty statement with no effect, so a run of them is parsed as
+    one (a run followed by 'else' keeps its last, so the error stays).
+    """
+    cuts = [0]
+    drop: list[tuple[int, int]] = []
+    braces = 0
+    parens: list[list[int]] = []  # per open '(': [is a for header, ';' seen]
+    after_for = False
+    last_end = -1  # just after the last ';' that ended an item
+    for m in _STRUCTURE.finditer(text):
+        tok = m.group()
+        if tok == "for":
+            after_for = True
+            continue
+        if tok == "(":
+            parens.append([after_for, 0])
+        elif tok == ")":
+            if parens:
+                parens.pop()
+        elif tok == "{":
+            braces += 1
+        elif tok == "}":
+            braces = max(0, braces - 1)
+        elif tok[0] == ";":
+            i, j = m.span()  # the run's first ';' is at i, its last at j - 1
+            while parens and i < j:  # inside parentheses: one ';' at a time
+                top = parens[-1]
+                top[1] += 1
+                if top[0] and top[1] <= 2:  # a for header's ';'
+                    i = text.find(";", i + 1, j)
+                    i = j if i < 0 else i
+                    continue
+                parens.clear()  # an unclosed '(' ends with the statement (recovery does too)
+            if i < j:
+                else_next = _ELSE_NEXT.match(text, j) is not None
+                lo = i + 1
+                if last_end >= 0 and not text[last_end:i].strip() and (
+                    j - i > 1 or not else_next
+                ):
+                    lo = i  # an empty statement after another item
+                hi = j - 1 if else_next else j  # keep the ';' before an else
+                if hi > lo:
+                    drop.append((lo, hi))
+                last_end = j
+                if braces == 0 and not else_next and j - cuts[-1] >= _SEGMENT:
+                    cuts.append(j)
+        after_for = False
+    if cuts[-1] != len(text):
+        cuts.append(len(text))
+    return _blank_regions(text, drop), cuts
 
 
 def _describe(token: Token) -> str:
@@ -317,27 +445,7 @@ class _Recovery:
         return (word, k) if word in KEYWORDS else None
 
     def _statement_around(self, pos: int) -> tuple[int, int]:
-        """The offsets of the statement containing ``pos``, braces kept balanced."""
-        text = self.text
-        start = pos
-        while start > 0 and text[start - 1] not in ";{}":
-            start -= 1
-        depth, i = 0, start
-        while i < len(text):
-            ch = text[i]
-            if ch == "{":
-                depth += 1
-            elif ch == "}":
-                if depth == 0:  # the enclosing block ends: keep its brace unless it is the error
-                    stray = i == pos and not text[start:i].strip()
-                    return start, i + 1 if stray else i
-                depth -= 1
-                if depth == 0 and i >= pos:
-                    return start, i + 1
-            elif ch == ";" and depth == 0 and i >= pos:
-                return start, i + 1
-            i += 1
-        return start, len(text)
+        return _statement_around(self.text, pos)
 
 
 def _span(meta) -> Span:
@@ -486,30 +594,60 @@ class _ToAst(Transformer):
         return ast.Ternary(_span(meta), items[0], items[1], items[2])
 
 
+def _parse_piece(text: str, lo: int, hi: int, where: LineIndex):
+    """Parse ``text[lo:hi]`` as if in place: blank lines and columns before it keep lark's
+    line and column numbers the file's."""
+    line, col = where.line_col(lo)
+    return "\n" * (line - 1) + " " * (col - 1) + text[lo:hi]
+
+
 def parse(text: str, bag: DiagnosticBag) -> ast.Program | None:
-    """Parse script text; syntax problems go into ``bag``. Returns None if nothing usable."""
-    clean, bad = _prescan(text, bag)
-    for pos in bad:  # one stray character costs one diagnostic: drop its whole statement
-        lo, hi = _Recovery(bag, clean)._statement_around(pos)
-        clean = clean[:lo] + "".join(c if c == "\n" else " " for c in clean[lo:hi]) + clean[hi:]
-    clean = _reject_for_declarations(clean, bag)
-    for _attempt in range(_MAX_SYNTAX_ERRORS):
-        try:
-            tree = _lark().parse(clean)
-            break
-        except UnexpectedInput as exc:
-            region = _Recovery(bag, clean).report(exc)
-            if region is None:
-                return None
-            lo, hi = region
-            blanked = "".join(c if c == "\n" else " " for c in clean[lo:hi])
-            if blanked == clean[lo:hi]:  # no progress: give up rather than loop
-                return None
-            clean = clean[:lo] + blanked + clean[hi:]
-    else:
-        return None
+    """Parse script text; syntax problems go into ``bag``. Returns None if nothing usable.
+
+    The cost is linear in the size of the script whatever it holds: stray characters and
+    declarations in for headers are blanked in one pass each, runs of empty statements
+    collapse, and a syntax error re-parses only the piece of the script it is in.
+    """
+    where = LineIndex(text)
+    clean, bad = _prescan(text, bag, where)
+    clean = _drop_stray_statements(clean, bad)
+    clean = _reject_for_declarations(clean, bag, where)
+    clean, cuts = _segments(clean)
+    trees = []
+    attempts = 0
+    k = 0
+    while k < len(cuts) - 1:
+        lo, hi = cuts[k], cuts[k + 1]
+        piece = _parse_piece(clean, lo, hi, where)
+        last = k + 2 == len(cuts)
+        while True:
+            try:
+                trees.append(_lark().parse(piece))
+                k += 1
+                break
+            except UnexpectedInput as exc:
+                if (not last and isinstance(exc, UnexpectedToken)
+                        and exc.token.type == "$END"):
+                    # the piece ends inside an item after all: parse it with the next one
+                    del cuts[k + 1]
+                    clean = clean[:lo] + piece[len(piece) - (hi - lo):] + clean[hi:]
+                    break
+                attempts += 1
+                if attempts > _MAX_SYNTAX_ERRORS:
+                    return None
+                region = _Recovery(bag, piece).report(exc)
+                if region is None:
+                    return None
+                r_lo, r_hi = region
+                blanked = _blank(piece[r_lo:r_hi])
+                if blanked == piece[r_lo:r_hi]:  # no progress: give up rather than loop
+                    return None
+                piece = piece[:r_lo] + blanked + piece[r_hi:]
+    items: list = []
     try:
-        return _ToAst(bag).transform(tree)
+        to_ast = _ToAst(bag)
+        for tree in trees:
+            items.extend(to_ast.transform(tree).body)
     except RecursionError:
         bag.error("the script is nested too deeply to compile", Span.at(1, 1))
         return None
@@ -519,3 +657,9 @@ def parse(text: str, bag: DiagnosticBag) -> ast.Program | None:
         elif not bag.has_errors():
             bag.error(f"cannot understand this script ({exc.orig_exc})", Span.at(1, 1))
         return None
+    if items:
+        first, end = items[0].span, items[-1].span
+        span = Span(first.line, first.col, end.end_line, end.end_col)
+    else:
+        span = Span(1, 1, 1, 1)
+    return ast.Program(span, items)

@@ -14,9 +14,10 @@ import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from vcontroller.calc.compiler import BUILTIN_SIGNALS, CalcUnit, _lit
+from vcontroller.calc.compiler import BUILTIN_SIGNALS, CalcUnit
 from vcontroller.calc.diagnostics import Span
 from vcontroller.calc.runtime import CalcFault, CalcRuntimeError, NoiseSource, helper_namespace
+from vcontroller.calc.values import lit
 
 _HELPERS = tuple(helper_namespace())
 
@@ -91,7 +92,7 @@ class CalcProgram:
             value = inputs[n]
             ident = sig_ident[n]
             if isinstance(value, int | float):
-                add(f"{ident} = {_lit(float(value), 'real').code}", 1)  # inf/NaN too
+                add(f"{ident} = {lit(float(value), 'real').code}", 1)  # inf/NaN too
             else:
                 values = [float(v) for v in value]
                 if not values:
