@@ -67,7 +67,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("file", metavar="FILE")
     p.add_argument("--rate", type=int, default=1024, metavar="HZ", help="system rate (1024)")
-    p.add_argument("--ticks", type=int, required=True, metavar="N", help="ticks to run")
+    p.add_argument("--ticks", type=int, default=None, metavar="N",
+                   help="ticks to run (required unless --dump-source)")
+    p.add_argument("--dump-source", action="store_true",
+                   help="print the generated Python (names in comments) instead of running")
     p.add_argument("--input", action="append", default=[], metavar="NAME=VALUE",
                    help="a constant input signal (repeatable)")
     p.add_argument("--inputs", metavar="FILE.csv",

@@ -28,7 +28,7 @@ from vcontroller.calc.runtime import (
     c_sinh,
     wrap32,
 )
-from vcontroller.calc.values import Abort, Val, lit
+from vcontroller.calc.values import Abort, Val, lit, quote
 
 if TYPE_CHECKING:
     from vcontroller.calc.compiler import Compiler
@@ -194,7 +194,8 @@ def _avgsum(c: Compiler, e: ast.Call, fname: str) -> Val:
             return Val(f"(({terms}) / {k}.0)" if fname == "avg" else f"({terms})", "real")
         return Val(f"_{fname}_n({ident}, {k})", "real")
     if values is not None and not ident:  # a parameter array with a run-time n
-        ident = c.new_state(tuple(values), array=True, kind="p")
+        ident = c.new_state(tuple(values), array=True, kind="p",
+                            note=f"parameter {quote(e.args[0].name)}")
         c.param_arrays[e.args[0].name] = ident
     return Val(f"_{fname}_n({ident}, {n.code})", "real")
 

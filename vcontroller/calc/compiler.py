@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -25,7 +26,7 @@ from vcontroller.calc.diagnostics import DiagnosticBag, Span
 from vcontroller.calc.folding import fold_binary
 from vcontroller.calc.pragmas import ParamDoc, Pragmas, SignalDoc, scan_pragmas
 from vcontroller.calc.runtime import to_int, wrap32
-from vcontroller.calc.values import Abort, Val, lit
+from vcontroller.calc.values import Abort, Val, lit, quote, safe_comment
 
 __all__ = [
     "BUILTIN_FUNCTIONS",
@@ -42,6 +43,8 @@ __all__ = [
     "SignalDoc",
     "StateVar",
     "compile_program",
+    "quote",
+    "safe_comment",
     "scan_pragmas",
 ]
 
@@ -83,6 +86,7 @@ class StateVar:
     ident: str
     init: float | int | list | tuple
     array: bool = False
+    note: str = ""  # what it holds in the script's terms, for comments in dumped code
 
 
 @dataclass(slots=True)
@@ -109,6 +113,43 @@ class CalcUnit:
     def source(self, indent: int = 0) -> str:
         pad = "    "
         return "\n".join(pad * (indent + i) + code for i, code, _ in self.lines)
+
+    def names(self) -> dict[str, str]:
+        """Identifier -> what it is in the script (``signal "Aux Input A"``, ``real h[5]``)."""
+        out = {ident: f"signal {quote(name)}" for name, ident in self.signal_idents.items()}
+        out.update((v.ident, v.note) for v in self.state if v.note)
+        return out
+
+    def line_note(self, i: int, names: dict[str, str] | None = None) -> str:
+        """A comment for tick line ``i``: its script position and the names it uses."""
+        _indent, code, span = self.lines[i]
+        names = self.names() if names is None else names
+        used = dict.fromkeys(w for w in _WORD.findall(code) if w in names)
+        where = f"line {span.line}" if span is not None else ""
+        what = ", ".join(f"{w} = {names[w]}" for w in used)
+        return safe_comment("; ".join(p for p in (where, what) if p))
+
+    def annotated_source(self, indent: int = 0) -> str:
+        """``source()`` with a trailing comment per line; the same lines, so the same numbers."""
+        names = self.names()
+        pad = "    "
+        out = []
+        for k, (i, code, _span) in enumerate(self.lines):
+            note = self.line_note(k, names)
+            out.append(pad * (indent + i) + code + (f"  # {note}" if note else ""))
+        return "\n".join(out)
+
+    def span_table(self, first_line: int) -> dict[int, Span]:
+        """Generated line number -> script span, for the tick lines placed from ``first_line``.
+
+        Kept at generation time, so a host maps a traceback's line number to the script
+        without matching the text of lines.
+        """
+        return {first_line + k: span for k, (_i, _code, span) in enumerate(self.lines)
+                if span is not None}
+
+
+_WORD = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
 
 _BINARY_INT_ONLY = {"%", "<<", ">>", "&", "|", "^"}
@@ -173,6 +214,7 @@ class Compiler:
         self.expr_depth = 0
         self.stmt_depth = 0
         self.state_elements = 0  # against MAX_STATE
+        self.calling: tuple[str, Span] | None = None  # the built-in being emitted
         self.state_full = False
 
     def reserve(self, n: int, span: Span) -> bool:
@@ -195,10 +237,13 @@ class Compiler:
         self.ntemps += 1
         return f"{self.p}t{self.ntemps}"
 
-    def new_state(self, init, array: bool = False, kind: str = "z") -> str:
+    def new_state(self, init, array: bool = False, kind: str = "z", note: str = "") -> str:
         self.nvars += 1
         ident = f"{self.p}{kind}{self.nvars}"
-        self.state.append(StateVar(ident, init, array))
+        if not note and self.calling is not None:
+            name, span = self.calling
+            note = f"state of {name}() at {span.line}:{span.col}"
+        self.state.append(StateVar(ident, init, array, safe_comment(note)))
         return ident
 
     def fault(self, span: Span, message: str) -> int:
@@ -396,7 +441,8 @@ class Compiler:
                 return lit(values[k], "real")
             return Val(f"{ident}[{k}]", typ)
         if values is not None and not ident:  # a parameter array indexed at run time
-            ident = self.new_state(tuple(values), array=True, kind="p")
+            ident = self.new_state(tuple(values), array=True, kind="p",
+                                   note=f"parameter {quote(e.target.name)}")
             self.param_arrays[e.target.name] = ident
         site = self.fault(
             e.index.span, f"array index out of bounds for '{e.target.name}' (size {size})"
@@ -588,7 +634,11 @@ class Compiler:
             )
             self.check_only(*e.args)
             raise Abort
-        return builtin.emit(self, e)
+        saved, self.calling = self.calling, (name, e.span)
+        try:
+            return builtin.emit(self, e)
+        finally:
+            self.calling = saved
 
     def real_arg(self, e: ast.Expr) -> Val:
         return self.as_real(self.expr(e))
@@ -707,7 +757,8 @@ class Compiler:
             init = values
         self.nvars += 1
         ident = f"{self.p}v{self.nvars}"
-        self.state.append(StateVar(ident, init, size is not None))
+        note = f"{typ} {d.name}" + (f"[{size}]" if size is not None else "")
+        self.state.append(StateVar(ident, init, size is not None, safe_comment(note)))
         scope[d.name] = _Symbol(d.name, typ, ident, d.span, size)
 
     def initializer(self, typ: str, d: ast.Declarator, size: int | None):

@@ -8,16 +8,33 @@ writes them back to a state list between calls, so a run can be split into chunk
 
 from __future__ import annotations
 
+import itertools
+import linecache
 import sys
 import traceback
+import weakref
 import zlib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from vcontroller.calc.compiler import BUILTIN_SIGNALS, CalcUnit
 from vcontroller.calc.diagnostics import Span
 from vcontroller.calc.runtime import CalcFault, CalcRuntimeError, NoiseSource, helper_namespace
-from vcontroller.calc.values import lit
+from vcontroller.calc.values import lit, quote
+
+__all__ = ["CalcProgram", "RunFault", "format_value", "print_rows"]
+
+_SERIAL = itertools.count(1)  # makes each program's code name unique, for linecache
+
+
+def register_source(codename: str, text: str, owner: object) -> None:
+    """Show ``text`` for ``codename`` in tracebacks and pdb until ``owner`` is collected.
+
+    The code object's file name is a key of linecache only; an entry without a modification
+    time is never re-read from disk.
+    """
+    linecache.cache[codename] = (len(text), None, text.splitlines(keepends=True), codename)
+    weakref.finalize(owner, linecache.cache.pop, codename, None)
 
 _HELPERS = tuple(helper_namespace())
 
@@ -30,6 +47,7 @@ class RunFault:
     span: Span | None
     message: str
     filename: str
+    error: BaseException | None = field(default=None, compare=False, repr=False)
 
     def __str__(self) -> str:
         where = f"{self.filename}:{self.span.line}:{self.span.col}" if self.span else self.filename
@@ -71,20 +89,22 @@ class CalcProgram:
             ns[ident] = NoiseSource(seed, (key, site))
 
         lines: list[str] = []
-        spans: dict[int, Span | None] = {}
+        notes: list[str] = []  # a comment per line, for the dumped and linecache'd source
+        spans: dict[int, Span | None] = {}  # generated line number -> script span
 
-        def add(code: str, indent: int, span: Span | None = None) -> None:
+        def add(code: str, indent: int, span: Span | None = None, note: str = "") -> None:
             lines.append("    " * indent + code)
+            notes.append(note)
             spans[len(lines)] = span
 
         add("def _run(_S, _G, _k0, _n, _OUT, _every, _IN):", 0)
         for h in _HELPERS:
             add(f"{h} = _H_{h}", 1)
-        for i, ident in enumerate(self.state_names):
-            add(f"{ident} = _S[{i}]", 1)
+        for i, v in enumerate(unit.state):
+            add(f"{v.ident} = _S[{i}]", 1, note=v.note)
         sig_ident = {n: idents[n] for n in self.signal_names}
         for i, n in enumerate(self.signal_names):
-            add(f"{sig_ident[n]} = _G[{i}]", 1)
+            add(f"{sig_ident[n]} = _G[{i}]", 1, note=f"signal {quote(n)}")
         column_idents = []
         for n in self.signal_names:
             if n in BUILTIN_SIGNALS or n not in inputs:
@@ -112,8 +132,9 @@ class CalcProgram:
             add(f"{sig_ident['System Tick Count']} = _float(_k)", 3)
         for ident, j in column_idents:
             add(f"{ident} = _c{j}[_k] if _k < _c{j}n else _c{j}last", 3)
-        for indent, code, span in unit.lines:
-            add(code, 3 + indent, span)
+        names = unit.names()
+        for k, (indent, code, span) in enumerate(unit.lines):
+            add(code, 3 + indent, span, unit.line_note(k, names))
         add("if _k % _every == 0:", 3)
         add(f"_OUT.append((_k, {out_tuple}{',' if len(self.outputs) == 1 else ''}))", 4)
         add("else:", 2)
@@ -127,12 +148,20 @@ class CalcProgram:
         for i, n in enumerate(self.signal_names):
             add(f"_G[{i}] = {sig_ident[n]}", 1)
         add("return _k, _fault", 1)
+        # What runs is built from the tree only (no script text, see docs/calc-language.md,
+        # Safety); the annotated copy, with the script's names in comments, is only shown.
         self.source = "\n".join(lines) + "\n"
-        self._spans = spans
-        self._codename = f"<calc {unit.filename}>"
+        self.annotated_source = "".join(
+            f"{code}  # {note}\n" if note else f"{code}\n"
+            for code, note in zip(lines, notes, strict=True)
+        )
+        self.span_table = {k: span for k, span in spans.items() if span is not None}
+        self.codename = f"<calc {script_name or unit.filename}#{next(_SERIAL)}>"
+        self._codename = self.codename
         for h in _HELPERS:
             ns[f"_H_{h}"] = ns[h]
-        exec(compile(self.source, self._codename, "exec"), ns)  # built from the tree only
+        exec(compile(self.source, self.codename, "exec"), ns)  # built from the tree only
+        register_source(self.codename, self.annotated_source, self)
         self._run = ns["_run"]
         self.tick = 0
         self.fault: RunFault | None = None
@@ -164,12 +193,12 @@ class CalcProgram:
         tb = what.__traceback__
         for frame, lineno in traceback.walk_tb(tb):
             if frame.f_code.co_filename == self._codename:
-                span = self._spans.get(lineno)
+                span = self.span_table.get(lineno)
         message = str(what) or type(what).__name__
         if not isinstance(what, CalcRuntimeError | ArithmeticError | ValueError | IndexError |
                           TypeError):
             message = f"{type(what).__name__}: {message}"
-        return RunFault(tick, span, message, self.filename)
+        return RunFault(tick, span, message, self.filename, what)
 
 
 def format_value(v: float) -> str:

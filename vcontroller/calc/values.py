@@ -6,10 +6,11 @@ int is already wrapped to 32 bits, a compile-time constant); ``lit`` prints a co
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 
-__all__ = ["Abort", "Val", "lit"]
+__all__ = ["Abort", "Val", "lit", "quote", "safe_comment"]
 
 
 class Abort(Exception):
@@ -46,3 +47,14 @@ def lit(value: float | int, typ: str) -> Val:
     else:
         code = repr(value) if math.copysign(1.0, value) > 0 else f"({value!r})"
     return Val(code, "real", True, False, value, True)
+
+
+def quote(name: str) -> str:
+    """A script name for a comment: quoted, every non-printable or non-ASCII character escaped."""
+    return json.dumps(name)
+
+
+def safe_comment(text: str) -> str:
+    """Text that stays inside a Python comment whatever it holds (no line breaks)."""
+    return "".join(ch if " " <= ch <= "~" else f"\\x{ord(ch):02x}" if ord(ch) < 256
+                   else f"\\u{ord(ch):04x}" for ch in text)

@@ -1,4 +1,9 @@
-"""`vcontroller calc FILE ...`: run one calculation on its own and print CSV."""
+"""`vcontroller calc FILE ...`: run one calculation on its own and print CSV.
+
+With ``--dump-source`` it prints the Python generated for the script instead: the function the
+runner executes, each state slot, signal and tick line with a comment naming what it is in the
+script (the same text tracebacks and pdb show for the generated code).
+"""
 
 from __future__ import annotations
 
@@ -73,9 +78,12 @@ def run(args: argparse.Namespace) -> int:
 
     err = sys.stderr
     try:
+        dump = getattr(args, "dump_source", False)
         if args.rate <= 0:
             raise UsageError("--rate must be a positive number of ticks per second")
-        if args.ticks < 0:
+        if args.ticks is None and not dump:
+            raise UsageError("the following arguments are required: --ticks")
+        if args.ticks is not None and args.ticks < 0:
             raise UsageError("--ticks must not be negative")
         if args.every < 1:
             raise UsageError("--every must be at least 1")
@@ -116,6 +124,11 @@ def run(args: argparse.Namespace) -> int:
     program = CalcProgram(unit, args.rate, inputs=inputs, outputs=outputs, seed=args.seed,
                           script_name=args.file)
     out = sys.stdout
+    if dump:
+        out.write(f"# {program.codename}: generated from {args.file!r} at {args.rate} Hz\n")
+        out.write(program.annotated_source)
+        out.flush()
+        return 0
     csv.writer(out, lineterminator="\n").writerow(["tick", "time", *outputs])
     remaining = args.ticks
     while remaining > 0 and program.fault is None:
