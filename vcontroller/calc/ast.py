@@ -11,6 +11,32 @@ from dataclasses import dataclass, field
 
 from vcontroller.calc.diagnostics import Span
 
+__all__ = [
+    "Assign",
+    "Binary",
+    "Block",
+    "Break",
+    "Call",
+    "CallStmt",
+    "Cast",
+    "Continue",
+    "Declaration",
+    "Declarator",
+    "Empty",
+    "Expr",
+    "For",
+    "If",
+    "Index",
+    "Name",
+    "Node",
+    "Num",
+    "Program",
+    "Stmt",
+    "Ternary",
+    "Unary",
+    "While",
+]
+
 
 @dataclass(slots=True, eq=False)
 class Node:

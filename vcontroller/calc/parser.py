@@ -19,6 +19,12 @@ from lark.exceptions import UnexpectedCharacters, UnexpectedInput, UnexpectedTok
 from vcontroller.calc import ast
 from vcontroller.calc.diagnostics import DiagnosticBag, LineIndex, Span
 
+__all__ = [
+    "KEYWORDS",
+    "decode_source",
+    "parse",
+]
+
 _ALLOWED = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_")
 _ALLOWED |= set(" \t\r\n\f+-*/%<>=!~&|^?:;,()[]{}.\"")
 
@@ -362,10 +368,14 @@ class _Recovery:
 
     def _previous_end(self, pos: int) -> int | None:
         """Offset just after the last non-blank character before ``pos``."""
-        j = min(pos, len(self.text)) - 1
-        while j >= 0 and self.text[j] in " \t\r\n\f":
-            j -= 1
-        return j + 1 if j >= 0 else None
+        j = min(pos, len(self.text))
+        while j > 0:  # in chunks: blanked runs can be long
+            lo = max(0, j - 4096)
+            kept = self.text[lo:j].rstrip(" \t\r\n\f")
+            if kept:
+                return lo + len(kept)
+            j = lo
+        return None
 
     def report(self, e: UnexpectedInput) -> tuple[int, int] | None:
         """Record ``e``; return the (start, end) offsets to blank, or None to stop."""
@@ -407,9 +417,8 @@ class _Recovery:
             self.bag.error("unexpected '}' without a matching '{'", _tspan(tok))
         elif needs_semicolon and prev is not None and tok.line > self._line_col(prev)[0]:
             self.bag.error(f"expected ';' before {_describe(tok)}", where)
-            start = prev  # drop only the unfinished statement: the next one is checked too
-            while start > 0 and self.text[start - 1] not in ";{}":
-                start -= 1
+            # drop only the unfinished statement: the next one is checked too
+            start = max(self.text.rfind(c, 0, prev) for c in ";{}") + 1
             if self.text[start:prev].strip():
                 return start, prev
         else:

@@ -10,6 +10,35 @@ from __future__ import annotations
 
 import math
 
+__all__ = [
+    "INF",
+    "INT_MAX",
+    "INT_MIN",
+    "NAN",
+    "CalcFault",
+    "CalcRuntimeError",
+    "NoiseSource",
+    "avg_n",
+    "c_ceil",
+    "c_cosh",
+    "c_exp",
+    "c_floor",
+    "c_fmod",
+    "c_log",
+    "c_log10",
+    "c_pow",
+    "c_quantize",
+    "c_sinh",
+    "div0",
+    "helper_namespace",
+    "idiv",
+    "imod",
+    "raise_fault",
+    "sum_n",
+    "to_int",
+    "wrap32",
+]
+
 INF = math.inf
 NAN = math.nan
 INT_MIN = -(1 << 31)
