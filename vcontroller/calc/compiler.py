@@ -10,6 +10,10 @@ appear as literals re-printed from their parsed values.  Speed: parameters are b
 literals, every variable is a local of the host's loop function, stateful built-ins keep their
 state in locals too, and 32-bit wrapping is applied lazily, only where a non-modular operation
 needs the canonical value.
+
+This module is the tree walker; the pieces it uses live beside it: ``values`` (the typed code
+fragments), ``folding`` (compile-time values with run-time semantics), ``builtins`` (one record
+per built-in function: arity, signature, emitter) and ``pragmas`` (@param/@input/@output).
 """
 
 from __future__ import annotations
@@ -52,7 +56,8 @@ BUILTIN_SIGNALS = ("Time", "System Tick Count")
 DEFAULT_BUDGET = 100_000
 MAX_ARRAY = 1 << 20
 # All the state one script may hold, in elements: declared variables and arrays, delay()
-# buffers, filter() states and parameter arrays indexed at run time.  Each element is a slot
+# buffers and filter() states (parameter arrays come from the host, already in memory).  Each
+# element is a slot
 # in a Python list (8 bytes, more for distinct values); without a cap a few hundred array
 # declarations asked for gigabytes at load.  See docs/calc-language.md, Limits.
 MAX_STATE = 1 << 21
