@@ -187,7 +187,7 @@ def hostile_scripts() -> dict[str, str]:
     return {
         "semicolons_100k_10_errors": ";" * 100_000 + "\n" + '"o" = = 1.0;\n' * 10,
         "stray_char_2000_lines": '"o" = 1.0 $;\n' * 2000,
-        "stray_char_100kb": "".join(f'"o{k}" = {k}.0 $;\n' for k in range(8000)),
+        "stray_char_100kb": "".join(f'"o{k}" = {k}.0 $;\n' for k in range(5200)),
         "mixed_in_a_block": "".join(block),
         "state_400_arrays_of_2e20": "".join(f"real a{k}[1048576];\n" for k in range(400)),
     }

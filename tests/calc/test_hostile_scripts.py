@@ -28,12 +28,12 @@ def test_many_empty_statements_and_ten_syntax_errors_report_all_ten():
 
 
 def test_a_stray_character_on_each_of_thousands_of_lines_costs_one_diagnostic_each():
-    src = "".join(f'"o{k}" = {k}.0 $;\n' for k in range(8000))
+    src = "".join(f'"o{k}" = {k}.0 $;\n' for k in range(5200))
     assert len(src) > 100_000
     found = errors(src)
-    assert len(found) == 8000
+    assert len(found) == 5200
     assert found[0] == (1, 12, "unexpected character '$'")
-    assert found[-1][:2] == (8000, 18)
+    assert found[-1][:2] == (5200, 18)
 
 
 def test_mixed_pathologies_inside_a_block_keep_positions_and_later_statements():

@@ -206,8 +206,8 @@ class Compiler:
         self.state: list[StateVar] = []
         self.faults: list[FaultSite] = []
         self.noise: list[tuple[str, int]] = []
-        self.reads: list[str] = []
-        self.writes: list[str] = []
+        self.reads: dict[str, None] = {}  # ordered sets: first appearance
+        self.writes: dict[str, None] = {}
         self.sig_idents: dict[str, str] = {}
         self.loops: list[_Loop] = []
         self.has_loops = False
@@ -281,10 +281,9 @@ class Compiler:
                     f"(outputs: {outs})",
                     span,
                 )
-            if name not in self.writes:
-                self.writes.append(name)
-        elif name not in self.reads:
-            self.reads.append(name)
+            self.writes.setdefault(name)
+        else:
+            self.reads.setdefault(name)
         ident = self.sig_idents.get(name)
         if ident is None:
             ident = self.signal_ident(name)
@@ -1054,8 +1053,8 @@ def compile_program(
         return None
     return CalcUnit(
         filename=bag.filename,
-        reads=comp.reads,
-        writes=comp.writes,
+        reads=list(comp.reads),
+        writes=list(comp.writes),
         signal_idents=comp.sig_idents,
         state=comp.state,
         lines=comp.lines,
