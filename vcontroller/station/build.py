@@ -199,8 +199,8 @@ class _Builder:
                             value=1.0 if name == "Run/Stop" else 0.0)
         for s in cfg.signals:
             sig = self.add_signal(s.name, "")
-            sig.dimension, sig.unit, sig.min, sig.max, sig.value = (
-                s.dimension, s.unit, s.min, s.max, s.value)
+            sig.dimension, sig.unit, sig.min, sig.max, sig.value, sig.private = (
+                s.dimension, s.unit, s.min, s.max, s.value, s.private)
         self.channels = []
         for i, ch in enumerate(cfg.channels):
             fb0 = self.signals.get(ch.modes[0].feedback)
@@ -298,9 +298,12 @@ class _Builder:
         if rec is None:
             return [n for n, s in self.signals.items() if n != "Time" and not s.private]
         missing = [n for n in rec if n not in self.signals]
-        for n in missing:
+        for n in missing[:10]:  # suggestions cost a scan of every signal: a few, then a count
             self.problems.append(f'{self.where("record.signals")}: no signal "{n}"'
                                  f"{self.hint(n)}")
+        if len(missing) > 10:
+            self.problems.append(f'{self.where("record.signals")}: and {len(missing) - 10} '
+                                 "more names that are not signals")
         return [n for n in rec if n in self.signals and n != "Time"]
 
     # ----- calculations

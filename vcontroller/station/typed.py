@@ -1,0 +1,497 @@
+"""The typed station: dataclasses made from a validated station file (docs/station-file.md).
+
+``build_config`` turns the parsed, overridden and schema-checked dict into a
+``StationConfig`` and checks what needs more than one key (a mode the channel does not have,
+a range upside down, a profile that cannot be read).  Entries with ``dof = k`` belong to
+specimen DOF k and are left out when the specimen has fewer DOFs (its stiffness is smaller),
+so one file serves 1 to 6 DOFs; the signals of a left-out DOF stay (reading their value, so
+a script bound to them still compiles) but are not recorded or listed.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from vcontroller.station.schema import (
+    ACTIONS,
+    COMMAND_TYPES,
+    HSM_STATES,
+    PROTOCOLS,
+    WAVEFORMS,
+    Validator,
+    is_num,
+)
+
+__all__ = [
+    "CalcCfg",
+    "ChannelCfg",
+    "CommandCfg",
+    "ConsoleCfg",
+    "DofCfg",
+    "HydraulicsCfg",
+    "LimitCfg",
+    "ModeCfg",
+    "PortCfg",
+    "RecordCfg",
+    "SensorCfg",
+    "SignalCfg",
+    "SpecimenCfg",
+    "StationConfig",
+    "build_config",
+]
+
+
+# ---------------------------------------------------------------- typed configuration
+@dataclass(slots=True)
+class SignalCfg:
+    name: str
+    dimension: str = "Unitless"
+    unit: str = ""
+    min: float = -math.inf
+    max: float = math.inf
+    value: float = 0.0  # initial (and constant, when nothing produces the signal)
+    private: bool = False  # of a DOF the specimen does not have: not recorded or listed
+
+
+@dataclass(slots=True)
+class ModeCfg:
+    name: str
+    feedback: str
+    P: float = 0.0
+    I: float = 0.0
+    D: float = 0.0
+    F: float = 0.0
+    lowpass: float = 0.0  # forward-loop filter corner, Hz; 0 = off
+
+
+@dataclass(slots=True)
+class CommandCfg:
+    type: str = "none"
+    target: float = 0.0  # ramp
+    time: float = 0.0  # ramp time, s
+    shape: str = "sine"  # cyclic
+    amplitude: float = 0.0
+    frequency: float = 0.0
+    cycles: float = 0.0  # 0 = forever
+    points: list[tuple[float, float]] = field(default_factory=list)  # segments/profile: (t, v)
+    repeat: bool = False
+    signal: str = ""  # external
+    gain: float = 1.0
+
+
+@dataclass(slots=True)
+class ChannelCfg:
+    name: str
+    modes: list[ModeCfg]
+    output: str = ""
+    polarity: int = 1
+    balance: float = 0.0
+    mode: str = ""
+    setpoint: float = 0.0
+    command: CommandCfg = field(default_factory=CommandCfg)
+
+    @property
+    def command_signal(self) -> str:
+        return f"{self.name} Command"
+
+    @property
+    def error_signal(self) -> str:
+        return f"{self.name} Error"
+
+
+@dataclass(slots=True)
+class CalcCfg:
+    name: str
+    script: Path
+    params: dict[str, Any]
+    bind: dict[str, str | float]
+    outputs: list[str] | None
+    key: str  # e.g. "calculated[2]" for messages
+
+
+@dataclass(slots=True)
+class SensorCfg:
+    signal: str
+    input: str
+    gain: float = 1.0
+    range: tuple[float, float] | None = None
+    bits: int = 0
+    lsb: float = 0.0
+    noise: float = 0.0
+    offset: float = 0.0
+    key: str = ""
+
+
+@dataclass(slots=True)
+class LimitCfg:
+    signal: str
+    upper: float | None
+    lower: float | None
+    upper_action: str
+    lower_action: str
+    enabled: bool = True
+    key: str = ""
+
+
+@dataclass(slots=True)
+class HydraulicsCfg:
+    startup: str = "off"
+    turn_on_time: float = 1.0
+    low_pressure: float = 0.3
+
+
+@dataclass(slots=True)
+class SpecimenCfg:
+    stiffness: list[list[float]] | None = None
+    damping: list[list[float]] | None = None
+    mass: list[list[float]] | None = None
+    channels: list[str] = field(default_factory=list)
+
+    @property
+    def ndof(self) -> int:
+        return len(self.stiffness) if self.stiffness else len(self.channels)
+
+
+@dataclass(slots=True)
+class RecordCfg:
+    signals: list[str] | None = None
+    decimation: int = 1
+
+
+@dataclass(slots=True)
+class DofCfg:
+    """One client DOF: the control channel it commands and the signals it reads back."""
+
+    channel: str
+    displacement: str
+    force: str
+    length_factor: float = 1.0  # station length units per model length unit (m -> mm: 1000)
+    force_factor: float = 1.0  # station force units per model force unit (N -> kN: 0.001)
+
+
+@dataclass(slots=True)
+class PortCfg:
+    protocol: str
+    port: int
+    bind: str = "127.0.0.1"
+    udp: bool = False
+    ramp_time: float = 0.01
+    dofs: list[DofCfg] = field(default_factory=list)
+    key: str = ""
+
+
+@dataclass(slots=True)
+class ConsoleCfg:
+    tcp: int | None = None
+    serial: str | None = None
+    bind: str = "127.0.0.1"
+
+
+@dataclass(slots=True)
+class StationConfig:
+    path: Path
+    text: str
+    name: str
+    system_rate: int
+    description: str = ""
+    seed: int = 0
+    calc_budget: int = 100_000
+    signals: list[SignalCfg] = field(default_factory=list)
+    channels: list[ChannelCfg] = field(default_factory=list)
+    calculated: list[CalcCfg] = field(default_factory=list)
+    sensors: list[SensorCfg] = field(default_factory=list)
+    limits: list[LimitCfg] = field(default_factory=list)
+    hydraulics: HydraulicsCfg = field(default_factory=HydraulicsCfg)
+    specimen: SpecimenCfg = field(default_factory=SpecimenCfg)
+    record: RecordCfg = field(default_factory=RecordCfg)
+    ports: list[PortCfg] = field(default_factory=list)
+    console: ConsoleCfg = field(default_factory=ConsoleCfg)
+    raw: dict = field(default_factory=dict)
+
+
+def _get(d: dict, key: str, default: Any) -> Any:
+    value = d.get(key, default)
+    return float(value) if isinstance(default, float) and is_num(value) else value
+
+
+def build_config(raw: dict, path: Path, text: str, v: Validator) -> StationConfig:
+    """The typed station of a validated dict; problems go to ``v``."""
+    st = raw["station"]
+    rate = st["system_rate"]
+    if rate <= 0:
+        v.error("station.system_rate", f"must be a positive number of ticks per second, got {rate}")
+    cfg = StationConfig(
+        path=path,
+        text=text,
+        name=st["name"],
+        system_rate=rate,
+        description=st.get("description", ""),
+        seed=st.get("seed", 0),
+        calc_budget=st.get("calc_budget", 100_000),
+        raw=raw,
+    )
+    if cfg.calc_budget < 1:
+        v.error("station.calc_budget", "must be at least 1")
+    ndof = _specimen_dofs(raw.get("specimen", {}))
+    names: dict[str, str] = {}
+    for i, s in enumerate(raw.get("signals", [])):
+        key = f"signals[{i}]"
+        sig = SignalCfg(s["name"], s.get("dimension", "Unitless"), s.get("unit", ""),
+                        _get(s, "min", -math.inf), _get(s, "max", math.inf),
+                        _get(s, "value", 0.0), _left_out(s, key, ndof, v))
+        if not sig.name.strip():
+            v.error(f"{key}.name", "a signal needs a name")
+        if sig.name in names:
+            v.error(f"{key}.name", f'signal "{sig.name}" is already defined at {names[sig.name]}')
+        names[sig.name] = key
+        if sig.min >= sig.max:
+            v.error(f"{key}.max", f"fullscale max ({sig.max}) must be above min ({sig.min})")
+        cfg.signals.append(sig)
+
+    left_out: set[str] = set()  # control channels of DOFs the specimen does not have
+    for i, c in enumerate(raw.get("channels", [])):
+        key = f"channels[{i}]"
+        if _left_out(c, key, ndof, v):
+            left_out.add(c["name"])
+            continue
+        modes = [ModeCfg(m["name"], m["feedback"], _get(m, "P", 0.0), _get(m, "I", 0.0),
+                         _get(m, "D", 0.0), _get(m, "F", 0.0), _get(m, "lowpass", 0.0))
+                 for m in c["modes"]]
+        if not modes:
+            v.error(f"{key}.modes", "a control channel needs at least one control mode")
+            continue
+        pol = c.get("polarity", "normal")
+        if pol not in ("normal", "invert"):
+            v.error(f"{key}.polarity", f'expected "normal" or "invert", got "{pol}"')
+        mode = c.get("mode", modes[0].name)
+        if mode not in [m.name for m in modes]:
+            v.error(f"{key}.mode", f'no control mode "{mode}" (modes: '
+                    f'{", ".join(m.name for m in modes)})')
+        seen = set()
+        for j, m in enumerate(modes):
+            if m.name in seen:
+                v.error(f"{key}.modes[{j}].name", f'control mode "{m.name}" is defined twice')
+            seen.add(m.name)
+            if m.lowpass < 0:
+                v.error(f"{key}.modes[{j}].lowpass", "must not be negative")
+        ch = ChannelCfg(c["name"], modes, c.get("output", f"{c['name']} Output"),
+                        1 if pol == "normal" else -1, _get(c, "balance", 0.0), mode,
+                        _get(c, "setpoint", 0.0), _command(c.get("command"), f"{key}.command",
+                                                           path, v))
+        if any(ch.name == other.name for other in cfg.channels):
+            v.error(f"{key}.name", f'control channel "{ch.name}" is defined twice')
+        cfg.channels.append(ch)
+
+    for i, c in enumerate(raw.get("calculated", [])):
+        key = f"calculated[{i}]"
+        if _left_out(c, key, ndof, v):
+            continue
+        script = path.parent / c["script"]
+        try:
+            script = script.resolve()
+            found = script.is_file()
+        except (OSError, ValueError) as exc:  # a path the system refuses (too long, ...)
+            v.error(f"{key}.script", f"cannot use the script path: "
+                    f"{getattr(exc, 'strerror', None) or exc}")
+            found = True  # reported
+        if not found:
+            v.error(f"{key}.script", f'no such script "{c["script"]}" (looked for {script})')
+        name = c.get("name", Path(c["script"]).stem)
+        if any(name == other.name for other in cfg.calculated):
+            v.error(f"{key}.name", f'calculated signal "{name}" is defined twice; give it a '
+                    "distinct name")
+        cfg.calculated.append(CalcCfg(name, script, dict(c.get("params", {})),
+                                      dict(c.get("bind", {})), c.get("outputs"), key))
+
+    for i, s in enumerate(raw.get("sensors", [])):
+        key = f"sensors[{i}]"
+        if _left_out(s, key, ndof, v):
+            continue
+        rng = tuple(float(x) for x in s["range"]) if "range" in s else None
+        sensor = SensorCfg(s["signal"], s["input"], _get(s, "gain", 1.0), rng,
+                           s.get("bits", 0), _get(s, "lsb", 0.0), _get(s, "noise", 0.0),
+                           _get(s, "offset", 0.0), key)
+        if rng is not None and rng[0] >= rng[1]:
+            v.error(f"{key}.range", f"low ({rng[0]}) must be below high ({rng[1]})")
+        if sensor.bits and not 1 <= sensor.bits <= 32:
+            v.error(f"{key}.bits", "ADC bits must be between 1 and 32")
+        if sensor.bits and sensor.lsb:
+            v.error(f"{key}.lsb", "give either bits (with range) or lsb, not both")
+        if sensor.lsb < 0 or sensor.noise < 0:
+            v.error(key, "lsb and noise must not be negative")
+        cfg.sensors.append(sensor)
+
+    for i, lim in enumerate(raw.get("limits", [])):
+        key = f"limits[{i}]"
+        if _left_out(lim, key, ndof, v):
+            continue
+        action = lim.get("action", "interlock")
+        ua, la = lim.get("upper_action", action), lim.get("lower_action", action)
+        for k in ("action", "upper_action", "lower_action"):  # each given value once
+            if k in lim and lim[k] not in ACTIONS:
+                v.error(f"{key}.{k}", f'unknown action "{lim[k]}"; actions: {", ".join(ACTIONS)}')
+        up = float(lim["upper"]) if "upper" in lim else None
+        lo = float(lim["lower"]) if "lower" in lim else None
+        if up is None and lo is None:
+            v.error(key, "a limit detector needs 'upper', 'lower' or both")
+        if up is not None and lo is not None and lo >= up:
+            v.error(f"{key}.upper", f"upper ({up}) must be above lower ({lo})")
+        cfg.limits.append(LimitCfg(lim["signal"], up, lo, ua, la, lim.get("enabled", True), key))
+
+    h = raw.get("hydraulics", {})
+    cfg.hydraulics = HydraulicsCfg(h.get("startup", "off"), _get(h, "turn_on_time", 1.0),
+                                   _get(h, "low_pressure", 0.3))
+    if cfg.hydraulics.startup not in HSM_STATES:
+        v.error("hydraulics.startup", f'expected "off", "low" or "high", got '
+                f'"{cfg.hydraulics.startup}"')
+    if cfg.hydraulics.turn_on_time < 0:
+        v.error("hydraulics.turn_on_time", "must not be negative")
+    if not 0 < cfg.hydraulics.low_pressure <= 1:
+        v.error("hydraulics.low_pressure", "must be a fraction of rated pressure in (0, 1]")
+
+    sp = raw.get("specimen", {})
+    cfg.specimen = SpecimenCfg(sp.get("stiffness"), sp.get("damping"), sp.get("mass"),
+                               [c for c in sp.get("channels", []) if c not in left_out])
+    n = cfg.specimen.ndof
+    for k in ("damping", "mass"):
+        m = sp.get(k)
+        if m is not None and cfg.specimen.stiffness is not None and len(m) != n:
+            v.error(f"specimen.{k}", f"must be {n}x{n} like the stiffness")
+    if cfg.specimen.stiffness is not None and len(cfg.specimen.channels) < n:
+        v.error("specimen.channels", f"the {n}x{n} stiffness needs {n} control channels, "
+                f"{len(cfg.specimen.channels)} listed")
+
+    r = raw.get("record", {})
+    cfg.record = RecordCfg(r.get("signals"), r.get("decimation", 1))
+    if cfg.record.decimation < 1:
+        v.error("record.decimation", "must be at least 1")
+
+    for i, p in enumerate(raw.get("ports", [])):
+        key = f"ports[{i}]"
+        proto = p["protocol"].lower()
+        if proto not in PROTOCOLS:
+            v.error(f"{key}.protocol", f'unknown protocol "{p["protocol"]}"; protocols: '
+                    f'{", ".join(PROTOCOLS)}')
+        if not 0 <= p["port"] <= 65535:
+            v.error(f"{key}.port", f"{p['port']} is not a TCP/UDP port number")
+        dofs = [DofCfg(d["channel"], d["displacement"], d["force"],
+                       _get(d, "length_factor", 1.0), _get(d, "force_factor", 1.0))
+                for d in p.get("dofs", []) if d["channel"] not in left_out]
+        for j, d in enumerate(dofs):
+            if d.length_factor == 0 or d.force_factor == 0:
+                v.error(f"{key}.dofs[{j}]", "scale factors must not be zero")
+        port = PortCfg(proto, p["port"], p.get("bind", "127.0.0.1"), p.get("udp", False),
+                       _get(p, "ramp_time", 0.01), dofs, key)
+        if port.ramp_time < 0:
+            v.error(f"{key}.ramp_time", "must not be negative")
+        cfg.ports.append(port)
+
+    con = raw.get("console", {})
+    cfg.console = ConsoleCfg(con.get("tcp"), con.get("serial"), con.get("bind", "127.0.0.1"))
+    return cfg
+
+
+def _specimen_dofs(sp: dict) -> int | None:
+    """The specimen's DOFs: its stiffness's size, else its channels; None without either."""
+    if sp.get("stiffness"):
+        return len(sp["stiffness"])
+    if sp.get("channels"):
+        return len(sp["channels"])
+    return None
+
+
+def _left_out(entry: dict, key: str, ndof: int | None, v: Validator) -> bool:
+    """True when the entry belongs to a specimen DOF the specimen does not have."""
+    dof = entry.get("dof")
+    if dof is None:
+        return False
+    if not 1 <= dof <= 6:
+        v.error(f"{key}.dof", f"a specimen DOF is 1 to 6, got {dof}")
+        return False
+    if ndof is None:
+        v.error(f"{key}.dof", "belongs to a specimen DOF, but there is no [specimen] "
+                "stiffness or channels")
+        return False
+    return dof > ndof
+
+
+def _command(c: dict | None, key: str, station_path: Path, v: Validator) -> CommandCfg:
+    if c is None:
+        return CommandCfg()
+    cmd = CommandCfg(type=c["type"])
+    if cmd.type not in COMMAND_TYPES:
+        v.error(f"{key}.type", f'unknown command type "{cmd.type}"; types: '
+                f'{", ".join(COMMAND_TYPES)}')
+        return cmd
+    cmd.target = _get(c, "target", 0.0)
+    cmd.time = _get(c, "time", 0.0)
+    cmd.shape = c.get("shape", "sine")
+    cmd.amplitude = _get(c, "amplitude", 0.0)
+    cmd.frequency = _get(c, "frequency", 0.0)
+    cmd.cycles = _get(c, "cycles", 0.0)
+    cmd.repeat = c.get("repeat", False)
+    cmd.signal = c.get("signal", "")
+    cmd.gain = _get(c, "gain", 1.0)
+    if cmd.type == "cyclic":
+        if cmd.shape not in WAVEFORMS:
+            v.error(f"{key}.shape", f'unknown waveform "{cmd.shape}"; use sine, triangle or square')
+        if cmd.frequency <= 0:
+            v.error(f"{key}.frequency", "a cyclic command needs a positive frequency (Hz)")
+    if cmd.type == "ramp" and cmd.time < 0:
+        v.error(f"{key}.time", "must not be negative")
+    if cmd.type == "external" and not cmd.signal:
+        v.error(f"{key}.signal", "an external command needs the signal it follows")
+    if cmd.type == "segments":
+        # segments = [[level, duration], ...] from 0 at t = 0; or points = [[t, level], ...]
+        if "segments" in c:
+            t, pts = 0.0, [(0.0, 0.0)]
+            for j, (level, duration) in enumerate(c["segments"]):
+                if duration <= 0:
+                    v.error(f"{key}.segments[{j}]", "a segment needs a positive duration")
+                t += float(duration)
+                pts.append((t, float(level)))
+            cmd.points = pts
+        elif "points" in c:
+            cmd.points = [(float(a), float(b)) for a, b in c["points"]]
+        else:
+            v.error(key, "a segments command needs 'segments' or 'points'")
+    if cmd.type == "profile":
+        if "file" in c:
+            cmd.points = _read_profile(station_path.parent / c["file"], f"{key}.file", v,
+                                       _get(c, "scale", 1.0))
+        elif "points" in c:
+            cmd.points = [(float(a), float(b)) for a, b in c["points"]]
+        else:
+            v.error(key, "a profile command needs 'file' (CSV: time, value) or 'points'")
+    if cmd.type in ("segments", "profile") and cmd.points:
+        times = [p[0] for p in cmd.points]
+        if any(b <= a for a, b in itertools.pairwise(times)):
+            v.error(f"{key}.points", "times must increase")
+    return cmd
+
+
+def _read_profile(path: Path, key: str, v: Validator, scale: float) -> list[tuple[float, float]]:
+    import csv
+
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            rows = [r for r in csv.reader(fh) if r and not r[0].lstrip().startswith("#")]
+    except OSError as exc:
+        v.error(key, f"cannot read profile {path}: {exc.strerror}")
+        return []
+    pts = []
+    for lineno, row in enumerate(rows, start=1):
+        try:
+            pts.append((float(row[0]), float(row[1]) * scale))
+        except (ValueError, IndexError):
+            if lineno == 1:
+                continue  # a header
+            v.error(key, f"{path}:{lineno}: expected 'time, value' numbers")
+            return []
+    if not pts:
+        v.error(key, f"profile {path} has no points")
+    return pts
