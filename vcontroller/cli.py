@@ -30,6 +30,12 @@ def _run(args: argparse.Namespace) -> int:
     return run(args)
 
 
+def _keys(args: argparse.Namespace) -> int:
+    from vcontroller.commands.keys import run
+
+    return run(args)
+
+
 def _plot(args: argparse.Namespace) -> int:
     from vcontroller.commands.plot import run
 
@@ -93,6 +99,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run_cmd.add_arguments(p)
     p.set_defaults(func=_run)
+
+    p = sub.add_parser(
+        "keys",
+        help="list every key --set accepts on a station, with its value, unit and meaning",
+        description="Print each settable key of a station file as KEY=VALUE (the by-name form "
+        "--set reads, the value as TOML), its unit and what it means; calculation parameters "
+        "come with their script's @param text and default.",
+    )
+    from vcontroller.commands import keys as keys_cmd
+
+    keys_cmd.add_arguments(p)
+    p.set_defaults(func=_keys)
 
     p = sub.add_parser(
         "plot",

@@ -11,6 +11,7 @@ recording accept, so a hostile name fails here with its key named and not later 
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from typing import Any
 
@@ -45,6 +46,8 @@ PROTOCOLS = ("genericclient", "shadowsite", "generictcp", "csi")
 MAX_NAME = 255  # characters in a name (a signal, a channel, a station): one line of a display
 MAX_PATH = 4095  # characters in a path (Linux PATH_MAX less its NUL); 255 per component
 MAX_TEXT = 10_000  # characters in a description
+_CONTROL = re.compile(r"[\x00-\x1f\x7f]")
+_CONTROL_TEXT = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f]")  # tab, CR, LF allowed
 
 
 class StationConfigError(Exception):
@@ -252,11 +255,11 @@ def is_num(v: Any) -> bool:
 
 def text_problem(value: str, kind: str = "str") -> str | None:
     """Why a string cannot be used (a name, a ``path`` or a ``text``), or None."""
-    allowed = "\t\n" if kind == "text" else ""
-    for i, ch in enumerate(value):
-        if (ord(ch) < 32 or ord(ch) == 127) and ch not in allowed:
-            what = "a NUL character" if ch == "\0" else f"the control character U+{ord(ch):04X}"
-            return f"contains {what} (at character {i + 1})"
+    m = (_CONTROL_TEXT if kind == "text" else _CONTROL).search(value)
+    if m is not None:
+        ch = m.group()
+        what = "a NUL character" if ch == "\0" else f"the control character U+{ord(ch):04X}"
+        return f"contains {what} (at character {m.start() + 1})"
     limit = {"path": MAX_PATH, "text": MAX_TEXT}.get(kind, MAX_NAME)
     if len(value) > limit:
         return f"is {len(value)} characters long; at most {limit} are allowed"
