@@ -216,7 +216,8 @@ def test_tcp_console_on_the_fast_clock() -> None:
         con = ConsoleLink.tcp(st.console_tcp)
         s = status(con)
         assert (s["hsm"], s["program"], s["interlock"]) == ("high", "run", "no")
-        assert [s[f"DOF {i}"] for i in range(1, 7)] == ["Displacement"] * 6
+        assert [s[f"DOF {i}"] for i in range(1, 3)] == ["Displacement"] * 2
+        assert "DOF 3" not in s  # the 2x2 stiffness makes a 2-channel station
         assert con.ok('ramp "DOF 1" 3.5 0.1')[0].startswith("OK ramp ")
         assert con.ok('ramp "DOF 2" -1.25 0.05')[0].startswith("OK ramp ")
         d = con.read("DOF 1 Displacement", "DOF 2 Displacement")

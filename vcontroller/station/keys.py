@@ -36,6 +36,10 @@ class SettableKey:
         return toml_value(self.value)
 
 
+# a default not listed when the other key is given (--set of both is refused)
+_EXCLUSIVE = {("dof", "length_factor"): "length_unit", ("dof", "force_factor"): "force_unit"}
+
+
 class _Lister:
     def __init__(self, cfg: StationConfig, signal_units: dict[str, str] | None):
         self.cfg = cfg
@@ -69,7 +73,8 @@ class _Lister:
             unit = self.unit(spec.unit, **signals)
             if key in node:
                 self.add([*parts, key], node[key], unit, spec.doc)
-            elif defaults and spec.default is not NO_DEFAULT:
+            elif (defaults and spec.default is not NO_DEFAULT
+                  and _EXCLUSIVE.get((kind, key)) not in node):
                 self.add([*parts, key], spec.default, unit, spec.doc, default=True)
 
     def address(self, kind: str, entries: list, i: int, parts: list) -> list:

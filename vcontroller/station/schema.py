@@ -219,6 +219,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                              doc="station length units per model unit (model in m: 1000)"),
         "force_factor": Key("num", default=1.0,
                             doc="station force units per model unit (model in N: 0.001)"),
+        "length_unit": Key("str", doc="the model's unit of this DOF's displacement (m, mm, "
+                           "in, rad, deg, ...): sets length_factor"),
+        "force_unit": Key("str", doc="the model's unit of this DOF's force (N, kN, kip, N*m, "
+                          "...): sets force_factor"),
     },
     "console": {
         "tcp": Key("int", doc="console TCP port"),

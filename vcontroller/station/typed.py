@@ -379,8 +379,9 @@ def build_config(raw: dict, path: Path, text: str, v: Validator) -> StationConfi
         if not 0 <= p["port"] <= 65535:
             v.error(f"{key}.port", f"{p['port']} is not a TCP/UDP port number")
         dofs = [DofCfg(d["channel"], d["displacement"], d["force"],
-                       _get(d, "length_factor", 1.0), _get(d, "force_factor", 1.0))
-                for d in p.get("dofs", []) if d["channel"] not in left_out]
+                       _model_factor(d, "length", f"{key}.dofs[{j}]", v),
+                       _model_factor(d, "force", f"{key}.dofs[{j}]", v))
+                for j, d in enumerate(p.get("dofs", [])) if d["channel"] not in left_out]
         for j, d in enumerate(dofs):
             if d.length_factor == 0 or d.force_factor == 0:
                 v.error(f"{key}.dofs[{j}]", "scale factors must not be zero")
@@ -393,6 +394,30 @@ def build_config(raw: dict, path: Path, text: str, v: Validator) -> StationConfi
     con = raw.get("console", {})
     cfg.console = ConsoleCfg(con.get("tcp"), con.get("serial"), con.get("bind", "127.0.0.1"))
     return cfg
+
+
+_MODEL_DIMENSIONS = {"length": ("Length", "Angle"), "force": ("Force", "Torque")}
+
+
+def _model_factor(d: dict, what: str, key: str, v: Validator) -> float:
+    """Station units per model unit of a port DOF: ``WHAT_factor``, or from ``WHAT_unit``."""
+    unit = d.get(f"{what}_unit")
+    if unit is None:
+        return _get(d, f"{what}_factor", 1.0)
+    if f"{what}_factor" in d:
+        v.error(f"{key}.{what}_unit", f"give {what}_unit or {what}_factor, not both")
+        return 1.0
+    from vcontroller import units
+
+    for dimension in _MODEL_DIMENSIONS[what]:
+        try:
+            return units.factor(dimension, unit)
+        except units.UnitError:
+            continue
+    dims = " or ".join(_MODEL_DIMENSIONS[what])
+    v.error(f"{key}.{what}_unit", f'"{unit}" is not a unit of {dims} (units: '
+            f'{", ".join(units.units(_MODEL_DIMENSIONS[what][0]))}, ...)')
+    return 1.0
 
 
 def _specimen_dofs(sp: dict) -> int | None:
