@@ -318,3 +318,116 @@ def test_check_of_a_station_with_a_missing_script(tmp_path, scripts):
     proc = run_cli("check", path)
     assert proc.returncode == 1
     assert f"{path}:{line_of(text, 'gone.calc')}: calculated[0].script" in proc.stdout
+
+
+# ------------------------------------------------------------------ hostile strings
+HOSTILE = [
+    ("station.name", 'name = "test station"', 'name = "test\\u0000station"', "NUL"),
+    ("calculated[0].script", 'script = "{valve}"', 'script = "va\\u0000lve.calc"', "NUL"),
+    ("calculated[0].script", 'script = "{valve}"', 'script = "{long}"', "5000 characters long"),
+    ("calculated[0].script", 'script = "{valve}"', 'script = "{longpath}"', "characters long"),
+    ("calculated[0].script", 'script = "{valve}"', 'script = "{part}.calc"', "path component"),
+    ("signals[0].name", 'name = "Pos"', 'name = "Pos\\u0000"', "NUL"),
+    ("signals[0].name", 'name = "Pos"', 'name = "{longname}"', "characters long"),
+    ("station.description", "seed = 0", 'seed = 0\ndescription = "a\\u0000b"', "NUL"),
+    ("calculated[0].bind.Valve", '"Valve" = "Ch Output"', '"Valve" = "Ch\\u001bOutput"',
+     "U+001B"),
+    ("record.signals[0]", "seed = 0", 'seed = 0\n[record]\nsignals = ["Pos\\u0000"]', "NUL"),
+]
+
+
+def _hostile_text(scripts, old: str, new: str) -> str:
+    fill = {"valve": scripts["valve"], "long": "a" * 5000, "longpath": "a/" * 2500,
+            "part": "a" * 300, "longname": "P" * 300}
+    return (header() + valve_loop(scripts, P=1.0)).replace(old.format(**fill),
+                                                           new.format(**fill), 1)
+
+
+@pytest.mark.parametrize(("key", "old", "new", "why"), HOSTILE,
+                         ids=[f"{h[0]}-{h[3]}" for h in HOSTILE])
+def test_nul_control_characters_and_overlong_strings_are_refused_naming_the_key(
+        tmp_path, scripts, key, old, new, why):
+    text = _hostile_text(scripts, old, new)
+    path = write_station(tmp_path, text)
+    p = one(problems_of(path), f": {key}: ")
+    assert why in p
+    assert len(p) < 400  # the 5,000 characters are shortened in the message
+    assert "\0" not in p and "\x1b" not in p
+
+
+@pytest.mark.parametrize("which", [0, 2])  # a NUL in the name, a 5,000-character script path
+def test_check_and_run_refuse_a_hostile_station_without_a_traceback(tmp_path, scripts, which):
+    key, old, new, why = HOSTILE[which]
+    path = write_station(tmp_path, _hostile_text(scripts, old, new))
+    proc = run_cli("check", path)
+    assert proc.returncode == 1 and f": {key}: " in proc.stdout and why in proc.stdout
+    proc = run_cli("run", path, "--clock", "fast", "--duration", "0.01", "--no-ports", "-q")
+    assert proc.returncode == 1 and f": {key}: " in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_a_set_value_with_a_nul_is_refused_like_one_in_the_file(tmp_path, scripts):
+    path = write_station(tmp_path, header() + valve_loop(scripts, P=1.0))
+    p = one(problems_of(path, ['station.name="a\\u0000b"']), "station.name")
+    assert p.startswith("--set ") and "NUL" in p
+
+
+def test_many_unknown_record_signals_are_reported_compactly(tmp_path):
+    """100,000 unknown names: ten named (with suggestions), the rest counted."""
+    names = [f"Ch 1 Forse {i}" for i in range(100_000)]
+    path = STATIONS / "uniaxial.toml"
+    probs = problems_of(path, ["record.signals=[" + ", ".join(f'"{n}"' for n in names) + "]"])
+    assert len(probs) == 11, probs[:12]
+    assert all('record.signals: no signal "Ch 1 Forse' in p for p in probs[:10])
+    assert probs[10].endswith("record.signals: and 99990 more names that are not signals")
+
+
+# ------------------------------------------------------------------ DOFs follow the specimen
+@pytest.mark.parametrize("n", [1, 2, 6])
+def test_the_ideal_station_has_as_many_channels_and_dofs_as_its_stiffness(n):
+    K = [[float(10 * (i + 1) + (j + 1) if i == j else -(i + j + 1)) for j in range(n)]
+         for i in range(n)]
+    d = [0.5 * (i + 1) * (-1) ** i for i in range(n)]
+    sets = [f"specimen.stiffness={K}"]
+    sets += [f'channels["DOF {i + 1}"].setpoint={d[i]}' for i in range(n)]
+    rt = make_runtime(STATIONS / "ideal.toml", sets)
+    names = [f"DOF {i}" for i in range(1, n + 1)]
+    assert [c.name for c in rt.program.cfg.channels] == names
+    assert [dof.channel for dof in rt.program.cfg.ports[0].dofs] == names
+    assert rt.program.cfg.specimen.channels == names
+    recorded = rt.program.recorded
+    assert f"DOF {n} Force" in recorded and f"DOF {n + 1} Force" not in recorded
+    assert not any(s.startswith(f"DOF {n + 1}") for s in recorded)
+    rt.run(2)
+    line = rt.status_line()
+    assert f"DOF {n}: " in line and f"DOF {n + 1}:" not in line
+    force = [rt.value(f"DOF {i} Force") for i in range(1, n + 1)]
+    expected = [sum(K[i][j] * d[j] for j in range(n)) for i in range(n)]
+    assert force == pytest.approx(expected, rel=1e-12)
+    # the signals say the units the DOF map declares the model to use
+    sig = rt.program.signals
+    assert (sig["DOF 1 Displacement"].unit, sig["DOF 1 Force"].unit) == ("mm", "kN")
+    assert {(d.length_factor, d.force_factor) for d in rt.program.cfg.ports[0].dofs} == {(1.0, 1.0)}
+
+
+def test_a_port_dof_declares_the_models_units(tmp_path):
+    ideal = STATIONS / "ideal.toml"
+    cfg = load_station(ideal, ['ports[0].dofs["DOF 1"].length_unit="m"',
+                               'ports[0].dofs["DOF 1"].force_unit="N"'])
+    assert (cfg.ports[0].dofs[0].length_factor, cfg.ports[0].dofs[0].force_factor) == (
+        1000.0, 0.001)
+    p = one(problems_of(ideal, ['ports[0].dofs["DOF 1"].length_unit="furlong"']),
+            "length_unit")
+    assert '"furlong" is not a unit of Length or Angle' in p and p.startswith("--set ")
+    p = one(problems_of(ideal, ['ports[0].dofs["DOF 1"].length_factor=1000.0']), "length_unit")
+    assert "give length_unit or length_factor, not both" in p
+
+
+def test_a_dof_entry_needs_a_specimen_and_a_dof_number(tmp_path, scripts):
+    text = header() + valve_loop(scripts, P=1.0).replace('name = "Ch"\n', 'name = "Ch"\ndof = 7\n')
+    path = write_station(tmp_path, text)
+    p = one(problems_of(path), "channels[0].dof")
+    assert "a specimen DOF is 1 to 6, got 7" in p and p.startswith(f"{path}:")
+    text = text.replace("dof = 7", "dof = 2")
+    p = one(problems_of(write_station(tmp_path, text)), "channels[0].dof")
+    assert "no [specimen]" in p
