@@ -4,8 +4,19 @@
 
 from __future__ import annotations
 
+import re
+import shlex
+
 import pytest
-from station_helpers import STATIONS, header, make_runtime, run_cli, valve_loop, write_station
+from station_helpers import (
+    ROOT,
+    STATIONS,
+    header,
+    make_runtime,
+    run_cli,
+    valve_loop,
+    write_station,
+)
 
 from vcontroller.station.config import StationConfigError, load_station
 from vcontroller.station.overrides import Name, format_key, get_value, parse_key
@@ -125,10 +136,18 @@ def test_brackets_on_a_table_name_its_key_and_an_index_on_a_table_is_refused():
     assert "hydraulics is a table, not an array" in p
 
 
-def test_the_documented_run_with_a_by_name_set_ends(tmp_path):
-    """docs/station-file.md runs this what-if; the station loads it and the run ends."""
-    proc = run_cli("run", UNIAXIAL, "--clock", "fast", "--duration", "0.05", "--no-ports", "-q",
-                   "--set", 'calculated["Swivel friction"].params.fc=5.0',
-                   "--set", 'channels["Ch 1"].modes["Displacement"].P=1.2')
-    assert proc.returncode == 0, proc.stderr
-    assert "Traceback" not in proc.stderr
+def doc_commands() -> list[str]:
+    """The commands in the ```sh blocks of docs/station-file.md."""
+    text = (ROOT / "docs" / "station-file.md").read_text()
+    blocks = re.findall(r"```sh\n(.*?)```", text, flags=re.S)
+    return [line for b in blocks for line in b.splitlines() if line.startswith("vcontroller ")]
+
+
+def test_the_docs_show_commands_and_each_ends_with_status_0():
+    commands = doc_commands()
+    assert len(commands) >= 3  # the what-if examples are there to be run
+    assert any("--set 'calculated[\"Swivel friction\"].params.fc=5.0'" in c for c in commands)
+    for command in commands:
+        proc = run_cli(*shlex.split(command)[1:], timeout=300)
+        assert proc.returncode == 0, (command, proc.stderr[-2000:])
+        assert "Traceback" not in proc.stderr
