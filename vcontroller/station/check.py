@@ -5,6 +5,8 @@ from __future__ import annotations
 from vcontroller.station.build import StationBuildError, build_station
 from vcontroller.station.config import StationConfigError, load_station
 
+__all__ = ["check_station"]
+
 
 def check_station(path: str, overrides: list[str] | None = None) -> tuple[int, int, str]:
     """(errors, warnings, text to print) for one station file."""

@@ -111,13 +111,13 @@ def format_key(parts: list[str | int]) -> str:
         if isinstance(p, int):
             out += f"[{p}]"
         elif isinstance(p, Name):
-            out += "[" + toml_key_quoted(p) + "]"
+            out += "[" + _quote_name(p) + "]"
         else:
             out += ("." if out else "") + toml_key(p)
     return out
 
 
-def toml_key_quoted(name: str) -> str:
+def _quote_name(name: str) -> str:
     return '"' + name.replace("\\", "\\\\").replace('"', '\\"') + '"'
 
 
@@ -198,15 +198,15 @@ def _find(node: list, kind: str, name: str, here: str) -> int | str:
     if len(hits) == 1:
         return hits[0]
     if hits:
-        return (f"{here}[{toml_key_quoted(name)}] names {len(hits)} entries "
+        return (f"{here}[{_quote_name(name)}] names {len(hits)} entries "
                 f"({', '.join(f'[{i}]' for i in hits)}); use the index")
     known = [n for n in names if n is not None]
     hint = did_you_mean(name, known, n=3, quote='"')
-    listing = ", ".join(toml_key_quoted(n) for n in known[:10])
+    listing = ", ".join(_quote_name(n) for n in known[:10])
     listing += f" and {len(known) - 10} more" if len(known) > 10 else ""
     what = f"; {hint}" if hint else ""
     key = IDENTITY.get(kind, "name")
-    return (f"no {here}[{toml_key_quoted(name)}] (no entry with {key} = {show(name)}){what}"
+    return (f"no {here}[{_quote_name(name)}] (no entry with {key} = {show(name)}){what}"
             + (f"; there are: {listing}" if listing else f"; {here} is empty"))
 
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import re
 
+__all__ = ["key_lines", "line_of"]
+
 _HEADER = re.compile(r"^\s*(\[\[?)\s*([^\]]+?)\s*(\]\]?)\s*(#.*)?$")
 _KEY = re.compile(
     r'^\s*("(?:[^"\\]|\\.)*"|\'[^\']*\'|[A-Za-z0-9_-]+'
