@@ -151,3 +151,14 @@ def test_the_docs_show_commands_and_each_ends_with_status_0():
         proc = run_cli(*shlex.split(command)[1:], timeout=300)
         assert proc.returncode == 0, (command, proc.stderr[-2000:])
         assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("override", [
+    "x" * 5000 + "=1",
+    'channels["' + "c" * 5000 + '"].mode="M"',
+    'channels["Ch\0 1"].mode="M"',  # a real NUL in the argument
+])
+def test_a_hostile_set_key_gets_a_short_clean_message(override):
+    (p,) = problems(UNIAXIAL, [override])
+    assert p.startswith("--set ") and len(p) < 700
+    assert "\0" not in p

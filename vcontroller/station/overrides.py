@@ -16,7 +16,7 @@ import tomllib
 from pathlib import PurePath
 from typing import Any
 
-from vcontroller.station.schema import IDENTITY, SCHEMA
+from vcontroller.station.schema import IDENTITY, SCHEMA, shown_key
 from vcontroller.text import did_you_mean, show, toml_key
 
 __all__ = [
@@ -286,11 +286,12 @@ def apply_overrides(raw: dict, overrides: list[str]) -> tuple[dict[str, str], li
     """Apply --set values in place; returns (resolved path -> origin text, problems)."""
     origins: dict[str, str] = {}
     problems: list[str] = []
-    for text in overrides:
+    for given in overrides:
+        text = shown_key(given, 400)  # as messages show it
         try:
-            parts, value = parse_override(text)
+            parts, value = parse_override(given)
         except ValueError as exc:
-            problems.append(str(exc))
+            problems.append(shown_key(str(exc), 400))
             continue
         found = resolve_key(raw, parts, create=True)
         if isinstance(found, str):
@@ -327,5 +328,5 @@ def apply_overrides(raw: dict, overrides: list[str]) -> tuple[dict[str, str], li
         else:
             problems.append(f"--set {text}: {_index_key(resolved)} is not a table")
             continue
-        origins[_index_key(resolved)] = f"--set {text}"
-    return origins, problems
+        origins[_index_key(resolved)] = f"--set {given}"  # the validator shortens it
+    return origins, [shown_key(p, 600) for p in problems]

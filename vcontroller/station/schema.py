@@ -34,6 +34,7 @@ __all__ = [
     "Validator",
     "describe",
     "is_num",
+    "shown_key",
     "text_problem",
 ]
 
@@ -274,6 +275,15 @@ def text_problem(value: str, kind: str = "str") -> str | None:
     return None
 
 
+def shown_key(path: str, limit: int = 200) -> str:
+    """A key for a message: control characters escaped, a hostile length cut."""
+    if _CONTROL.search(path):
+        path = _CONTROL.sub(lambda m: f"\\u{ord(m.group()):04x}", path)
+    if len(path) > limit:
+        path = f"{path[: limit // 2]}...{path[-limit // 2 :]}"
+    return path
+
+
 class Validator:
     """Checks a parsed station file against ``SCHEMA``; collects every problem."""
 
@@ -287,12 +297,13 @@ class Validator:
         origin = next((o for p, o in self.origins.items()
                        if path == p or path.startswith(p + ".") or path.startswith(p + "[")),
                       None)
-        if origin is not None:
-            self.problems.append(f"{origin}: {path}: {message}")
-            return
         line = line_of(self.lines, path)
+        shown = shown_key(path)
+        if origin is not None:
+            self.problems.append(f"{shown_key(origin, 400)}: {shown}: {message}")
+            return
         where = f"{self.filename}:{line}" if line else self.filename
-        self.problems.append(f"{where}: {path}: {message}")
+        self.problems.append(f"{where}: {shown}: {message}")
 
     def text(self, value: str, path: str, kind: str = "str") -> bool:
         why = text_problem(value, kind)
