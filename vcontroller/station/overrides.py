@@ -112,8 +112,8 @@ def format_key(parts: list[str | int]) -> str:
             out += f"[{p}]"
         elif isinstance(p, Name):
             out += "[" + _quote_name(p) + "]"
-        else:
-            out += ("." if out else "") + toml_key(p)
+        else:  # a key of digits is quoted, or it would read as an index
+            out += ("." if out else "") + (_quote_name(p) if p.isdigit() else toml_key(p))
     return out
 
 
@@ -220,7 +220,7 @@ def resolve_key(raw: dict, parts: list[str | int], create: bool = False
     node: Any = raw
     kind = "root"
     resolved: list[str | int] = []
-    for depth, part in enumerate(parts[:-1]):
+    for part in parts[:-1]:
         here = _index_key(resolved) if resolved else ""
         if isinstance(node, list):
             if isinstance(part, Name):
@@ -258,7 +258,6 @@ def resolve_key(raw: dict, parts: list[str | int], create: bool = False
         if kind in ("params", "bind"):
             kind = ""  # free keys below: any name
         node = node[part]
-        del depth
     return node, resolved, kind
 
 
