@@ -431,3 +431,11 @@ def test_a_dof_entry_needs_a_specimen_and_a_dof_number(tmp_path, scripts):
     text = text.replace("dof = 7", "dof = 2")
     p = one(problems_of(write_station(tmp_path, text)), "channels[0].dof")
     assert "no [specimen]" in p
+
+
+@pytest.mark.parametrize("name", ["a\0b.toml", "a" * 5000 + ".toml"])
+def test_a_hostile_station_file_path_is_a_station_error(tmp_path, name):
+    with pytest.raises(StationConfigError) as exc:
+        load_station(tmp_path / name)
+    (p,) = exc.value.problems
+    assert "cannot read the station file" in p
