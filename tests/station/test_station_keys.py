@@ -114,3 +114,13 @@ def test_settable_keys_of_the_ideal_station_follow_its_file():
     assert keys['ports[0].dofs["DOF 1"].length_unit'].value == "mm"
     assert 'ports[0].dofs["DOF 1"].length_factor' not in keys  # one or the other, not both
     assert keys['channels["DOF 6"].dof'].value == 6
+
+
+def test_keys_of_a_station_that_does_not_build_still_lists_them_and_exits_1():
+    """The listing is how to fix it: the problem goes to stderr, the keys to stdout."""
+    proc = run_cli("keys", STATIONS / "uniaxial.toml",
+                   "--set", 'channels["Ch 1"].modes["Force"].feedback="Ch 1 Forse"')
+    assert proc.returncode == 1
+    assert 'no signal "Ch 1 Forse" (did you mean "Ch 1 Force"?)' in proc.stderr
+    assert 'channels["Ch 1"].modes["Force"].feedback="Ch 1 Forse"' in proc.stdout
+    assert "Traceback" not in proc.stderr
