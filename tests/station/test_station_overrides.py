@@ -74,7 +74,7 @@ def test_an_unknown_name_names_the_key_and_suggests_the_closest():
     assert 'no calculated["Swivel fricton"]' in p
     assert 'did you mean "Swivel friction"' in p
     (p,) = problems(UNIAXIAL, ['channels["Ch 1"].modes["Displacment"].P=1'])
-    assert 'no channels[0].modes["Displacment"]' in p and '"Displacement"' in p
+    assert 'no channels["Ch 1"].modes["Displacment"]' in p and '"Displacement"' in p
     (p,) = problems(UNIAXIAL, ['sensors["Ch 9 Force"].noise=0'])
     assert 'no sensors["Ch 9 Force"] (no entry with signal = "Ch 9 Force")' in p
     assert '"Ch 1 Force"' in p

@@ -220,8 +220,8 @@ def resolve_key(raw: dict, parts: list[str | int], create: bool = False
     node: Any = raw
     kind = "root"
     resolved: list[str | int] = []
-    for part in parts[:-1]:
-        here = _index_key(resolved) if resolved else ""
+    for depth, part in enumerate(parts[:-1]):
+        here = format_key(parts[:depth])  # as the user wrote it
         if isinstance(node, list):
             if isinstance(part, Name):
                 found = _find(node, kind, part, here)
@@ -246,12 +246,12 @@ def resolve_key(raw: dict, parts: list[str | int], create: bool = False
                 where = kind if kind != "root" else "the station file"
                 return f"unknown key '{part}' in {where}; allowed: {allowed}"
             if spec is not None and spec.type.startswith("tables:"):
-                return f"there is no {_index_key([*resolved, part])}[0] to set"
+                return f"there is no {format_key(parts[: depth + 1])}[0] to set"
             if spec is not None and not (spec.type.startswith("table:")
                                          or spec.type in ("params", "bind")):
-                return f"{_index_key([*resolved, part])} is not a table"
+                return f"{format_key(parts[: depth + 1])} is not a table"
             if not create:
-                return f"no {_index_key([*resolved, part])} in the station file"
+                return f"no {format_key(parts[: depth + 1])} in the station file"
             node[part] = {}
         resolved.append(str(part))
         kind = _child_kind(kind, part) if kind else ""
@@ -298,8 +298,8 @@ def apply_overrides(raw: dict, overrides: list[str]) -> tuple[dict[str, str], li
             continue
         node, resolved, kind = found
         last = parts[-1]
+        here = format_key(parts[:-1])
         if isinstance(node, list):
-            here = _index_key(resolved)
             if isinstance(last, Name):
                 idx = _find(node, kind, last, here)
                 if isinstance(idx, str):
@@ -313,7 +313,7 @@ def apply_overrides(raw: dict, overrides: list[str]) -> tuple[dict[str, str], li
             resolved.append(last if last >= 0 else len(node) + last)
         elif isinstance(node, dict):
             if isinstance(last, int):
-                problems.append(f"--set {text}: {_index_key(resolved)} is a table, not an array")
+                problems.append(f"--set {text}: {here} is a table, not an array")
                 continue
             schema = SCHEMA.get(kind) if kind else None
             if schema is not None and last not in schema:
@@ -325,7 +325,7 @@ def apply_overrides(raw: dict, overrides: list[str]) -> tuple[dict[str, str], li
             node[str(last)] = value
             resolved.append(str(last))
         else:
-            problems.append(f"--set {text}: {_index_key(resolved)} is not a table")
+            problems.append(f"--set {text}: {here} is not a table")
             continue
         origins[_index_key(resolved)] = f"--set {given}"  # the validator shortens it
     return origins, [shown_key(p, 600) for p in problems]
