@@ -52,7 +52,13 @@ _CONTROL_TEXT = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f]")  # tab, CR, LF a
 
 
 class StationConfigError(Exception):
-    """Raised with every problem found; str() is one line per problem."""
+    """Raised with every problem found in a station file; str() is one line per problem.
+
+    Parameters
+    ----------
+    problems : list of str
+        One message per problem, each ``FILE:LINE: KEY: what is wrong``.
+    """
 
     def __init__(self, problems: list[str]):
         self.problems = problems
