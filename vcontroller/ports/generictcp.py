@@ -12,14 +12,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from vcontroller.ports.base import (
-    Die,
-    Event,
-    Info,
-    Measured,
-    ProtocolError,
-    Query,
-)
-from vcontroller.ports.genericclient import (
     COMMIT,
     DIE,
     GET_DAQ,
@@ -27,13 +19,25 @@ from vcontroller.ports.genericclient import (
     MAX_DATA_SIZE,
     SET_TRIAL,
     SETUP,
+    Die,
+    Event,
+    Info,
+    Measured,
+    ProtocolError,
+    Query,
     StreamSession,
     VectorLayout,
+    printable,
 )
 
-__all__ = ["INIT_LINE_BYTES", "GenericTcpSession"]
+__all__ = ["INIT_LINES_KEPT", "INIT_LINES_LOGGED", "INIT_LINE_BYTES", "GenericTcpSession"]
 
 INIT_LINE_BYTES = 16385  # maxLineLength + 1 in ECGenericTCP::setup
+# An init file is a few dozen short lines; a client sending thousands of 16 KB lines is not
+# one, so a session keeps and reports a bounded part of them and counts the rest.
+INIT_LINES_KEPT = 256  # lines kept in ``init_lines``, at most INIT_CHARS_KEPT characters in all
+INIT_CHARS_KEPT = 64 << 10
+INIT_LINES_LOGGED = 64  # lines that become Info events (escaped, cut to 200 characters)
 _DAQ_QUERY = Query("daq")
 
 # states
@@ -45,6 +49,7 @@ class GenericTcpSession(StreamSession):
 
     Init-file lines are accepted only between the ID and the first vector, as the client
     sends them; commit sends nothing on this protocol, but a 5 is still taken as a Commit.
+    ``init_lines`` keeps the first lines (bounded), ``init_line_count`` counts them all.
     """
 
     protocol = "GenericTCP"
@@ -53,6 +58,8 @@ class GenericTcpSession(StreamSession):
         super().__init__(max_data_size)
         self._state = _ID
         self.init_lines: list[str] = []
+        self.init_line_count = 0
+        self._init_chars = 0
 
     @property
     def finished(self) -> bool:
@@ -87,8 +94,16 @@ class GenericTcpSession(StreamSession):
         if nul < 0:
             raise ProtocolError(f"{self.protocol}: init-file line without a NUL terminator")
         text = raw[:nul].decode("utf-8", "replace").rstrip("\r")  # the rest is stale bytes
-        self.init_lines.append(text)
-        events.append(Info(text))
+        self.init_line_count += 1
+        if (len(self.init_lines) < INIT_LINES_KEPT
+                and self._init_chars + len(text) <= INIT_CHARS_KEPT):
+            self.init_lines.append(text)
+            self._init_chars += len(text)
+        if self.init_line_count <= INIT_LINES_LOGGED:
+            events.append(Info(printable(text)))
+        elif self.init_line_count == INIT_LINES_LOGGED + 1:
+            events.append(Info(f"more than {INIT_LINES_LOGGED} init-file lines; the rest are "
+                               "not logged"))
 
     def _message(
         self,

@@ -7,17 +7,29 @@ measured displacements and forces converted to the client's units.  In the fast 
 runner runs exactly the ticks a ramp needs, so simulated time advances only as clients demand;
 in real time the ramp runs on the wall clock.
 
+Trials and data queries wait until the station is ready: HSM at high pressure and no
+interlock.  On the fast clock the hydraulics come up before any client is read, so this matters
+in real time, where a client may connect during the HSM's turn-on time: its first trial waits
+(with a log line) and starts when the HSM reaches high, as it would on the fast clock.  A client
+also waits while the HSM is off or the station is interlocked, until the operator turns the
+HSM back on.
+
 Bad input never takes the station down: a session error closes that connection with a log
 line naming the peer and the reason; the channels hold their last command and other clients go
-on.  The station keeps serving after a client ends (DIE or disconnect).
+on.  The station keeps serving after a client ends (DIE or disconnect).  Every store kept for a
+client is bounded (unparsed input, queued events, pending output, logged notices; the number of
+TCP connections and of UDP peers, which expire when idle) and released when the client goes.
 """
 
 from __future__ import annotations
 
+import importlib
 import math
 import selectors
+import time
 from collections import deque
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 from vcontroller.ports.base import (
     Commit,
@@ -41,25 +53,78 @@ from vcontroller.ports.transport import (
 from vcontroller.station.config import DofCfg, PortCfg
 from vcontroller.station.control import StationError
 
+__all__ = [
+    "MAX_BUFFERED_IN",
+    "MAX_CONNECTIONS",
+    "MAX_NOTICES",
+    "MAX_QUEUED_EVENTS",
+    "MAX_UDP_PEERS",
+    "SESSIONS",
+    "UDP_PEER_IDLE_S",
+    "CsiPort",
+    "HybridPort",
+    "SessionKind",
+    "make_session",
+    "open_ports",
+    "register_session",
+]
+
 MAX_BUFFERED_IN = 64 << 20  # bytes a session may hold unparsed before we call it a flood
-MAX_QUEUED_EVENTS = 100_000
+# A client waits for each reply (genericClient, ShadowSite and GenericTCP all do), so a few
+# events queue at most; thousands behind one ramp is a flood, not a client.
+MAX_QUEUED_EVENTS = 10_000
+MAX_NOTICES = 100  # Info log lines per client; the rest are counted, not logged
+MAX_CONNECTIONS = 512  # TCP connections open at once on one port
+MAX_UDP_PEERS = 256  # UDP peers remembered at once on one port (the least recently heard goes)
+UDP_PEER_IDLE_S = 600.0  # a UDP peer silent this long (wall clock) is forgotten
 MATRIX_KINDS = ("k_init", "k_tangent", "damp", "mass")
 
 
+@dataclass(frozen=True, slots=True)
+class SessionKind:
+    """Where a protocol's session classes live, as ``"module:Class"`` (imported on first use,
+    so a station loads only the protocols its ports serve)."""
+
+    tcp: str
+    udp: str | None = None
+
+    def load(self, udp: bool) -> type[Session]:
+        path = self.udp if udp else self.tcp
+        if path is None:
+            raise ValueError("no UDP session")
+        module, _, name = path.partition(":")
+        return getattr(importlib.import_module(module), name)
+
+
+# The protocols a hybrid port speaks, by the name station files use in ``[[ports]].protocol``.
+SESSIONS: dict[str, SessionKind] = {}
+
+
+def register_session(protocol: str, tcp: str, udp: str | None = None) -> None:
+    """Make ``protocol`` available to hybrid ports (``tcp``/``udp``: ``"module:Class"``)."""
+    SESSIONS[protocol] = SessionKind(tcp, udp)
+
+
+register_session(
+    "genericclient",
+    "vcontroller.ports.genericclient:GenericClientSession",
+    "vcontroller.ports.genericclient:GenericClientUdpSession",
+)
+register_session("shadowsite", "vcontroller.ports.shadowsite:ShadowSiteSession")
+register_session("generictcp", "vcontroller.ports.generictcp:GenericTcpSession")
+
+
 def make_session(protocol: str, udp: bool = False) -> Session:
-    if protocol == "genericclient":
-        from vcontroller.ports.genericclient import GenericClientSession, GenericClientUdpSession
-
-        return GenericClientUdpSession() if udp else GenericClientSession()
-    if protocol == "shadowsite":
-        from vcontroller.ports.shadowsite import ShadowSiteSession
-
-        return ShadowSiteSession()
-    if protocol == "generictcp":
-        from vcontroller.ports.generictcp import GenericTcpSession
-
-        return GenericTcpSession()
-    raise ValueError(f"no session for protocol {protocol!r}")
+    """A new session of ``protocol`` (over UDP when ``udp``); ValueError names the choices."""
+    kind = SESSIONS.get(protocol)
+    if kind is None:
+        raise ValueError(f"no session for protocol {protocol!r}; hybrid ports speak "
+                         + ", ".join(sorted(SESSIONS)))
+    if udp and kind.udp is None:
+        raise ValueError(f"{protocol} runs over TCP only; "
+                         + ", ".join(sorted(p for p, k in SESSIONS.items() if k.udp))
+                         + " can run over UDP")
+    return kind.load(udp)()
 
 
 class _Client:
@@ -89,6 +154,8 @@ class _Client:
         self.died = False
         self.closed = False
         self.messages = 0
+        self.notices = 0  # Info lines logged for this client (at most MAX_NOTICES)
+        self.heard = time.monotonic()  # last datagram (UDP peers expire when idle)
 
     def feed(self, data: bytes) -> None:
         try:
@@ -116,6 +183,12 @@ class _Client:
         station = port.station
         while self.queue and not self.closed:
             ev = self.queue[0]
+            if (port.gated
+                    and (isinstance(ev, Trial)
+                         or (isinstance(ev, Query) and ev.kind not in MATRIX_KINDS))
+                    and not port.ready(self)):
+                port.waiting[self] = None
+                return True
             if isinstance(ev, Query):
                 if self.ramp is not None:
                     if not station.ramp_done(self.ramp):
@@ -138,7 +211,7 @@ class _Client:
             elif isinstance(ev, Commit):
                 port.commits += 1
             elif isinstance(ev, Info):
-                port.log(f"{port.label}: {self.peer}: {ev.text}")
+                self.notice(ev.text)
             elif isinstance(ev, Die):
                 if not self.died:
                     port.log(f"{port.label}: {self.peer} ended the session (DIE)")
@@ -147,9 +220,29 @@ class _Client:
                     self.queue.popleft()
                     self.close("ended the session (DIE)")
                     return False
+            if self.closed:  # the event closed the connection (and cleared the queue)
+                return False
             self.queue.popleft()
         port.waiting.pop(self, None)
         return False
+
+    def notice(self, text: str) -> None:
+        """Log an Info line; past MAX_NOTICES a client's notices are no longer logged."""
+        self.notices += 1
+        port = self.port
+        if self.notices <= MAX_NOTICES:
+            port.log(f"{port.label}: {self.peer}: {text}")
+        elif self.notices == MAX_NOTICES + 1:
+            port.log(f"{port.label}: {self.peer}: more than {MAX_NOTICES} notices; the rest "
+                     "are not logged")
+
+    def release(self) -> None:
+        """The client is gone: its ramp, if still running, is swept when it ends."""
+        self.closed = True
+        self.queue.clear()
+        if self.ramp is not None:
+            self.port.orphans.append(self.ramp)
+            self.ramp = None
 
     def setup(self, ev: Setup) -> bool:
         port = self.port
@@ -199,10 +292,15 @@ class _Client:
             self.port.held_warning = state
             self.port.log(f"{self.port.label}: {self.peer}: trial waits: the program is {state} "
                           "(reset and run to go on)")
+        station = self.port.station
         try:
-            self.ramp = self.port.station.ramp(targets, self.port.cfg.ramp_time)
+            ramp = station.ramp(targets, self.port.cfg.ramp_time)
         except StationError as exc:
             self.close(f"trial refused: {exc}")
+            return
+        old, self.ramp = self.ramp, ramp
+        if old is not None:  # a trial no query waited for: superseded now, forget it
+            station.ramp_done(old)
 
     def answer(self, q: Query) -> bytes:
         station = self.port.station
@@ -248,10 +346,16 @@ class HybridPort:
         self.commits = 0
         self.connections = 0
         self.held_warning = ""
+        self.orphans: list[int] = []  # ramps of clients that left before they ended
+        self.unready = ""  # why the station is not ready, once a client has been told
+        self._next_sweep = 0.0
+        # readiness (HSM high, no interlock) from two station signals, read without lookups;
+        # a station without hydraulics (a benchmark's stub) is always ready
+        self.gated = hasattr(station, "hsm_state") and hasattr(station, "reader")
+        self._hsm = station.reader(["HSM High", "Interlock"]) if self.gated else None
         kind = "udp" if cfg.udp else "tcp"
+        make_session(cfg.protocol, cfg.udp)  # an unknown protocol or transport: ValueError
         if cfg.udp:
-            if cfg.protocol != "genericclient":
-                raise ValueError(f"{cfg.protocol} runs over TCP only; --udp is for genericclient")
             self.sock = udp_socket(cfg.bind, cfg.port)
             self.port = self.sock.getsockname()[1]
             hub.register(self.sock, selectors.EVENT_READ, self._datagram)
@@ -267,6 +371,26 @@ class HybridPort:
         log(f"{self.label}: listening on {cfg.bind}:{self.port}, {len(cfg.dofs)} DOF map: "
             + ", ".join(f'"{d.channel}"' for d in cfg.dofs))
 
+    def ready(self, client: _Client) -> bool:
+        """True when trials may move the actuators: HSM high and no interlock.  The first
+        client that has to wait, and the moment the wait ends, each get a log line."""
+        high, interlock = self._hsm()  # type: ignore[misc]
+        if high >= 1.0 and not interlock:
+            if self.unready:
+                self.unready = ""
+                self.log(f"{self.label}: station ready (HSM high, no interlock): trials go on")
+            return True
+        station = self.station
+        if interlock:
+            why = "the station is interlocked (" + "; ".join(station.interlocks()) + ")"
+        else:
+            why = f"the HSM is {station.hsm_state()}, not high"
+        if why != self.unready:
+            self.unready = why
+            self.log(f"{self.label}: {client.peer}: trial waits: {why}; trials and replies go "
+                     "on when the station is ready (HSM high, no interlock)")
+        return False
+
     def ndof_limit(self) -> int | None:
         """DOFs a client must have: the specimen's, when the port maps its channels."""
         sp = self.station.cfg.specimen
@@ -279,6 +403,11 @@ class HybridPort:
 
     # ----- TCP
     def _accept(self, sock, addr) -> None:
+        if len(self.clients) >= MAX_CONNECTIONS:
+            sock.close()
+            self.log(f"{self.label}: {peer_text(addr)} refused: {MAX_CONNECTIONS} connections "
+                     "are open already")
+            return
         self.connections += 1
         session = make_session(self.cfg.protocol)
         holder: dict[str, _Client] = {}
@@ -288,7 +417,7 @@ class HybridPort:
 
         def on_close(conn: TcpConnection, reason: str) -> None:
             client = holder["c"]
-            client.closed = True
+            client.release()
             self.clients.pop(conn, None)
             self.waiting.pop(client, None)
             pending = client.session.buffered
@@ -321,6 +450,7 @@ class HybridPort:
             client = self.clients.get(addr)
             if client is None or client.closed:
                 client = self._udp_client(addr)
+            client.heard = time.monotonic()
             client.feed(data)
 
     def _udp_client(self, addr) -> _Client:
@@ -340,10 +470,14 @@ class HybridPort:
         def close(reason: str) -> None:
             c = self.clients.pop(addr, None)
             if c is not None:
-                c.closed = True
+                c.release()
                 self.waiting.pop(c, None)
             self.log(f"{self.label}: {peer} dropped: {reason}; channels hold their last command")
 
+        if len(self.clients) >= MAX_UDP_PEERS:  # forget the peer heard from least recently
+            oldest = min(self.clients.values(), key=lambda c: c.heard)
+            oldest.close(f"{MAX_UDP_PEERS} UDP peers are active and it was heard from least "
+                         "recently")
         self.connections += 1
         client = _Client(self, peer, session, send, close)
         self.clients[addr] = client
@@ -359,6 +493,16 @@ class HybridPort:
                     self.waiting.pop(client, None)
                 else:
                     client.pump()
+        if self.orphans:
+            ramp_done = self.station.ramp_done
+            self.orphans = [r for r in self.orphans if not ramp_done(r)]
+        if self.cfg.udp and self.clients:
+            now = time.monotonic()
+            if now >= self._next_sweep:
+                self._next_sweep = now + 1.0
+                for c in [c for c in self.clients.values()
+                          if now - c.heard > UDP_PEER_IDLE_S and c not in self.waiting]:
+                    c.close(f"no datagram for {UDP_PEER_IDLE_S:g} s")
         return False
 
 

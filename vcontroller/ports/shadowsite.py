@@ -13,16 +13,6 @@ import struct
 from collections.abc import Sequence
 
 from vcontroller.ports.base import (
-    Die,
-    Event,
-    Info,
-    Measured,
-    ProtocolError,
-    Query,
-    Send,
-    Setup,
-)
-from vcontroller.ports.genericclient import (
     COMMIT,
     DEFAULT_DATA_SIZE,
     DIE,
@@ -31,6 +21,14 @@ from vcontroller.ports.genericclient import (
     OPEN,
     SET_TRIAL,
     SETUP,
+    Die,
+    Event,
+    Info,
+    Measured,
+    ProtocolError,
+    Query,
+    Send,
+    Setup,
     StreamSession,
     VectorLayout,
     command_code,

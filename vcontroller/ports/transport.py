@@ -17,6 +17,19 @@ import socket
 import sys
 from collections.abc import Callable
 
+__all__ = [
+    "MAX_PENDING_OUT",
+    "Hub",
+    "PortInUseError",
+    "TcpConnection",
+    "TcpListener",
+    "log_stderr",
+    "peer_text",
+    "quickack",
+    "tcp_listener",
+    "udp_socket",
+]
+
 RECV_BYTES = 1 << 16
 MAX_PENDING_OUT = 16 << 20  # a client that stops reading its replies is dropped past this
 _QUICKACK = getattr(socket, "TCP_QUICKACK", None)
@@ -40,21 +53,41 @@ def quickack(sock: socket.socket) -> None:
             sock.setsockopt(socket.IPPROTO_TCP, _QUICKACK, 1)
 
 
+class PortInUseError(OSError):
+    """Another process (another station, most likely) already serves this port."""
+
+
+def _bind(sock: socket.socket, bind: str, port: int, kind: str) -> None:
+    try:
+        sock.bind((bind, port))
+    except OSError as exc:
+        sock.close()
+        if exc.errno == errno.EADDRINUSE:
+            raise PortInUseError(
+                exc.errno, f"{kind} port {port} on {bind} is already in use (is another station "
+                "running on it?)") from None
+        raise
+
+
 def tcp_listener(bind: str, port: int, backlog: int = 128) -> socket.socket:
+    """A listening socket.  SO_REUSEADDR only lets a restarted station bind past the old
+    connections in TIME_WAIT: Linux still refuses a second listener on the port."""
     family = socket.AF_INET6 if ":" in bind else socket.AF_INET
     sock = socket.socket(family, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    sock.bind((bind, port))
+    _bind(sock, bind, port, "tcp")
     sock.listen(backlog)
     sock.setblocking(False)
     return sock
 
 
 def udp_socket(bind: str, port: int) -> socket.socket:
+    """A UDP socket bound to the port, alone.  No SO_REUSEADDR here: on UDP it would let a
+    second station bind the same port and take its traffic; UDP has no TIME_WAIT to step
+    over, so a restarted station never needs it."""
     family = socket.AF_INET6 if ":" in bind else socket.AF_INET
     sock = socket.socket(family, socket.SOCK_DGRAM)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    sock.bind((bind, port))
+    _bind(sock, bind, port, "udp")
     sock.setblocking(False)
     return sock
 
