@@ -22,7 +22,9 @@ Analyses: ``newmark`` (Newmark ½ ¼ + Newton, Trig ground motion, mass-proporti
 as §2.6), ``explicit`` (NewmarkExplicit 0.5 + Linear), ``static`` (LoadControl with a sine
 load pattern, Newton), ``newmark-linear`` (Newmark ½ ¼ with the Linear algorithm: one solve
 per step with the tangent, no iterations, so noisy forces need no convergence test; the
-recorded force is read right after the trial that moves to the new step).  Every step
+recorded force is read right after the trial that moves to the new step), ``static-linear``
+(the static load with the Linear algorithm: one trial per step, each a load increment over
+the initial stiffness, so the first trial already moves the specimen by load/k).  Every step
 records node 2's displacements and the element's global resisting forces (``eleResponse
 'forces'``, one extra getForce per step, as in §2.6).
 
@@ -125,7 +127,7 @@ def build_model(ops: Any, args: argparse.Namespace, k: list[list[float]]) -> dic
 def define_loading(ops: Any, args: argparse.Namespace) -> None:
     """Ground motion for the transient analyses, a sine nodal load for the static one."""
     period = 0.8  # 1.25 Hz
-    if args.analysis == "static":
+    if args.analysis.startswith("static"):
         ops.timeSeries("Trig", 1, 0.0, 1.0e6, period, "-factor", args.scale)
         ops.pattern("Plain", 1, 1)
         loads = {1: [1.0], 2: [1.0, 0.0], 6: [1.0, -0.5, 0.8, 0.2, -0.1, 0.3]}[args.ndof]
@@ -160,6 +162,10 @@ def define_analysis(ops: Any, args: argparse.Namespace) -> None:
         ops.algorithm("Newton")
         ops.integrator("LoadControl", DT)
         ops.analysis("Static")
+    elif args.analysis == "static-linear":
+        ops.algorithm("Linear")
+        ops.integrator("LoadControl", DT)
+        ops.analysis("Static")
     else:
         raise SystemExit(f"unknown --analysis {args.analysis}")
 
@@ -181,7 +187,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     force: list[list[float]] = []
     status = 0
     for _ in range(args.steps):
-        status = ops.analyze(1) if args.analysis == "static" else ops.analyze(1, DT)
+        status = ops.analyze(1) if args.analysis.startswith("static") else ops.analyze(1, DT)
         if status != 0:
             break
         times.append(ops.getTime())
@@ -214,7 +220,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--data-size", type=int, default=0, help="genericClient -dataSize")
     parser.add_argument("--ndof", type=int, choices=(1, 2, 6), default=2)
     parser.add_argument(
-        "--analysis", choices=("newmark", "explicit", "static", "newmark-linear"), default="newmark"
+        "--analysis",
+        choices=("newmark", "explicit", "static", "static-linear", "newmark-linear"),
+        default="newmark",
     )
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--k-json", default="", help="n×n stiffness, list of rows")

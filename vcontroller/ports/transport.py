@@ -56,6 +56,9 @@ def quickack(sock: socket.socket) -> None:
 class PortInUseError(OSError):
     """Another process (another station, most likely) already serves this port."""
 
+    def __str__(self) -> str:
+        return str(self.strerror)
+
 
 def _bind(sock: socket.socket, bind: str, port: int, kind: str) -> None:
     try:
