@@ -41,6 +41,7 @@ from hybrid_helpers import (
 )
 
 from vcontroller.csi import CsiFactory
+from vcontroller.ports.transport import MAX_PENDING_OUT
 
 K = [[3.0, -1.5], [0.5, 2.0]]  # kN/mm, not symmetric
 GOOD_ID = ids(2, 2, 2, 0, 1, 0, 0, 0, 2, 0, 256)
@@ -211,22 +212,29 @@ def test_disconnect_after_a_trial_holds_that_command(
 
 
 def test_client_that_stops_reading_is_dropped(station: Station, good: GcClient) -> None:
+    """A client that pipelines getForce and never reads: the station's output queue for it
+    grows past MAX_PENDING_OUT (16 MiB) and the station drops it, with a log line."""
     check_good(good, [0.5, 0.25])
     mark = station.mark()
-    bad = GcClient(station.port, 2)
-    peer = bad.peer
-    bad.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-    burst = bad.msg(10.0) * 256  # 512 KiB of getForce, never reading a reply
-    bad.sock.settimeout(5.0)
-    # Either the station drops it once 16 MiB of replies wait, or TCP flow control stalls the
-    # flooder first (its receive buffer is full, so it cannot take replies): its send times out.
-    with pytest.raises(OSError):
-        for _ in range(200):
-            bad.sock.sendall(burst)
-    check_good(good, [-0.5, 0.75])  # meanwhile the station serves everyone else
+    bad = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    bad.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)  # before connect: a small window
+    bad.settimeout(30.0)
+    bad.connect(("127.0.0.1", station.port))
+    peer = local_peer(bad)
+    bad.sendall(GOOD_ID)
+    burst = msg(10.0) * 256  # 512 KiB of getForce, each answered with 2 KiB that nobody reads
+    # the station reads on while its replies pile up, so the flooder's sends go through until
+    # the station drops it: then they fail (connection reset or broken pipe)
+    with pytest.raises((ConnectionResetError, BrokenPipeError)):
+        for _ in range(200):  # 100 MiB of queries, 100 MiB of replies: far past 16 MiB
+            bad.sendall(burst)
+    line = closed_with(station, peer, r"client is not reading its replies \(\d+ bytes queued\)",
+                       mark)
+    queued = int(re.search(r"\((\d+) bytes queued\)", line).group(1))  # type: ignore[union-attr]
+    assert queued > MAX_PENDING_OUT
     bad.close()
-    closed_with(station, peer, r"(client is not reading its replies \(\d+ bytes queued\)"
-                r"|receive failed|peer closed the connection)", mark)
+    assert station.alive()
+    check_good(good, [-0.5, 0.75])  # the station served everyone else meanwhile
     check_good(good, [0.25, -0.5])
 
 

@@ -21,9 +21,13 @@ from pathlib import Path
 import pytest
 from port_helpers import CLIENTS, REPO
 
-pytestmark = pytest.mark.skipif(
-    importlib.util.find_spec("openseespy") is None, reason="openseespy is not installed"
-)
+
+@pytest.fixture(scope="module", autouse=True)
+def openseespy_installed() -> None:
+    """The project's test set-up installs openseespy: without it these tests fail, loudly."""
+    if importlib.util.find_spec("openseespy") is None:
+        pytest.fail("openseespy not found: install it (tools/setup.sh does); the real-client "
+                    "tests need it")
 
 PY = sys.executable
 MODELS = CLIENTS / "opensees_models.py"
@@ -38,6 +42,11 @@ K6 = [  # not symmetric: a row-major/column-major mix-up changes the answer
     [2.0, 0.0, 0.0, 0.0, 250.0, 0.0],
     [0.0, 0.0, 0.0, -4.0, 0.0, 150.0],
 ]
+# The §2.6 numbers come from one openseespy build; another may round differently.  The model's
+# Newton test (NormDispIncr 1e-10) accepts a step once its displacement increment is below
+# 1e-10, so the state is defined to about that: displacements to 1e-9, forces to k·1e-9.
+DISP_ABS = 1e-9
+FORCE_ABS = K2[0][0] * DISP_ABS
 SECTION_2_6_COUNTS = {"3": 901, "15": 1, "10": 1200, "14": 1500, "13": 600, "5": 300, "99": 1}
 EXPLICIT_COUNTS = {"3": 601, "15": 1, "14": 600, "10": 600, "5": 300, "99": 1}
 
@@ -134,10 +143,11 @@ def test_section_2_6_model(server: list[str], tmp_path: Path, reference: Callabl
     ref = reference(2, "newmark", 300, K2)
     assert_matches(result, ref, 300)
     assert ref["element"] == "truss"
-    assert result["disp"][-1][0] == -0.05505825743454179  # §2.6 final state, t = 3.0
-    assert result["force"][-1][0] == -5.505825743454179
-    assert result["disp"][0][0] == -5.746767514361565e-06
-    assert result["disp"][100][0] == -0.1028678652601522
+    # §2.6 final state, t = 3.0, and two samples on the way
+    assert result["disp"][-1][0] == pytest.approx(-0.05505825743454179, rel=0, abs=DISP_ABS)
+    assert result["force"][-1][0] == pytest.approx(-5.505825743454179, rel=0, abs=FORCE_ABS)
+    assert result["disp"][0][0] == pytest.approx(-5.746767514361565e-06, rel=0, abs=DISP_ABS)
+    assert result["disp"][100][0] == pytest.approx(-0.1028678652601522, rel=0, abs=DISP_ABS)
     assert stats["counts"] == SECTION_2_6_COUNTS
 
 

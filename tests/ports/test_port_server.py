@@ -26,11 +26,13 @@ from pathlib import Path
 import pytest
 from hybrid_helpers import (
     IDEAL,
+    MODELS,
     PY,
     REPO,
     TEST_BUDGET,
     UNIAXIAL,
     WATCHDOG,
+    ConsoleLink,
     GcClient,
     Station,
     UdpGc,
@@ -42,7 +44,6 @@ from hybrid_helpers import (
     matvec,
     model_args,
     recv_exact,
-    run_model,
     vector,
 )
 
@@ -212,27 +213,61 @@ def test_udp_peers_are_bounded() -> None:
 # ----------------------------------------------------------------------------- real time
 
 
-def test_realtime_client_waits_for_the_hydraulics(tmp_path: Path) -> None:
-    """stations/uniaxial.toml with a 2 s turn-on per HSM stage (high 4 s after the start), a
-    static openseespy model whose first trial moves the actuator by 6.6 mm, on both clocks.
+def run_waiting_model(st: Station, args: list[str], out: Path, release: str | None) -> dict:
+    """The openseespy model in its own process; once the station logs that its trial waits,
+    ``release`` (a console command) brings the hydraulics up.  Returns the model's result."""
+    cmd = [PY, str(MODELS), "--port", str(st.port), *args, "--out", str(out)]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    WATCHDOG.register(proc)
+    try:
+        if release is not None:
+            st.wait_log(r"trial waits: the HSM is off", timeout=60)
+            assert st.console_tcp is not None
+            console = ConsoleLink.tcp(st.console_tcp)
+            assert console.ok(release)[0].startswith("OK HSM high requested")
+            console.close()
+        _, err = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        kill(proc)
+        _, err = proc.communicate()
+        pytest.fail(f"the openseespy client hung\n{err[-2000:]}\n{st.describe()}")
+    finally:
+        kill(proc)
+    assert proc.returncode == 0, err[-2000:]
+    return json.loads(out.read_text())
 
-    With the hydraulics still down the actuator cannot follow that trial: the error detector
-    (5 mm) holds the program and the client never gets its reply.  Once they are up, the two
-    clocks differ only in timing: on a shared machine a real-time reply can come a few late
-    ticks after its ramp's end, while the actuator still closes its servo lag (about 13 ms at
-    6.6 mm / 0.25 s, i.e. 0.35 mm, 0.6 % of the 58 mm reached), and the sensors (5 µm, 50 N)
-    draw other noise samples.  So the first ten steps must agree to 3 % of their peak.
+
+@pytest.mark.parametrize("scenario", ["turn-on", "hsm-off"])
+def test_realtime_client_waits_for_the_hydraulics(scenario: str, tmp_path: Path) -> None:
+    """A static openseespy model whose first trial moves the actuator by 6.6 mm, against
+    stations/uniaxial.toml on both clocks while the hydraulics are not up yet: during a 2 s
+    turn-on per HSM stage at start-up (``turn-on``: high 4 s after the start, the client
+    just waits), or with the HSM off until the console asks for high (``hsm-off``: the same
+    on both clocks; without the wait the actuator cannot follow the first trial at all, the
+    error detector (5 mm) holds the program and the client never gets its reply).
+
+    Once the hydraulics are up the two clocks differ only in timing: on a shared machine a
+    real-time reply can come a few late ticks after its ramp's end, while the actuator still
+    closes its servo lag (about 13 ms at 6.6 mm / 0.25 s, i.e. 0.35 mm, 0.6 % of the 58 mm
+    reached), and the sensors (5 µm, 50 N) draw other noise samples.  So the first ten steps
+    must agree to 3 % of their peak.
     """
-    sets = ["hydraulics.turn_on_time=2.0", "ports[0].ramp_time=0.25"]
+    if scenario == "turn-on":
+        sets, extra, release = ["hydraulics.turn_on_time=2.0"], [], None
+    else:
+        sets = ['hydraulics.startup="off"', "hydraulics.turn_on_time=0.5"]
+        extra, release = ["--console", "tcp:0"], "hsm high"
+    sets.append("ports[0].ramp_time=0.25")
+    wait_for = ("listening", "console tcp") if release else ("listening",)
     args = model_args(1, "static-linear", 10, [[1.19]], "--scale", "100")
     results, logs = {}, {}
     for clock in ("fast", "realtime"):
-        with Station(UNIAXIAL, "--duration", "60", clock=clock, sets=sets) as st:
-            results[clock] = run_model(st.port, args, tmp_path / f"{clock}.json", station=st,
-                                       timeout=60.0)
+        with Station(UNIAXIAL, "--duration", "60", *extra, clock=clock, sets=sets,
+                     wait_for=wait_for) as st:
+            results[clock] = run_waiting_model(st, args, tmp_path / f"{clock}.json", release)
             st.wait_log(r"ended the session \(DIE\)")
-            log = st.log()
-        logs[clock] = log
+            logs[clock] = st.log()
     fast, real = results["fast"], results["realtime"]
     assert fast["status"] == real["status"] == 0 and fast["steps"] == real["steps"] == 10
     assert 6.0 < fast["disp"][0][0] < 7.5  # load / k: the first trial really moves 6.6 mm
@@ -247,7 +282,7 @@ def test_realtime_client_waits_for_the_hydraulics(tmp_path: Path) -> None:
                            r"and replies go on when the station is ready \(HSM high, no "
                            r"interlock\)", log)
         ready = re.findall(r"station ready \(HSM high, no interlock\): trials go on", log)
-        if clock == "fast":  # it brings the hydraulics up before it reads a client
+        if clock == "fast" and scenario == "turn-on":  # up before it reads any client
             assert not waits and not ready, log
         else:
             assert waits and len(ready) == 1, log
