@@ -19,7 +19,13 @@ from vcontroller.ports.base import (
     Sizes,
     Trial,
 )
-from vcontroller.ports.generictcp import INIT_LINE_BYTES, GenericTcpSession
+from vcontroller.ports.generictcp import (
+    INIT_CHARS_KEPT,
+    INIT_LINE_BYTES,
+    INIT_LINES_KEPT,
+    INIT_LINES_LOGGED,
+    GenericTcpSession,
+)
 
 # expSetup OneActuator, -ctrlModes 1 0 0 0 0 -daqModes 1 0 0 1 0 (§4.4)
 ID = bytes.fromhex(
@@ -143,3 +149,20 @@ def test_answer_rejects_other_queries() -> None:
         started().answer(Query("force"), measured=Measured(disp=(0.0,), force=(0.0,)))
     with pytest.raises(ValueError):
         GenericTcpSession().answer(Query("daq"), measured=Measured(disp=(0.0,), force=(0.0,)))
+
+
+def test_init_lines_are_kept_and_logged_bounded_and_escaped() -> None:
+    """A client is no init file: thousands of long lines keep a bounded record."""
+    session = started()
+    long_line = "\x1b[31m" + "y" * 16000
+    events = session.feed(init_lines(*[f"{i:04d} {long_line}" for i in range(400)]))
+    assert session.init_line_count == 400
+    assert len(session.init_lines) <= INIT_LINES_KEPT
+    assert sum(map(len, session.init_lines)) <= INIT_CHARS_KEPT
+    assert session.init_lines[0] == f"0000 {long_line}"  # kept as sent
+    texts = [e.text for e in events if isinstance(e, Info)]
+    assert len(texts) == INIT_LINES_LOGGED + 1
+    assert texts[0] == "0000 \\x1b[31m" + "y" * 190 + "... (16010 characters)"
+    assert texts[-1] == f"more than {INIT_LINES_LOGGED} init-file lines; the rest are not logged"
+    assert not any("\x1b" in t for t in texts)
+    assert session.feed(ZERO_TRIAL) == [Trial(disp=(0.0,))]  # the session goes on
