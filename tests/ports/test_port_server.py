@@ -48,7 +48,7 @@ from hybrid_helpers import (
 )
 
 from vcontroller.ports.generictcp import INIT_LINE_BYTES, INIT_LINES_LOGGED
-from vcontroller.ports.server import MAX_UDP_PEERS
+from vcontroller.ports.server import MAX_CONNECTIONS, MAX_NOTICES, MAX_UDP_PEERS
 
 K = [[3.0, -1.5], [0.5, 2.0]]
 # the unbounded stores grew by 30 (trials), 32 (init lines) and 20 MB (UDP peers) under the
@@ -210,6 +210,38 @@ def test_udp_peers_are_bounded() -> None:
         assert st.alive()
 
 
+def test_notices_and_connections_are_bounded() -> None:
+    """150 'open' messages (each a log notice) on one connection, then MAX_CONNECTIONS + 1
+    connections at once: the log and the connection table stop growing, with a log line."""
+    resource = pytest.importorskip("resource")  # POSIX: the descriptors for 513 sockets
+    soft, _hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    assert soft >= MAX_CONNECTIONS + 64, soft
+    with Station(IDEAL, sets=["specimen.stiffness=[[2.0]]"]) as st:
+        client = GcClient(st.port, 1)
+        peer = client.peer
+        client.sock.sendall(client.msg(1.0) * 150)
+        assert client.force([0.5]) == [1.0]
+        opens = st.wait_log(rf"{re.escape(peer)}: genericClient: open \(1\) needs no reply",
+                            count=MAX_NOTICES)
+        st.wait_log(rf"{re.escape(peer)}: more than {MAX_NOTICES} notices; the rest are not "
+                    r"logged$")
+        assert len([ln for ln in st.log_lines() if "needs no reply" in ln]) == len(opens)
+        mark = st.mark()
+        socks = [connect(st.port) for _ in range(MAX_CONNECTIONS)]  # with ``client``: one over
+        try:
+            st.wait_log(rf"refused: {MAX_CONNECTIONS} connections are open already$",
+                        since=mark)
+            assert client.force([-1.5]) == [-3.0]  # the open ones are served
+        finally:
+            for sock in socks:
+                sock.close()
+        st.wait_log(r"closed: peer closed the connection without DIE", count=MAX_CONNECTIONS - 1,
+                    since=mark)
+        late = GcClient(st.port, 1)  # room again
+        assert late.force([2.0]) == [4.0]
+        assert st.alive()
+
+
 # ----------------------------------------------------------------------------- real time
 
 
@@ -241,24 +273,27 @@ def run_waiting_model(st: Station, args: list[str], out: Path, release: str | No
 @pytest.mark.parametrize("scenario", ["turn-on", "hsm-off"])
 def test_realtime_client_waits_for_the_hydraulics(scenario: str, tmp_path: Path) -> None:
     """A static openseespy model whose first trial moves the actuator by 6.6 mm, against
-    stations/uniaxial.toml on both clocks while the hydraulics are not up yet: during a 2 s
-    turn-on per HSM stage at start-up (``turn-on``: high 4 s after the start, the client
+    stations/uniaxial.toml on both clocks while the hydraulics are not up yet: during a 3 s
+    turn-on per HSM stage at start-up (``turn-on``: high 6 s after the start, the client
     just waits), or with the HSM off until the console asks for high (``hsm-off``: the same
     on both clocks; without the wait the actuator cannot follow the first trial at all, the
     error detector (5 mm) holds the program and the client never gets its reply).
 
     Once the hydraulics are up the two clocks differ only in timing: on a shared machine a
-    real-time reply can come a few late ticks after its ramp's end, while the actuator still
-    closes its servo lag (about 13 ms at 6.6 mm / 0.25 s, i.e. 0.35 mm, 0.6 % of the 58 mm
-    reached), and the sensors (5 µm, 50 N) draw other noise samples.  So the first ten steps
-    must agree to 3 % of their peak.
+    real-time reply can come late ticks after its ramp's end, while the actuator still closes
+    its servo lag (about 13 ms at 6.6 mm / 0.25 s, i.e. 0.35 mm, 0.6 % of the 58 mm reached),
+    and the sensors (5 µm, 50 N) draw other noise samples.  So the first ten steps must agree
+    to 3 % of their peak.  The swivel friction is cut to 1 % (fc 25 N, fs 37.5 N): a LuGre
+    swivel that sticks during a stall of the machine moves the measured force by up to 2·fs
+    (7.5 kN, 6 mm of the next step), a timing effect with nothing to do with the hydraulics.
     """
     if scenario == "turn-on":
-        sets, extra, release = ["hydraulics.turn_on_time=2.0"], [], None
+        sets, extra, release = ["hydraulics.turn_on_time=3.0"], [], None
     else:
         sets = ['hydraulics.startup="off"', "hydraulics.turn_on_time=0.5"]
         extra, release = ["--console", "tcp:0"], "hsm high"
-    sets.append("ports[0].ramp_time=0.25")
+    sets += ["ports[0].ramp_time=0.25", "calculated[3].params.fc=0.025",
+             "calculated[3].params.fs=0.0375"]
     wait_for = ("listening", "console tcp") if release else ("listening",)
     args = model_args(1, "static-linear", 10, [[1.19]], "--scale", "100")
     results, logs = {}, {}
