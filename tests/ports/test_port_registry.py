@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import inspect
 import subprocess
 import sys
 
@@ -68,6 +69,10 @@ def test_all_names_what_the_module_defines(name: str) -> None:
     module = importlib.import_module(f"vcontroller.ports.{name}")
     missing = [n for n in module.__all__ if not hasattr(module, n)]
     assert not missing
+    defined = [n for n, obj in vars(module).items()
+               if not n.startswith("_") and (inspect.isclass(obj) or inspect.isfunction(obj))
+               and obj.__module__ == module.__name__]
+    assert sorted(set(defined) - set(module.__all__)) == []  # every public class and function
     assert len(set(module.__all__)) == len(module.__all__)
 
 

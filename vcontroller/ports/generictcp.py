@@ -30,7 +30,13 @@ from vcontroller.ports.base import (
     printable,
 )
 
-__all__ = ["INIT_LINES_KEPT", "INIT_LINES_LOGGED", "INIT_LINE_BYTES", "GenericTcpSession"]
+__all__ = [
+    "INIT_CHARS_KEPT",
+    "INIT_LINES_KEPT",
+    "INIT_LINES_LOGGED",
+    "INIT_LINE_BYTES",
+    "GenericTcpSession",
+]
 
 INIT_LINE_BYTES = 16385  # maxLineLength + 1 in ECGenericTCP::setup
 # An init file is a few dozen short lines; a client sending thousands of 16 KB lines is not
