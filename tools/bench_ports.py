@@ -79,6 +79,9 @@ class StubStation:
     def program_state(self) -> str:
         return "run"
 
+    def notify(self, message: str) -> None:  # no console listens here
+        pass
+
     def time(self) -> float:
         return 0.0
 

@@ -227,6 +227,12 @@ def test_a_program_hold_makes_the_client_wait_until_run(tmp_path: Path) -> None:
         client.sock.settimeout(30.0)
         con.ok("run")
         assert doubles(recv_exact(client.sock, 8 * client.ds))[0] == 6.0
+        # a second hold in the same session is logged as the first was
+        con.ok("hold")
+        client.trial([4.0])
+        st.wait_log(r": trial waits: the program is hold \(reset and run to go on\)$", count=2)
+        con.ok("run")
+        assert client.query(10.0)[0] == 8.0
         client.die()
         client.close()
         con.close()

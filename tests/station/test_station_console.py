@@ -201,3 +201,20 @@ def test_a_pty_nobody_reads_never_blocks_the_station(hub, rt) -> None:
     worker.join(120.0)  # a watchdog, not a speed limit: a blocking write would wait forever
     assert not worker.is_alive(), "the console blocked on a pty nobody reads"
     assert any("nobody is reading; dropping" in m for m in rt.log), rt.log
+
+
+def test_a_hybrid_client_connecting_is_pushed_to_the_console(hub, rt) -> None:
+    """The port server tells the station's listeners when a hybrid client comes in."""
+    from vcontroller.ports.server import open_ports
+    from vcontroller.station.config import DofCfg, PortCfg
+
+    con = tcp_console(hub, rt)
+    a = Client(hub, con.port)
+    a.ends_with(PROMPT)
+    (port,) = open_ports(hub, rt, [PortCfg("genericclient", 0, dofs=[DofCfg("Ch", "Pos", "Pos")])],
+                         rt.log)
+    with socket.create_connection(("127.0.0.1", port.port), timeout=10.0):
+        got = a.ends_with(PROMPT)
+    assert re.fullmatch(rb"\r\n\* port \d+ \(genericclient/tcp\): 127\.0\.0\.1:\d+ connected\r\n"
+                        + PROMPT, got), got
+    a.close()

@@ -292,6 +292,8 @@ class _Client:
             self.port.held_warning = state
             self.port.log(f"{self.port.label}: {self.peer}: trial waits: the program is {state} "
                           "(reset and run to go on)")
+        elif state == "run":
+            self.port.held_warning = ""  # the next hold is logged again
         station = self.port.station
         try:
             ramp = station.ramp(targets, self.port.cfg.ramp_time)
@@ -436,6 +438,7 @@ class HybridPort:
         holder["c"] = client
         self.clients[conn] = client
         self.log(f"{self.label}: {conn.peer} connected")
+        self.station.notify(f"{self.label}: {conn.peer} connected")
 
     # ----- UDP
     def _datagram(self, mask: int) -> None:
@@ -493,6 +496,8 @@ class HybridPort:
                     self.waiting.pop(client, None)
                 else:
                     client.pump()
+        if self.held_warning and self.station.program_state() == "run":
+            self.held_warning = ""  # the hold is over: the next one is logged again
         if self.orphans:
             ramp_done = self.station.ramp_done
             self.orphans = [r for r in self.orphans if not ramp_done(r)]
@@ -553,6 +558,7 @@ class CsiPort:
         self.conns[cid] = conn
         self.sessions[cid] = session
         self.log(f"{self.label}: {conn.peer} connected")
+        self.station.notify(f"{self.label}: {conn.peer} connected")
 
     def poll(self) -> bool:
         for cid, out in self.service.poll():
