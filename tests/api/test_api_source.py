@@ -16,7 +16,7 @@ import traceback
 import pytest
 from api_helpers import IDEAL, STATIONS, UNIAXIAL, vcontroller
 
-from vcontroller import Station
+from vcontroller import Station, StationConfigError
 from vcontroller.station import layout as L
 from vcontroller.station.build import build_station
 from vcontroller.station.codegen import comment_text
@@ -84,9 +84,15 @@ def test_names_in_comments_cannot_end_a_line() -> None:
     assert comment_text("a\nb\rc\u2028d") == "a\\nb\\rc\\u2028d"
     d = tomllib.loads(IDEAL.read_text())
     d["station"]["name"] = 'Evil\nraise SystemExit("injected")'
+    # a station file refuses control characters in names before any code is generated; the
+    # escaping above is the second line of defence, for names that reach a comment
+    with pytest.raises(StationConfigError, match=r"station\.name"):
+        Station.from_dict(d, base_dir=STATIONS, overrides=["specimen.stiffness=[[1.0]]"],
+                          log=lambda _m: None)
+    d["station"]["name"] = "Evil \\ \u2028 # name"
     st = Station.from_dict(d, base_dir=STATIONS, overrides=["specimen.stiffness=[[1.0]]"],
                            log=lambda _m: None)
-    assert "\nraise SystemExit" not in st.source
+    assert "\u2028" not in st.source
     st.run(ticks=3)  # the name stayed in its comment
     assert st.tick == 3
 

@@ -112,15 +112,15 @@ def test_config_errors_carry_the_cli_message(tmp_path: Path) -> None:
 
 def test_build_errors_carry_the_cli_message(tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
-    text = IDEAL.read_text().replace('feedback = "DOF 2 Displacement"',
-                                     'feedback = "DOF 2 Displacment"')
+    text = IDEAL.read_text().replace('feedback = "DOF 1 Displacement"',
+                                     'feedback = "DOF 1 Displacment"')
     bad.write_text(text.replace("../calcs/", f"{STATIONS.parent}/calcs/"))
     with pytest.raises(StationBuildError) as info:
         Station.from_file(bad)
     cli = vcontroller("run", str(bad), "--clock", "fast", "--duration", "0", "-q")
     assert cli.returncode == 1
     assert str(info.value) + "\n" == cli.stderr
-    assert 'did you mean "DOF 2 Displacement"' in str(info.value)
+    assert 'did you mean "DOF 1 Displacement"' in str(info.value)
 
 
 def test_hsm_interlock_and_reset() -> None:

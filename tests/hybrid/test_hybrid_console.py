@@ -64,6 +64,11 @@ def pty_station() -> Iterator[Station]:
         clock="realtime",
         port=None,
         wait_for=("console pty",),
+        # swivel friction cut to 1 % (fc 25 N, fs 37.5 N): these tests are about the console;
+        # a full LuGre swivel (3.75 kN) sticks wherever a stall of this shared machine leaves
+        # it, which moved the force readings by kilonewtons from run to run
+        sets=['calculated["Swivel friction"].params.fc=0.025',
+              'calculated["Swivel friction"].params.fs=0.0375'],
     )
     yield st
     st.stop()
@@ -127,8 +132,8 @@ def test_pty_console_commands_act_on_the_station(pty_station: Station, pty: Cons
     pty.wait_read("Ch 1 Command", lambda c: c == 2.0)  # exactly: setpoint + held ramp (0)
     pty.wait_read("Ch 1 Displacement", lambda x: abs(x - 2.0) < 0.05)  # the servo follows
     assert abs(pty.read("Ch 1 Error")[0]) < 0.05
-    # the swivel slid all the way here (about 3.6 kN of friction): half a second of station
-    # time for it to stick, so the readings below are taken at rest
+    # half a second of station time for the servo and the swivel to settle, so the readings
+    # below are taken at rest
     arrived = pty.read("Time")[0]
     pty.wait_read("Time", lambda t: t > arrived + 0.5)
 

@@ -66,6 +66,7 @@ __all__ = [
     "StationConfigError",
     "apply_overrides",
     "load_station",
+    "load_station_text",
     "parse_override",
 ]
 
@@ -85,6 +86,15 @@ def load_station(path: str | Path, overrides: list[str] | None = None) -> Statio
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise StationConfigError([f"{name}: not UTF-8 text (byte {exc.start})"]) from None
+    return load_station_text(text, path, overrides)
+
+
+def load_station_text(text: str, path: str | Path,
+                      overrides: list[str] | None = None) -> StationConfig:
+    """``load_station`` for text already in hand: ``path`` names it in messages, and relative
+    scripts and profiles start at its folder.  Raises StationConfigError."""
+    path = Path(path)
+    name = str(path)
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

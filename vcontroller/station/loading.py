@@ -41,26 +41,9 @@ def config_from_text(text: str, path: Path, overrides: Sequence[str]) -> Station
     StationConfigError
         Every problem found, one per line.
     """
-    import tomllib
+    from vcontroller.station.config import load_station_text
 
-    from vcontroller.station import config as C
-    from vcontroller.station.toml_lines import key_lines
-
-    name = str(path)
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise StationConfigError([f"{name}: invalid TOML: {exc}"]) from None
-    origins, problems = C.apply_overrides(raw, list(overrides))
-    v = C._Validator(name, key_lines(text), origins)
-    v.problems.extend(problems)
-    v.table("root", raw, "")
-    if v.problems:
-        raise StationConfigError(v.problems)
-    cfg = C._build(raw, path, text, v)
-    if v.problems:
-        raise StationConfigError(v.problems)
-    return cfg
+    return load_station_text(text, path, list(overrides))
 
 
 _BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
