@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import difflib
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from typing import Any
 
-__all__ = ["close_matches", "did_you_mean", "show", "toml_key", "toml_value"]
+__all__ = ["close_matches", "did_you_mean", "show", "toml_document", "toml_key", "toml_value"]
 
 
 def close_matches(word: str, choices: Iterable[str], n: int = 1,
@@ -26,12 +26,15 @@ def close_matches(word: str, choices: Iterable[str], n: int = 1,
 
 
 def did_you_mean(word: str, choices: Iterable[str], n: int = 1, cutoff: float = 0.6,
-                 quote: str = "'") -> str:
-    """``"did you mean 'x'?"`` (or ``'x' or 'y'`` for n > 1), or ``""`` when nothing is close."""
+                 quote: str = "'", sep: str = " or ") -> str:
+    """``"did you mean 'x'?"`` (or ``'x' or 'y'`` for n > 1), or ``""`` when nothing is close.
+
+    ``quote`` and ``sep`` keep each message's own style (``"x"``, or ``a, b, c`` unquoted).
+    """
     found = close_matches(word, choices, n=n, cutoff=cutoff)
     if not found:
         return ""
-    return "did you mean " + " or ".join(f"{quote}{f}{quote}" for f in found) + "?"
+    return "did you mean " + sep.join(f"{quote}{f}{quote}" for f in found) + "?"
 
 
 def show(text: str, limit: int = 60) -> str:
@@ -83,8 +86,44 @@ def toml_value(value: Any) -> str:
         return _toml_string(value)
     if isinstance(value, list | tuple):
         return "[" + ", ".join(toml_value(v) for v in value) + "]"
-    if isinstance(value, dict):
+    if isinstance(value, Mapping):
         if not value:
             return "{}"
-        return "{ " + ", ".join(f"{toml_key(k)} = {toml_value(v)}" for k, v in value.items()) + " }"
-    raise TypeError(f"no TOML literal for {type(value).__name__}")
+        return "{ " + ", ".join(f"{toml_key(str(k))} = {toml_value(v)}"
+                                for k, v in value.items()) + " }"
+    raise TypeError(f"cannot write {type(value).__name__} {value!r} as TOML")
+
+
+def _is_table_array(value: Any) -> bool:
+    return (isinstance(value, list | tuple) and bool(value)
+            and all(isinstance(v, Mapping) for v in value))
+
+
+def _toml_table(lines: list[str], path: str, table: Mapping[str, Any]) -> None:
+    """``table``'s plain keys, then its tables and arrays of tables in their order."""
+    subs = []
+    for k, v in table.items():
+        if isinstance(v, Mapping) or _is_table_array(v):
+            subs.append((toml_key(str(k)), v))
+        else:
+            lines.append(f"{toml_key(str(k))} = {toml_value(v)}")
+    for key, v in subs:
+        name = f"{path}.{key}" if path else key
+        if isinstance(v, Mapping):
+            lines.extend(["", f"[{name}]"])
+            _toml_table(lines, name, v)
+        else:
+            for item in v:
+                lines.extend(["", f"[[{name}]]"])
+                _toml_table(lines, name, item)
+
+
+def toml_document(data: Mapping[str, Any]) -> str:
+    """TOML text that ``tomllib.loads`` reads back to ``data`` (a parsed station file, say).
+
+    The one TOML writer: a recording's effective station and ``Station.from_dict`` both
+    store their station as this text.  A value TOML has no literal for raises ``TypeError``.
+    """
+    lines: list[str] = []
+    _toml_table(lines, "", data)
+    return "\n".join(lines).lstrip("\n") + "\n"

@@ -19,12 +19,13 @@ Unknown dimensions and units raise ``UnitError`` (a ``ValueError``) naming both.
 
 from __future__ import annotations
 
-import difflib
 import math
 import re
 from dataclasses import dataclass
 from fractions import Fraction
 from functools import lru_cache
+
+from vcontroller.text import did_you_mean
 
 __all__ = [
     "UnitError",
@@ -445,8 +446,8 @@ def _dimension(name: str) -> _Dimension:
     canon = _BY_FOLDED.get(name.strip().casefold())
     if canon is not None:
         return _DIMENSIONS[canon]
-    close = difflib.get_close_matches(name, list(_DIMENSIONS), n=3)
-    hint = f"; did you mean {', '.join(close)}?" if close else ""
+    hint = did_you_mean(name, _DIMENSIONS, n=3, quote="", sep=", ")
+    hint = f"; {hint}" if hint else ""
     raise UnitError(f"unknown dimension {name!r}{hint}")
 
 

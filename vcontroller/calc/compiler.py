@@ -31,6 +31,7 @@ from vcontroller.calc.folding import fold_binary
 from vcontroller.calc.pragmas import ParamDoc, Pragmas, SignalDoc, scan_pragmas
 from vcontroller.calc.runtime import to_int, wrap32
 from vcontroller.calc.values import Abort, Val, lit, quote, safe_comment
+from vcontroller.text import did_you_mean
 
 __all__ = [
     "BUILTIN_FUNCTIONS",
@@ -177,10 +178,8 @@ class _Loop:
 
 
 def _suggest(name: str, options) -> str:
-    import difflib
-
-    close = difflib.get_close_matches(name, list(options), n=1, cutoff=0.75)
-    return f"; did you mean '{close[0]}'?" if close else ""
+    hint = did_you_mean(name, options, cutoff=0.75)
+    return f"; {hint}" if hint else ""
 
 
 # ---------------------------------------------------------------- the compiler

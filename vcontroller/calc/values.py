@@ -10,7 +10,7 @@ import json
 import math
 from dataclasses import dataclass
 
-__all__ = ["Abort", "Val", "lit", "quote", "safe_comment"]
+__all__ = ["Abort", "Val", "lit", "py_literal", "quote", "safe_comment"]
 
 
 class Abort(Exception):
@@ -33,20 +33,32 @@ class Val:
         return self.const is not None
 
 
+def py_literal(value: float | int | bool) -> str:
+    """A constant as generated Python: negatives in parentheses, inf and NaN as the helpers'
+    names (``_inf``, ``_nan``), floats by ``repr`` so they read back bit for bit.
+
+    The one literal writer of generated code: the calculation compiler (``lit``) and the
+    station's code generator (station/codegen.py) both print constants with it.
+    """
+    if isinstance(value, bool):
+        return "True" if value else "False"
+    if isinstance(value, int):
+        return str(value) if value >= 0 else f"({value})"
+    value = float(value)
+    if value != value:
+        return "_nan"
+    if value in (math.inf, -math.inf):
+        return "_inf" if value > 0 else "(-_inf)"
+    return repr(value) if math.copysign(1.0, value) > 0 else f"({value!r})"
+
+
 def lit(value: float | int, typ: str) -> Val:
     """The literal of ``value`` in generated code; inf and NaN as the helpers' names."""
     if typ == "int":
         value = int(value)
-        code = str(value) if value >= 0 else f"({value})"
-        return Val(code, "int", True, False, value, True)
+        return Val(py_literal(value), "int", True, False, value, True)
     value = float(value)
-    if value != value:
-        code = "_nan"
-    elif value in (math.inf, -math.inf):
-        code = "_inf" if value > 0 else "(-_inf)"
-    else:
-        code = repr(value) if math.copysign(1.0, value) > 0 else f"({value!r})"
-    return Val(code, "real", True, False, value, True)
+    return Val(py_literal(value), "real", True, False, value, True)
 
 
 def quote(name: str) -> str:

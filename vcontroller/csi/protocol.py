@@ -26,6 +26,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from vcontroller import lines
+
 __all__ = [
     "DEFAULT_PORT",
     "MAX_LINE_BYTES",
@@ -177,8 +179,11 @@ class Event:
 # ------------------------------------------------------------------ framing
 
 
-class LineBuffer:
-    """Splits a byte stream into lines; ProtocolError once a line outgrows the limit.
+class LineBuffer(lines.LineBuffer):
+    """Splits a byte stream into CSI lines; ProtocolError once a line outgrows the limit.
+
+    The project's one line buffer (vcontroller/lines.py) with the CSI's framing: a CR before
+    the LF is dropped, blank lines are skipped.
 
     Parameters
     ----------
@@ -187,9 +192,7 @@ class LineBuffer:
     """
 
     def __init__(self, max_line: int = MAX_LINE_BYTES) -> None:
-        self.max_line = max_line
-        self._buf = bytearray()
-        self._scanned = 0  # bytes of _buf already known to hold no LF
+        super().__init__(max_line)
 
     def feed(self, data: bytes) -> list[bytes]:
         """Append ``data`` and take the lines it completes.
@@ -204,31 +207,17 @@ class LineBuffer:
         list of bytes
             The complete lines without CR LF, blank lines dropped; a partial line is kept.
         """
-        self._buf += data
-        lines: list[bytes] = []
-        start = 0
-        while True:
-            nl = self._buf.find(b"\n", max(start, self._scanned))
-            if nl < 0:
-                break
-            if nl + 1 - start > self.max_line:
-                raise ProtocolError(f"line of {nl + 1 - start} bytes exceeds {self.max_line}")
-            line = bytes(self._buf[start:nl])
+        try:
+            raw = super().feed(data)
+        except lines.LineTooLong as exc:
+            raise ProtocolError(str(exc)) from None
+        out = []
+        for line in raw:
             if line.endswith(b"\r"):
                 line = line[:-1]
             if line.strip(b" \t\r"):
-                lines.append(line)
-            start = nl + 1
-        del self._buf[:start]
-        self._scanned = len(self._buf)
-        if len(self._buf) >= self.max_line:
-            raise ProtocolError(f"line longer than {self.max_line} bytes without LF")
-        return lines
-
-    @property
-    def buffered(self) -> int:
-        """Bytes of an incomplete line held."""
-        return len(self._buf)
+                out.append(line)
+        return out
 
 
 def _reject_constant(name: str) -> float:

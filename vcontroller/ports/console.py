@@ -25,6 +25,7 @@ import selectors
 import shlex
 from collections.abc import Callable
 
+from vcontroller.lines import LineBuffer, LineTooLong
 from vcontroller.ports.transport import Hub, TcpConnection, TcpListener
 from vcontroller.station.control import StationError
 
@@ -262,24 +263,19 @@ class ConsoleCommands:
                 for c in self.station.channels()]
 
 
-class _LineBuffer:
-    def __init__(self):
-        self.buf = bytearray()
+class _LineBuffer(LineBuffer):
+    """The console's lines (vcontroller/lines.py): text, CRs before the LF dropped."""
+
+    def __init__(self) -> None:
+        super().__init__(MAX_LINE + 1)  # MAX_LINE bytes, then the LF
 
     def lines(self, data: bytes) -> list[str] | None:
         """Complete lines; None when a line is too long (the connection is then dropped)."""
-        self.buf += data
-        out = []
-        while True:
-            i = self.buf.find(b"\n")
-            if i < 0:
-                break
-            raw = bytes(self.buf[:i]).rstrip(b"\r")
-            del self.buf[: i + 1]
-            out.append(raw.decode("utf-8", "replace"))
-        if len(self.buf) > MAX_LINE:
+        try:
+            raw = self.feed(data)
+        except LineTooLong:
             return None
-        return out
+        return [line.rstrip(b"\r").decode("utf-8", "replace") for line in raw]
 
 
 class Console:

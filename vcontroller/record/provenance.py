@@ -11,73 +11,18 @@ station stay as written: relative ones are relative to ``station_path``'s direct
 from __future__ import annotations
 
 import json
-import math
-import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from vcontroller.text import toml_document
+
 __all__ = ["Provenance", "to_toml"]
-
-_BARE = re.compile(r"^[A-Za-z0-9_-]+$")
-
-
-def _string(text: str) -> str:
-    """A TOML basic string: JSON's escapes, plus DEL, which TOML does not allow raw."""
-    return json.dumps(text, ensure_ascii=False).replace("\x7f", "\\u007f")
-
-
-def _key(k: str) -> str:
-    return k if _BARE.match(k) else _string(k)
-
-
-def _value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return _string(v)
-    if isinstance(v, list):
-        return "[" + ", ".join(_value(x) for x in v) + "]"
-    if isinstance(v, Mapping):
-        return "{ " + ", ".join(f"{_key(k)} = {_value(x)}" for k, x in v.items()) + " }"
-    raise TypeError(f"cannot write {type(v).__name__} as TOML")
-
-
-def _is_table_array(v: Any) -> bool:
-    return isinstance(v, list) and bool(v) and all(isinstance(x, Mapping) for x in v)
-
-
-def _table(lines: list[str], path: str, table: Mapping[str, Any]) -> None:
-    subs = []
-    for k, v in table.items():
-        if isinstance(v, Mapping) or _is_table_array(v):
-            subs.append((k, v))
-        else:
-            lines.append(f"{_key(k)} = {_value(v)}")
-    for k, v in subs:
-        name = f"{path}.{_key(k)}" if path else _key(k)
-        if isinstance(v, Mapping):
-            lines.extend(["", f"[{name}]"])
-            _table(lines, name, v)
-        else:
-            for item in v:
-                lines.extend(["", f"[[{name}]]"])
-                _table(lines, name, item)
 
 
 def to_toml(data: Mapping[str, Any]) -> str:
     """TOML text that ``tomllib.loads`` reads back to ``data`` (a parsed station file)."""
-    lines: list[str] = []
-    _table(lines, "", data)
-    return "\n".join(lines).lstrip("\n") + "\n"
+    return toml_document(data)
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,7 @@ from typing import Any
 from vcontroller.calc.compiler import CalcUnit
 from vcontroller.calc.diagnostics import DiagnosticBag, Span
 from vcontroller.calc.runtime import NoiseSource, helper_namespace
+from vcontroller.calc.values import py_literal
 from vcontroller.station.config import StationConfig
 from vcontroller.station.layout import (
     CHANNEL_FIELDS,
@@ -147,19 +148,6 @@ _SIGNAL_IDENT = re.compile(r"\bg\d+\b")
 _EVENT = re.compile(r"^\s*_ev\.append\(\((\d+),")
 _EVENT_NAMES = {EV_FAULT: "EV_FAULT", EV_LIMIT: "EV_LIMIT", EV_INVALID: "EV_INVALID",
                 EV_HSM: "EV_HSM"}
-
-
-def _lit(v: float | int | bool) -> str:
-    if isinstance(v, bool):
-        return "True" if v else "False"
-    if isinstance(v, int):
-        return str(v) if v >= 0 else f"({v})"
-    v = float(v)
-    if v != v:
-        return "_nan"
-    if v in (math.inf, -math.inf):
-        return "_inf" if v > 0 else "(-_inf)"
-    return repr(v) if math.copysign(1.0, v) > 0 else f"({v!r})"
 
 
 def comment_text(text: str) -> str:
@@ -566,23 +554,23 @@ class TickGenerator:
                                  f"the full scale (+-{(hi - lo) / 4.0:g}); the 793 refuses it")
         e(t, f'# sensor {s.key}: "{comment_text(s.input)}" -> "{comment_text(s.signal)}"')
         src = sg[s.input]
-        expr = src if s.gain == 1.0 else f"({src} * {_lit(s.gain)})"
+        expr = src if s.gain == 1.0 else f"({src} * {py_literal(s.gain)})"
         e(t, f"_x = {expr}")
         if s.noise > 0:
             e(t, f"if {n.ni} >= {NoiseSource.BLOCK}:")
             e(t + 1, f"{n.nb} = {n.g}.block()")
             e(t + 1, f"{n.ni} = 0")
-            e(t, f"_x += {n.nb}[{n.ni}] * {_lit(s.noise)}")
+            e(t, f"_x += {n.nb}[{n.ni}] * {py_literal(s.noise)}")
             e(t, f"{n.ni} += 1")
         if lsb > 0:
             e(t, "if _x - _x == 0.0:")
-            e(t + 1, f"_x = _round(_x / {_lit(lsb)}) * {_lit(lsb)}")
+            e(t + 1, f"_x = _round(_x / {py_literal(lsb)}) * {py_literal(lsb)}")
         if math.isfinite(hi):
-            e(t, f"if _x > {_lit(hi)}:")
-            e(t + 1, f"_x = {_lit(hi)}")
+            e(t, f"if _x > {py_literal(hi)}:")
+            e(t + 1, f"_x = {py_literal(hi)}")
         if math.isfinite(lo):
-            e(t, f"if _x < {_lit(lo)}:")
-            e(t + 1, f"_x = {_lit(lo)}")
+            e(t, f"if _x < {py_literal(lo)}:")
+            e(t + 1, f"_x = {py_literal(lo)}")
         e(t, f"{sg[s.signal]} = _x - {n.off}")
 
     def gen_unit(self, t: int, u: UnitInfo, sg: dict[str, str]) -> None:
@@ -611,11 +599,11 @@ class TickGenerator:
         for w in u.writes:
             sig = self.signals[w]
             if math.isfinite(sig.max):
-                e(t + 1, f"if {sg[w]} > {_lit(sig.max)}:")
-                e(t + 2, f"{sg[w]} = {_lit(sig.max)}")
+                e(t + 1, f"if {sg[w]} > {py_literal(sig.max)}:")
+                e(t + 2, f"{sg[w]} = {py_literal(sig.max)}")
             if math.isfinite(sig.min):
-                e(t + 1, f"if {sg[w]} < {_lit(sig.min)}:")
-                e(t + 2, f"{sg[w]} = {_lit(sig.min)}")
+                e(t + 1, f"if {sg[w]} < {py_literal(sig.min)}:")
+                e(t + 2, f"{sg[w]} = {py_literal(sig.min)}")
 
     def gen_limit(self, t: int, i: int, lim, sg: dict[str, str]) -> None:
         e = self.emit

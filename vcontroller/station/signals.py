@@ -18,6 +18,7 @@ from vcontroller.calc.compiler import BUILTIN_SIGNALS
 from vcontroller.calc.diagnostics import DiagnosticBag
 from vcontroller.station.config import ChannelCfg, StationConfig
 from vcontroller.station.layout import STATION_SIGNALS, VALVE_LIMIT, channel_prefix, unit_prefix
+from vcontroller.text import did_you_mean
 
 __all__ = [
     "ChannelInfo",
@@ -252,12 +253,8 @@ class SignalCollector:
         return f"{self.cfg.path}:{line}: {key}" if line else f"{self.cfg.path}: {key}"
 
     def hint(self, name: str, options=None) -> str:
-        import difflib
-
-        pool = list(self.signals) if options is None else list(options)
-        same_letters = [p for p in pool if p.lower() == name.lower()]  # names are case-sensitive
-        close = same_letters or difflib.get_close_matches(name, pool, n=1, cutoff=0.6)
-        return f' (did you mean "{close[0]}"?)' if close else ""
+        hint = did_you_mean(name, self.signals if options is None else options, quote='"')
+        return f" ({hint})" if hint else ""
 
     def channel_hint(self, name: str) -> str:
         return self.hint(name, [c.name for c in self.cfg.channels])
