@@ -9,7 +9,6 @@ for the paths that need a particular station state.
 from __future__ import annotations
 
 import json
-import logging
 import math
 import select
 import socket
@@ -268,11 +267,10 @@ def test_handle_answers_every_odd_but_well_formed_request() -> None:
     assert [c for c in rig.station.calls if c[0] == "ramp"] == []  # none reached the station
 
 
-def test_a_long_error_message_is_cut_with_a_log_line(caplog: pytest.LogCaptureFixture) -> None:
+def test_a_long_error_message_is_cut_with_a_log_line(capsys: pytest.CaptureFixture[str]) -> None:
     """The backstop for a message no refusal quotes briefly (e.g. a station's own text)."""
     ctl = _Controller("conn 7", "ideal", state="Ready")
-    with caplog.at_level(logging.WARNING, logger="vcontroller.ports.csi"):
-        line = _error(ctl, 3, "refused: " + "ä" * 500_000)
+    line = _error(ctl, 3, "refused: " + "ä" * 500_000)
     assert len(line) < 20_000
     reply = json.loads(line)
     assert reply == {
@@ -281,7 +279,7 @@ def test_a_long_error_message_is_cut_with_a_log_line(caplog: pytest.LogCaptureFi
         "error": "refused: " + "ä" * 1991 + "... (message cut, 500009 characters)",
         "state": "Ready",
     }
-    assert "'conn 7': error message of 500009 characters cut to 2000" in caplog.text
+    assert "'conn 7': error message of 500009 characters cut to 2000" in capsys.readouterr().err
 
 
 def test_queued_requests_are_bounded_in_bytes() -> None:
@@ -337,7 +335,7 @@ def test_deep_json_is_a_protocol_error_or_a_refusal() -> None:
 
 
 def test_a_station_value_json_cannot_carry_is_an_internal_error_reply(
-    caplog: pytest.LogCaptureFixture,
+    capsys: pytest.CaptureFixture[str],
 ) -> None:
     class NanClock(SimStation):
         def time(self) -> float:
@@ -345,8 +343,7 @@ def test_a_station_value_json_cannot_carry_is_an_internal_error_reply(
 
     rig = Rig(NanClock())
     rig.ok("a", "loadConfiguration", configuration=MNEES)
-    with caplog.at_level(logging.ERROR, logger="vcontroller.ports.csi"):
-        msg = rig.call("a", "acquireFeedback", rampId=-1)["error"]
+    msg = rig.call("a", "acquireFeedback", rampId=-1)["error"]
     assert msg.startswith("internal error: the acquireFeedback reply cannot be encoded: ")
-    assert "acquireFeedback reply cannot be encoded" in caplog.text
+    assert "acquireFeedback reply cannot be encoded" in capsys.readouterr().err
     assert rig.ok("a", "getState")["state"] == "Ready"

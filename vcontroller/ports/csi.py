@@ -52,7 +52,6 @@ StationControl methods used: ``name``, ``system_rate``, ``time``, ``signals``, `
 
 from __future__ import annotations
 
-import logging
 import math
 from collections import OrderedDict, deque
 from collections.abc import Callable, Hashable, Sequence
@@ -64,12 +63,11 @@ from vcontroller.csi import protocol as wire
 from vcontroller.csi.config import Configuration
 from vcontroller.csi.errors import CsiException
 from vcontroller.csi.protocol import LineBuffer, MessageTooLarge, Request
+from vcontroller.log import Log, log_exception, log_stderr
 from vcontroller.ports.base import ProtocolError
 from vcontroller.station.control import SignalInfo, StationControl, StationError
 
 __all__ = ["CsiProtocolError", "CsiService", "CsiSession", "ProtocolError"]
-
-log = logging.getLogger(__name__)
 
 INITIAL, READY, HARDWARE_READY, TEST_RUNNING = wire.STATES
 KEEP_FEEDBACK = 1000  # completed ramps whose feedback stays available per connection
@@ -213,33 +211,30 @@ def _quote(text: str) -> str:
     return f"{text[:QUOTE_CHARS]!r}... ({len(text)} characters)"
 
 
-def _error(ctl: _Controller, rid: int, message: str) -> bytes:
+def _error(ctl: _Controller, rid: int, message: str, log: Log = log_stderr) -> bytes:
     """An error reply that always fits in one line (a long message is cut, with a log line)."""
     if len(message) > MAX_ERROR_CHARS:
-        log.warning(
-            "CSI connection %r: error message of %d characters cut to %d",
-            ctl.conn_id, len(message), MAX_ERROR_CHARS,
-        )
+        log(f"CSI connection {ctl.conn_id!r}: error message of {len(message)} characters cut "
+            f"to {MAX_ERROR_CHARS}")
         message = f"{message[:MAX_ERROR_CHARS]}... (message cut, {len(message)} characters)"
     return wire.encode_error(rid, message, state=ctl.state)
 
 
-def _reply(ctl: _Controller, req: Request, fields: dict[str, Any]) -> bytes:
+def _reply(ctl: _Controller, req: Request, fields: dict[str, Any], log: Log = log_stderr) -> bytes:
     """A success reply, or an error reply when it would exceed the line limit."""
     try:
         return wire.encode_reply(req.id, state=ctl.state, **fields)
     except MessageTooLarge as exc:
-        log.warning(
-            "CSI connection %r: %s reply of %d bytes exceeds the %d-byte line limit; "
-            "sent an error reply instead", ctl.conn_id, req.op, exc.size, wire.MAX_LINE_BYTES,
-        )
+        log(f"CSI connection {ctl.conn_id!r}: {req.op} reply of {exc.size} bytes exceeds the "
+            f"{wire.MAX_LINE_BYTES}-byte line limit; sent an error reply instead")
         return _error(
             ctl, req.id, f"the {req.op} reply would be {exc.size} bytes, more than the "
-            f"{wire.MAX_LINE_BYTES}-byte line limit (docs/csi-protocol.md)",
+            f"{wire.MAX_LINE_BYTES}-byte line limit (docs/csi-protocol.md)", log,
         )
     except (ValueError, TypeError) as exc:  # a station value JSON cannot carry (NaN, ...)
-        log.exception("CSI connection %r: %s reply cannot be encoded", ctl.conn_id, req.op)
-        return _error(ctl, req.id, f"internal error: the {req.op} reply cannot be encoded: {exc}")
+        log_exception(log, f"CSI connection {ctl.conn_id!r}: {req.op} reply cannot be encoded")
+        return _error(ctl, req.id, f"internal error: the {req.op} reply cannot be encoded: {exc}",
+                      log)
 
 
 def _finite_or_none(value: float) -> float | None:
@@ -260,9 +255,11 @@ def _check_unit(dimension: str, unit: str, what: str) -> str:
 class CsiService:
     """Executes CSI requests against a running station (see the module docstring)."""
 
-    def __init__(self, station: StationControl, hsm_timeout: float = 30.0) -> None:
+    def __init__(self, station: StationControl, hsm_timeout: float = 30.0,
+                 log: Log | None = None) -> None:
         self.station = station
         self.hsm_timeout = hsm_timeout
+        self.log = log or log_stderr
         self._ctl: dict[Hashable, _Controller] = {}
         self._ops: dict[str, Callable[[_Controller, Request], dict[str, Any] | None]] = {
             "hello": self._hello,
@@ -317,13 +314,13 @@ class CsiService:
         try:
             self._check_hydraulics(out)
         except Exception:  # a station bug must not take the port down
-            log.exception("CSI hydraulics check failed")
+            log_exception(self.log, "CSI hydraulics check failed")
         for ctl in list(self._ctl.values()):
             try:
                 self._advance_jobs(ctl, out)
                 self._release(ctl, out)
             except Exception:  # a station bug must not take the port down
-                log.exception("CSI poll failed for connection %r", ctl.conn_id)
+                log_exception(self.log, f"CSI poll failed for connection {ctl.conn_id!r}")
         return [(cid, _line_end(self._ctl[cid], data)) for cid, data in out if cid in self._ctl]
 
     def drop(self, conn_id: Hashable) -> None:
@@ -352,13 +349,14 @@ class CsiService:
         try:
             fields = self._ops[req.op](ctl, req)
         except (_Refused, StationError, CsiException, units.UnitError) as exc:
-            return _error(ctl, req.id, str(exc))
+            return _error(ctl, req.id, str(exc), log=self.log)
         except Exception as exc:  # keep serving; the message says what broke
-            log.exception("CSI %s failed", req.op)
-            return _error(ctl, req.id, f"internal error: {type(exc).__name__}: {exc}")
+            log_exception(self.log, f"CSI {req.op} failed")
+            return _error(ctl, req.id, f"internal error: {type(exc).__name__}: {exc}",
+                          log=self.log)
         if fields is None:
             return None
-        return _reply(ctl, req, fields)
+        return _reply(ctl, req, fields, log=self.log)
 
     def _release(self, ctl: _Controller, out: list[tuple[Hashable, bytes]]) -> None:
         """Answer the deferred request when it is satisfied, then the queued ones."""
@@ -383,22 +381,22 @@ class CsiService:
             try:
                 done = self._hsm_step(wait)
             except (_Refused, StationError) as exc:
-                return _error(ctl, rid, str(exc))
+                return _error(ctl, rid, str(exc), log=self.log)
             if not done:
                 return None
             ctl.state = HARDWARE_READY
-            return _reply(ctl, wait.request, {})
+            return _reply(ctl, wait.request, {}, log=self.log)
         job = wait.job
         assert job is not None
         if job.running:
             return None
         if job.failed:
-            return _error(ctl, rid, job.failed)
+            return _error(ctl, rid, job.failed, log=self.log)
         if wait.kind == "feedback":
             fields = {"rampId": job.csi_id, "values": job.values, "time": job.time}
         else:
             fields = self._job_fields(job)
-        return _reply(ctl, wait.request, fields)
+        return _reply(ctl, wait.request, fields, log=self.log)
 
     # ------------------------------------------------------------ helpers
 

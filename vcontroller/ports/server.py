@@ -521,7 +521,7 @@ class CsiPort:
         self.station = station
         self.cfg = cfg
         self.log = log
-        self.service = CsiService(station)
+        self.service = CsiService(station, log=log)
         self.conns: dict[int, TcpConnection] = {}
         self.sessions: dict[int, object] = {}
         self._next = 0

@@ -14,8 +14,9 @@ import errno
 import select
 import selectors
 import socket
-import sys
 from collections.abc import Callable
+
+from vcontroller.log import log_stderr
 
 __all__ = [
     "MAX_PENDING_OUT",
@@ -33,10 +34,6 @@ __all__ = [
 RECV_BYTES = 1 << 16
 MAX_PENDING_OUT = 16 << 20  # a client that stops reading its replies is dropped past this
 _QUICKACK = getattr(socket, "TCP_QUICKACK", None)
-
-
-def log_stderr(message: str) -> None:
-    sys.stderr.write(f"vcontroller: {message}\n")
 
 
 def peer_text(addr) -> str:

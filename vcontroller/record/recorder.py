@@ -56,7 +56,6 @@ finishes the file and exits.
 from __future__ import annotations
 
 import json
-import logging
 import math
 import mmap
 import os
@@ -72,7 +71,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-log = logging.getLogger(__name__)
+from vcontroller.log import Log, log_stderr
 
 # Loop -> writer, one per block: sequence number, rows, dropped rows so far.
 NOTICE = struct.Struct("<QQQ")
@@ -117,7 +116,8 @@ class Recorder:
     ``"wait"`` (for as-fast-as-possible runs: wait for the writer).  ``attrs`` become file
     attributes; the station passes ``station`` (its name), ``system_units`` and
     ``station_file`` (the station file's text).  Signals are ``(name, unit, dimension)``
-    tuples or ``SignalInfo``-like objects.
+    tuples or ``SignalInfo``-like objects.  ``log`` gets the line saying the writer was lost
+    (default: stderr, vcontroller/log.py).
     """
 
     def __init__(
@@ -133,8 +133,10 @@ class Recorder:
         on_full: Literal["drop", "wait"] = "drop",
         overwrite: bool = False,
         start_timeout: float = 60.0,
+        log: Log | None = None,
     ) -> None:
         self.path = Path(path)
+        self.log = log or log_stderr
         self.signals: tuple[tuple[str, str, str], ...] = tuple(_signal_triplet(s) for s in signals)
         names = [s[0] for s in self.signals]
         if len(set(names)) != len(names):
@@ -403,7 +405,7 @@ class Recorder:
         if self.error is None:
             code = self._proc.poll() if self._proc is not None else None
             self.error = f"recording writer for {self.path} {_exit_text(code)}; not recording"
-            log.error("%s", self.error)
+            self.log(self.error)
 
     # -- the end ---------------------------------------------------------------------------
 

@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import math
 import struct
-import sys
 import time as _time
 import traceback
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
+from vcontroller.log import log_stderr
 from vcontroller.station import layout as L
 from vcontroller.station.codegen import StationProgram
 from vcontroller.station.control import (
@@ -53,10 +53,6 @@ class FaultRecord:
     unit: str
     tick: int
     message: str
-
-
-def _log_stderr(message: str) -> None:
-    sys.stderr.write(f"vcontroller: {message}\n")
 
 
 def _number(value, what: str) -> float:
@@ -119,7 +115,7 @@ class StationRuntime:
         self.cfg = program.cfg
         self.name = program.cfg.name
         self.system_rate = program.cfg.system_rate
-        self.log = log or _log_stderr
+        self.log = log or log_stderr
         self.fn = program.make_function()
         self.ix = program.index()
         self.S: list = [list(v) if isinstance(v, list) else v for v in program.initial]
