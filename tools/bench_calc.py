@@ -9,7 +9,7 @@
   statements with syntax errors, a stray character per line, both inside a block, and a
   script declaring more state than the cap (``hostile_*`` keys, s).
 
-Targets (issue 2): ≤ 0.5 µs/tick and within 2x of hand-written; compile ≤ 50 ms;
+Targets: ≤ 0.5 µs/tick and within 2x of hand-written; compile ≤ 50 ms;
 `vcontroller check` ≤ 0.3 s wall; a 100 KB hostile script checks in about 1 s.  The machine
 is shared: compare the ratios.
 """

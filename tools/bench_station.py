@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Station benchmarks (issue #3 §9); prints one JSON document.
+"""Station benchmarks; prints one JSON document.
 
 ``fast``      µs per tick of the fast clock (``run_fast``, the loop ``vcontroller run --clock
               fast`` uses, in this process) for stations/uniaxial.toml (target <= 6 µs) and

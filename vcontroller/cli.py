@@ -11,6 +11,8 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 
+__all__ = ["build_parser", "main"]
+
 
 def _check(args: argparse.Namespace) -> int:
     from vcontroller.commands.check import run

@@ -29,7 +29,7 @@ from vcontroller.calc.builtins import BUILTIN_FUNCTIONS, BUILTINS
 from vcontroller.calc.diagnostics import DiagnosticBag, Span
 from vcontroller.calc.folding import fold_binary
 from vcontroller.calc.pragmas import ParamDoc, Pragmas, SignalDoc, scan_pragmas
-from vcontroller.calc.runtime import to_int, wrap32
+from vcontroller.calc.runtime import DEFAULT_BUDGET, to_int, wrap32
 from vcontroller.calc.values import Abort, Val, lit, quote, safe_comment
 from vcontroller.text import did_you_mean
 
@@ -54,7 +54,6 @@ __all__ = [
 ]
 
 BUILTIN_SIGNALS = ("Time", "System Tick Count")
-DEFAULT_BUDGET = 100_000
 MAX_ARRAY = 1 << 20
 # All the state one script may hold, in elements: declared variables and arrays, delay()
 # buffers and filter() states (parameter arrays come from the host, already in memory).  Each

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 __all__ = [
+    "DEFAULT_BUDGET",
     "INF",
     "INT_MAX",
     "INT_MIN",
@@ -43,6 +44,8 @@ INF = math.inf
 NAN = math.nan
 INT_MIN = -(1 << 31)
 INT_MAX = (1 << 31) - 1
+# operations a calculation's loops may run per tick (station.calc_budget's default)
+DEFAULT_BUDGET = 100_000
 
 
 class CalcFault(Exception):

@@ -12,6 +12,16 @@ import csv
 import json
 import sys
 
+__all__ = [
+    "CHUNK",
+    "UsageError",
+    "parse_assignment",
+    "parse_number",
+    "parse_param",
+    "read_inputs_csv",
+    "run",
+]
+
 CHUNK = 1 << 16
 
 

@@ -11,6 +11,8 @@ import argparse
 import sys
 from pathlib import Path
 
+__all__ = ["check_calc", "check_station_file", "run", "station_source"]
+
 
 def check_calc(path: str, rate: int) -> tuple[int, int, str]:
     """(errors, warnings, rendered diagnostics) of one calculation script."""

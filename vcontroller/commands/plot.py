@@ -10,6 +10,8 @@ import argparse
 import sys
 from pathlib import Path
 
+__all__ = ["add_arguments", "run"]
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``vcontroller plot``."""

@@ -8,6 +8,24 @@ import shlex
 import sys
 from pathlib import Path
 
+__all__ = [
+    "EPILOG",
+    "EXIT_ERROR",
+    "EXIT_OK",
+    "EXIT_RECORDING_LOST",
+    "EXIT_STATION_FAULT",
+    "add_arguments",
+    "close_recording",
+    "command_line",
+    "effective_overrides",
+    "hybrid_clients",
+    "load_runtime",
+    "open_services",
+    "port_overrides",
+    "run",
+    "start_recording",
+]
+
 EXIT_OK = 0
 EXIT_ERROR = 1  # the station file, the ports or the recording could not be set up
 EXIT_STATION_FAULT = 3  # a calculation fault, an interlock or a stopping limit (docs/running.md)

@@ -13,6 +13,8 @@ import ctypes
 import time
 from array import array
 
+__all__ = ["SPIN_MARGIN_NS", "STRATEGIES", "Lateness", "RealtimeClock", "set_timer_slack"]
+
 STRATEGIES = ("sleep", "sleep-spin", "spin")
 SPIN_MARGIN_NS = 150_000
 _HIST_BINS = 200_000  # 1 µs bins up to 200 ms; beyond that counts in the last bin

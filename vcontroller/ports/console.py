@@ -29,6 +29,8 @@ from vcontroller.lines import LineBuffer, LineTooLong
 from vcontroller.ports.transport import Hub, TcpConnection, TcpListener
 from vcontroller.station.control import StationError
 
+__all__ = ["EVENT", "HELP", "MAX_LINE", "MAX_PTY_PENDING", "Console", "ConsoleCommands", "Session"]
+
 MAX_LINE = 4096
 MAX_PTY_PENDING = 1 << 16  # output waiting for a pty nobody reads is dropped past this
 EVENT = "* "  # the start of a pushed event line (and of the greeting)

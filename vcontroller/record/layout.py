@@ -31,6 +31,18 @@ from __future__ import annotations
 
 import re
 
+__all__ = [
+    "FORMAT",
+    "FORMAT_VERSION",
+    "STATE_CLOSED",
+    "STATE_RECORDING",
+    "STATE_STATION_LOST",
+    "STATE_TERMINATED",
+    "TIME",
+    "escape",
+    "unescape",
+]
+
 FORMAT = "vcontroller-recording"
 FORMAT_VERSION = 1
 TIME = "time"

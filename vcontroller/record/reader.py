@@ -22,6 +22,18 @@ import numpy as np
 from vcontroller.record import layout
 from vcontroller.record.provenance import Provenance
 
+__all__ = [
+    "STATE_WRITER_LOST",
+    "Recording",
+    "RecordingError",
+    "UnknownSignalError",
+    "open_recording",
+    "read_provenance",
+    "read_recording",
+    "recording_signals",
+    "repair_recording",
+]
+
 STATE_WRITER_LOST = "writer lost"  # set by repair_recording on a file its writer never finished
 
 

@@ -31,6 +31,8 @@ from vcontroller import __version__
 from vcontroller.record import layout
 from vcontroller.record.recorder import ACK, CLOSE_SEQ, CONFIG_LEN, FAILED, NOTICE, READY
 
+__all__ = ["LIBVER", "MAX_BATCH_BYTES", "FileWriter", "main", "serve"]
+
 # HDF5 format bounds: v110 is the oldest format with SWMR, and capping it there keeps the files
 # readable by HDF5 1.10+ (MATLAB, older h5py) rather than only by the library that wrote them.
 LIBVER = ("v110", "v110")

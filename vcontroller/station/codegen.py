@@ -396,8 +396,8 @@ class TickGenerator:
         sv(n.bal, float(c.balance), "valve balance (V)")
         lo, hi = sorted(((-VALVE_LIMIT - c.balance) / c.polarity,
                          (VALVE_LIMIT - c.balance) / c.polarity))
-        sv(n.ulo, lo, "PIDF output at -10 V")
-        sv(n.uhi, hi, "PIDF output at +10 V")
+        sv(n.ulo, lo, f"PIDF output at -{VALVE_LIMIT:g} V")
+        sv(n.uhi, hi, f"PIDF output at +{VALVE_LIMIT:g} V")
         sv(n.sp, float(c.setpoint), "setpoint reached")
         sv(n.spt, float(c.setpoint), "setpoint target")
         sv(n.sps, math.inf, "setpoint step per tick")

@@ -15,6 +15,8 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
+__all__ = ["ChannelInfo", "LimitInfo", "ModeInfo", "SignalInfo", "StationControl", "StationError"]
+
 
 class StationError(Exception):
     """A request the station refuses, with the message a 793 operator would see."""

@@ -15,6 +15,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from vcontroller.calc.runtime import DEFAULT_BUDGET
+
 __all__ = [
     "DEFAULT_OPERATION_BUDGET",
     "EV_FAULT",
@@ -48,7 +50,7 @@ __all__ = [
 # ----------------------------------------------------------------- constants
 VALVE_LIMIT = 10.0  # a valve Output spans +-10 V (flextest-793.md: the servovalve drive)
 TWO_OVER_PI = 2.0 / math.pi  # triangle wave = 2/pi * asin(sin(phase))
-DEFAULT_OPERATION_BUDGET = 100_000  # per-tick operation budget of a calculation's loops
+DEFAULT_OPERATION_BUDGET = DEFAULT_BUDGET  # per-tick operation budget of a calculation's loops
 
 # station signals every station has (the 793's names)
 STATION_SIGNALS = ("Time", "System Tick Count", "HSM On", "HSM High", "HSM Pressure",

@@ -37,6 +37,16 @@ from vcontroller.station.layout import (
     STOP,
 )
 
+__all__ = [
+    "INVALID_FEEDBACK_MESSAGE",
+    "LARGEST",
+    "MAX_TICKS",
+    "FaultRecord",
+    "RecordingBuffer",
+    "StationRuntime",
+    "wall_clock",
+]
+
 INVALID_FEEDBACK_MESSAGE = ("Cannot turn on hydraulic power because one or more of the control "
                             "channels has an INVALID active feedback.")
 

@@ -15,6 +15,7 @@ import re
 from dataclasses import dataclass
 from typing import Any
 
+from vcontroller.station.layout import DEFAULT_OPERATION_BUDGET, VALVE_LIMIT
 from vcontroller.station.toml_lines import line_of
 from vcontroller.text import did_you_mean, show
 
@@ -112,7 +113,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "units": Key("str", doc="a note on the units the station works in"),
         "description": Key("text", doc="what the station is"),
         "seed": Key("int", default=0, doc="noise seed (vcontroller run --seed overrides it)"),
-        "calc_budget": Key("int", default=100_000, unit="ops",
+        "calc_budget": Key("int", default=DEFAULT_OPERATION_BUDGET, unit="ops",
                            doc="per-tick operation budget of loops in calculations"),
     },
     "signal": {
@@ -142,7 +143,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "feedback": Key("str", True, doc="the feedback signal of this mode"),
         "P": Key("num", default=0.0, unit="V/{feedback}", doc="proportional gain, on the error"),
         "I": Key("num", default=0.0, unit="V/({feedback} s)",
-                 doc="integral gain, on the error (anti-windup at +-10 V)"),
+                 doc=f"integral gain, on the error (anti-windup at +-{VALVE_LIMIT:g} V)"),
         "D": Key("num", default=0.0, unit="V s/{feedback}",
                  doc="derivative gain, on the rate of the feedback"),
         "F": Key("num", default=0.0, unit="V s/{feedback}",

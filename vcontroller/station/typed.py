@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from vcontroller.station.layout import DEFAULT_OPERATION_BUDGET
 from vcontroller.station.schema import (
     ACTIONS,
     COMMAND_TYPES,
@@ -199,7 +200,7 @@ class StationConfig:
     system_rate: int
     description: str = ""
     seed: int = 0
-    calc_budget: int = 100_000
+    calc_budget: int = DEFAULT_OPERATION_BUDGET
     signals: list[SignalCfg] = field(default_factory=list)
     channels: list[ChannelCfg] = field(default_factory=list)
     calculated: list[CalcCfg] = field(default_factory=list)
@@ -231,7 +232,7 @@ def build_config(raw: dict, path: Path, text: str, v: Validator) -> StationConfi
         system_rate=rate,
         description=st.get("description", ""),
         seed=st.get("seed", 0),
-        calc_budget=st.get("calc_budget", 100_000),
+        calc_budget=st.get("calc_budget", DEFAULT_OPERATION_BUDGET),
         raw=raw,
     )
     if cfg.calc_budget < 1:
