@@ -21,6 +21,7 @@ COHERENCE_MIN = 0.8  # bins at or above this coherence form the usable band
 SINE_FRACTION = 0.95  # input variance one sinusoid must explain for a run to be a sine dwell
 MAX_FIT_BINS = 400
 MAX_ORDER = 4
+REFINE = 5  # orders refined by Levenberg–Marquardt after the linear fit ranked them
 
 
 @dataclass
@@ -179,6 +180,7 @@ class Fit:
     cost: float  # weighted relative squared error summed over the fit bins
     bic: float = math.inf
     stable: bool = True
+    refined: bool = True
 
 
 def _sk(G, Zb, Za, wrow, iters: int = 4):
@@ -242,7 +244,7 @@ def _levenberg(resid_jac, p0: np.ndarray, iters: int = 60) -> np.ndarray:
 
 
 def fit_order(frf: FRF, sel: np.ndarray, rate: float, nb: int, na: int,
-              delay: float | None, delay_max: float) -> Fit:
+              delay: float | None, delay_max: float, refine: bool = True) -> Fit:
     """Best delay and coefficients for one order: grid + SK, then Levenberg–Marquardt."""
     fr, Hm, w = frf.f[sel], frf.H[sel], frf.weight[sel]
     mag = np.maximum(np.abs(Hm), 1e-300)
@@ -286,7 +288,7 @@ def fit_order(frf: FRF, sel: np.ndarray, rate: float, nb: int, na: int,
 
     p0 = np.array(([tau / tick] if free else []) + [*num, *den[1:]])
     try:
-        p = _levenberg(resid_jac, p0)
+        p = _levenberg(resid_jac, p0) if refine else p0
     except (ValueError, np.linalg.LinAlgError, FloatingPointError):
         p = p0
     if free and p[0] < 0:  # the delay is a pure delay: refit at 0
@@ -299,7 +301,7 @@ def fit_order(frf: FRF, sel: np.ndarray, rate: float, nb: int, na: int,
     poles = np.roots(den) if na else np.array([])
     stable = bool(np.all(np.abs(poles) < 1.0 - 1e-9))
     return Fit(nb, na, np.asarray(num, float), np.asarray(den, float), float(tau), cost,
-               stable=stable)
+               stable=stable, refined=refine)
 
 
 def fit_bins(frf: FRF, band: np.ndarray) -> np.ndarray:
@@ -331,22 +333,28 @@ def select_order(frf: FRF, sel: np.ndarray, rate: float, order: tuple[int, int] 
         cands = [order]
     else:
         cands = [(nb, na) for na in range(MAX_ORDER + 1) for nb in range(na + 1)]
-    fits = []
-    for nb, na in cands:
-        k = nb + 1 + na + (1 if delay is None else 0)
-        if k >= n_eq:
-            continue
-        ft = fit_order(frf, sel, rate, nb, na, delay, tmax)
-        rss = max(ft.cost, 1e-300)
-        ft.bic = n_eq * math.log(rss / n_eq) + k * math.log(n_eq)
-        fits.append(ft)
+
+    def scored(ft: Fit) -> Fit:
+        k = ft.nb + 1 + ft.na + (1 if delay is None else 0)
+        ft.bic = n_eq * math.log(max(ft.cost, 1e-300) / n_eq) + k * math.log(n_eq)
+        return ft
+
+    cands = [(nb, na) for nb, na in cands if nb + 1 + na + (delay is None) < n_eq]
+    # every order by the linear fit; the REFINE best of them refined (the fit's cost)
+    fits = [scored(fit_order(frf, sel, rate, nb, na, delay, tmax, refine=len(cands) == 1))
+            for nb, na in cands]
+    if len(fits) > 1:
+        ranked = sorted(range(len(fits)), key=lambda i: fits[i].bic)[:REFINE]
+        for i in ranked:
+            fits[i] = scored(fit_order(frf, sel, rate, fits[i].nb, fits[i].na, delay, tmax))
+    fits = [ft for ft in fits if ft.refined] + [ft for ft in fits if not ft.refined]
     if not fits:
         raise IdentError(f"too few FRF points ({len(sel)}) for the order asked")
     good = [ft for ft in fits if ft.stable]
     if not good:
         raise IdentError("every fitted model is unstable: the data do not look like a stable "
                          "loop (check --input/--output)")
-    best = min(good, key=lambda ft: ft.bic)
+    best = min(good, key=lambda ft: (not ft.refined, ft.bic))
     return best, fits
 
 

@@ -94,7 +94,7 @@ class Identification:
                     "bins": int(self.band.sum())},
             "quality": self.quality,
             "candidates": [{"nb": c.nb, "na": c.na, "bic": c.bic, "delay_s": c.delay,
-                            "stable": c.stable} for c in self.candidates],
+                            "stable": c.stable, "refined": c.refined} for c in self.candidates],
             "sources": self.sources,
             "estimation": [r.source for r in self.estimation],
             "validation": [r.source for r in self.validation],

@@ -1,0 +1,80 @@
+"""The identified filter as a station's `[[calculated]]` block for calcs/plant/delay_filter.calc.
+
+The script computes ``y = delay(filter(x, b, a), n)``: an IIR filter and a whole number of
+ticks.  A fitted delay of D ticks is written as n = max(0, ⌊D − ½⌋) ticks plus a first-order
+Thiran all-pass (η + z⁻¹)/(1 + η z⁻¹), η = (1 − d)/(1 + d), for the rest d = D − n ∈ [½, 3⁄2)
+(Thiran 1971: maximally flat group delay d, magnitude exactly 1), folded into b and a.  So the
+block holds the fitted order plus one, and its FRF departs from the fit only by the all-pass's
+phase error, reported as ``snippet_frf_error_max`` (docs/identification.md).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from vcontroller.ident.estimate import model_frf
+from vcontroller.ident.study import Identification
+
+SCRIPT = "../calcs/plant/delay_filter.calc"  # as seen from a file in stations/
+NAME = "Loading train delay"
+BIND_INPUT = "Piston Displacement"  # what stations/uniaxial.toml wires into the script
+BIND_OUTPUT = "Actuator Displacement"
+
+
+def station_filter(ident: Identification) -> tuple[list[float], list[float], int, float]:
+    """(b, a, n, d): the script's parameters and the fractional ticks the all-pass holds."""
+    ticks = ident.delay * ident.rate
+    n = max(0, int(math.floor(ticks - 0.5)))
+    d = ticks - n
+    num, den = np.asarray(ident.num, float), np.asarray(ident.den, float)
+    if d > 1e-9:
+        eta = (1.0 - d) / (1.0 + d)
+        num, den = np.convolve(num, [eta, 1.0]), np.convolve(den, [1.0, eta])
+    return [float(v) for v in num], [float(v) for v in den], n, float(d)
+
+
+def snippet_error(ident: Identification) -> float:
+    """Largest relative difference of the block's FRF from the fit over the usable band."""
+    b, a, n, _ = station_filter(ident)
+    f = ident.frf.f[ident.band]
+    Hs = model_frf(b, a, n / ident.rate, f, ident.rate)
+    Hf = ident.response(f)
+    return float(np.max(np.abs(Hs - Hf) / np.abs(Hf)))
+
+
+def _num(v: float) -> str:
+    return repr(float(v))
+
+
+def station_snippet(ident: Identification, *, name: str = NAME, script: str = SCRIPT,
+                    bind_input: str = BIND_INPUT, bind_output: str = BIND_OUTPUT) -> str:
+    """The TOML block, ready to paste over the station's delay filter."""
+    b, a, n, d = station_filter(ident)
+    lo, hi = ident.band_edges()
+    sources = ", ".join(ident.sources)
+    q = ident.quality
+    lines = [
+        f"# identified by `vcontroller identify` from {sources}",
+        f"# {ident.input_name!r} -> {ident.output_name!r} at {ident.rate:g} Hz (the station's "
+        "system rate must be the same): delay",
+        f"# {ident.delay * 1e3:.4g} ms = {n} tick(s) + a {d:.3f}-tick Thiran all-pass folded "
+        f"into b, a; order {ident.fit.nb},{ident.fit.na}; DC gain {ident.dc_gain:.5g};",
+        f"# usable band {lo:.3g}-{hi:.3g} Hz; held-out NRMSE "
+        f"{q.get('nrmse_heldout', math.nan) * 100:.2f} %; this block's FRF is within "
+        f"{snippet_error(ident) * 100:.2f} % of the fit there",
+        "[[calculated]]",
+        f"name = {_toml_str(name)}",
+        f"script = {_toml_str(script)}",
+        "params = { b = [" + ", ".join(_num(v) for v in b) + "], a = ["
+        + ", ".join(_num(v) for v in a) + f"], n = {n} }}",
+        f"bind = {{ \"Command\" = {_toml_str(bind_input)}, \"Displacement\" = "
+        f"{_toml_str(bind_output)} }}",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _toml_str(s: str) -> str:
+    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
