@@ -19,7 +19,7 @@ def excitation(rate: float, seconds: float, band: float, seed: int, rms: float =
     from scipy.signal import butter, sosfilt
 
     rng = np.random.default_rng(seed)
-    n = int(round(rate * seconds))
+    n = round(rate * seconds)
     sos = butter(4, band, fs=rate, output="sos")
     u = sosfilt(sos, rng.standard_normal(n + 2048))[2048:]
     return u * (rms / np.std(u))

@@ -172,8 +172,9 @@ def read_h5(path: Path, wanted: list[str]) -> Table:
         names = [n for n in dict.fromkeys(wanted) if n in available]
         names += [n for n in available if _flag_kind(n) and n not in names]
         rec = read_recording(path, names)
-    except (RecordingError, OSError) as exc:
-        raise IdentError(f"{path}: {exc}") from None
+    except (RecordingError, OSError, RuntimeError, KeyError, ValueError) as exc:
+        # h5py reports a damaged file as OSError or RuntimeError, depending on the damage
+        raise IdentError(f"{path}: not a readable recording ({exc})") from None
     cols = {n: np.asarray(rec.signals[n], dtype=float) for n in names}
     cols_all = {n: cols[n] for n in names}
     missing = [n for n in wanted if n not in available]
@@ -209,8 +210,12 @@ def _find(table: Table, name: str, what: str) -> str:
 
 
 def detect_rate(time: np.ndarray, source: str) -> float:
-    """The sample rate the time column says: 1 / mean of the steps near the median one
-    (dropouts are left out; rounding of printed stamps averages away)."""
+    """The sample rate the time column says.
+
+    Each step counts one period, or, beyond GAP_FACTOR median steps (missing rows), as many
+    as it spans; the period is the least-squares slope of time over that count, so printed
+    stamps' rounding and jitter average away and dropouts do not bias it.
+    """
     t = time[np.isfinite(time)]
     steps = np.diff(t)
     if len(steps) < 2:
@@ -220,8 +225,10 @@ def detect_rate(time: np.ndarray, source: str) -> float:
         raise IdentError(f"{source}: the time column does not increase (row {k + 2}: "
                          f"{t[k]:g} s then {t[k + 1]:g} s)")
     med = float(np.median(steps))
-    regular = steps[steps <= GAP_FACTOR * med]
-    rate = 1.0 / float(np.mean(regular))
+    periods = np.where(steps > GAP_FACTOR * med, np.rint(steps / med), 1.0)
+    k = np.concatenate(([0.0], np.cumsum(periods)))
+    kc, tc = k - k.mean(), t - t.mean()
+    rate = float(kc @ kc) / float(kc @ tc)
     if abs(rate - round(rate)) <= 1e-5 * rate:
         rate = float(round(rate))
     return rate

@@ -57,7 +57,7 @@ def detrend(x: np.ndarray) -> np.ndarray:
 def window_length(runs: list[Run]) -> int:
     """Hann window: about 2 s, halved until at least 8 windows fit in the valid data."""
     rate = runs[0].rate
-    n = 1 << max(6, int(round(math.log2(max(rate * 2.0, 64)))))
+    n = 1 << max(6, round(math.log2(max(rate * 2.0, 64))))
     while n > 64:
         count = sum(max(0, (b - a - n) // (n // 2) + 1) for r in runs for a, b in r.segments(n))
         if count >= 8:
@@ -181,6 +181,9 @@ class Fit:
     bic: float = math.inf
     stable: bool = True
     refined: bool = True
+    # a zero outside the unit circle with Re z > 0 lags the phase at low frequency just like
+    # a delay: such a fit hides part of the delay in num, so it is no candidate
+    delay_in_numerator: bool = False
 
 
 def _sk(G, Zb, Za, wrow, iters: int = 4):
@@ -300,8 +303,10 @@ def fit_order(frf: FRF, sel: np.ndarray, rate: float, nb: int, na: int,
         cost = _cost(num, den, tau, fr, rate, Hm, w)
     poles = np.roots(den) if na else np.array([])
     stable = bool(np.all(np.abs(poles) < 1.0 - 1e-9))
+    zeros = np.roots(num) if nb and np.any(num) else np.array([])
+    hidden = bool(np.any((np.abs(zeros) > 1.0) & (zeros.real > 0)))
     return Fit(nb, na, np.asarray(num, float), np.asarray(den, float), float(tau), cost,
-               stable=stable, refined=refine)
+               stable=stable, refined=refine, delay_in_numerator=hidden)
 
 
 def fit_bins(frf: FRF, band: np.ndarray) -> np.ndarray:
@@ -326,7 +331,8 @@ def delay_upper(frf: FRF, sel: np.ndarray) -> float:
 
 def select_order(frf: FRF, sel: np.ndarray, rate: float, order: tuple[int, int] | None,
                  delay: float | None) -> tuple[Fit, list[Fit]]:
-    """The fit at --order, or the stable candidate with the lowest BIC."""
+    """The fit at --order, or the stable candidate with the lowest BIC (one that hides delay
+    in its numerator only when every stable one does)."""
     tmax = delay_upper(frf, sel) + 4.0 / rate
     n_eq = 2 * len(sel)
     if order is not None:
@@ -344,13 +350,15 @@ def select_order(frf: FRF, sel: np.ndarray, rate: float, order: tuple[int, int] 
     fits = [scored(fit_order(frf, sel, rate, nb, na, delay, tmax, refine=len(cands) == 1))
             for nb, na in cands]
     if len(fits) > 1:
-        ranked = sorted(range(len(fits)), key=lambda i: fits[i].bic)[:REFINE]
+        ranked = sorted(range(len(fits)), key=lambda i: (
+            not fits[i].stable or fits[i].delay_in_numerator, fits[i].bic))[:REFINE]
         for i in ranked:
             fits[i] = scored(fit_order(frf, sel, rate, fits[i].nb, fits[i].na, delay, tmax))
     fits = [ft for ft in fits if ft.refined] + [ft for ft in fits if not ft.refined]
     if not fits:
         raise IdentError(f"too few FRF points ({len(sel)}) for the order asked")
-    good = [ft for ft in fits if ft.stable]
+    good = [ft for ft in fits if ft.stable and not ft.delay_in_numerator] or [
+        ft for ft in fits if ft.stable]
     if not good:
         raise IdentError("every fitted model is unstable: the data do not look like a stable "
                          "loop (check --input/--output)")
@@ -366,7 +374,7 @@ def simulate(num, den, delay: float, rate: float, u: np.ndarray, pad: int = 0) -
     samples beyond the impulse response's settling so nothing wraps around: the model's
     H(e^{jωΔt}) applied exactly, fractional delay included."""
     n = len(u)
-    m = 1 << int(math.ceil(math.log2(n + pad + 1)))
+    m = 1 << math.ceil(math.log2(n + pad + 1))
     f = np.fft.rfftfreq(m, 1.0 / rate)
     return np.fft.irfft(np.fft.rfft(u, m) * model_frf(num, den, delay, f, rate), m)[:n]
 
@@ -378,7 +386,7 @@ def settle_samples(num, den, rate: float, delay: float) -> int:
     if len(den) > 1:
         r = float(np.max(np.abs(np.roots(den))))
         k = math.log(1e-3) / math.log(r) if 0 < r < 1 else 0.0
-    return int(math.ceil(k + delay * rate)) + 8
+    return math.ceil(k + delay * rate) + 8
 
 
 def nrmse(runs: list[Run], num, den, delay: float) -> tuple[float, int]:

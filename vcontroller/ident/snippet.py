@@ -26,7 +26,7 @@ BIND_OUTPUT = "Actuator Displacement"
 def station_filter(ident: Identification) -> tuple[list[float], list[float], int, float]:
     """(b, a, n, d): the script's parameters and the fractional ticks the all-pass holds."""
     ticks = ident.delay * ident.rate
-    n = max(0, int(math.floor(ticks - 0.5)))
+    n = max(0, math.floor(ticks - 0.5))
     d = ticks - n
     num, den = np.asarray(ident.num, float), np.asarray(ident.den, float)
     if d > 1e-9:

@@ -94,7 +94,9 @@ class Identification:
                     "bins": int(self.band.sum())},
             "quality": self.quality,
             "candidates": [{"nb": c.nb, "na": c.na, "bic": c.bic, "delay_s": c.delay,
-                            "stable": c.stable, "refined": c.refined} for c in self.candidates],
+                            "stable": c.stable, "refined": c.refined,
+                            "delay_in_numerator": c.delay_in_numerator}
+                           for c in self.candidates],
             "sources": self.sources,
             "estimation": [r.source for r in self.estimation],
             "validation": [r.source for r in self.validation],
@@ -224,6 +226,6 @@ def xcorr_delay(runs: list[Run]) -> float | None:
         return None
     a, b, r = best
     u, y = est.detrend(r.u[a:b]), est.detrend(r.y[a:b])
-    m = 1 << int(math.ceil(math.log2(2 * len(u))))
+    m = 1 << math.ceil(math.log2(2 * len(u)))
     c = np.fft.irfft(np.conj(np.fft.rfft(u, m)) * np.fft.rfft(y, m), m)[: len(u)]
     return float(int(np.argmax(c)) / r.rate)

@@ -1,0 +1,10 @@
+"""Identification tests: make the shared helpers in tests/ident importable."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+if str(HERE) not in sys.path:
+    sys.path.insert(0, str(HERE))
