@@ -195,14 +195,16 @@ def test_too_little_excitation_is_refused(tmp_path, capsys):
 
 
 def test_narrow_excitation_warns_with_the_usable_band(tmp_path):
-    """Noise up to 8 Hz only: the band is reported, and the bandwidth flagged as extrapolated."""
-    t, u, y = plant_data(RATE, 40.0, FN, ZETA, TAU, seed=12, band=8.0, noise=0.02)
+    """Noise up to 3 Hz only: the usable band stops below the plant's bandwidth, which the
+    fit then extrapolates: reported, with the band, and the data still identified in it."""
+    t, u, y = plant_data(RATE, 40.0, FN, ZETA, TAU, seed=12, band=3.0, noise=0.02)
     path = write_csv(tmp_path / "narrow.csv", t, u, y)
     doc = identify_json(tmp_path, [path])
     lo, hi = doc["frf"]["band_hz"]
-    assert lo < 1.0 and 8.0 < hi < 30.0
-    assert any("usable band" in w or "extrapolated" in w for w in doc["warnings"])
-    assert abs(doc["delay_s"] - TAU) < 2e-3  # the lag and the delay blur below 8 Hz
+    assert lo < 1.0 and 3.0 < hi < BW
+    assert any("extrapolated" in w and f"to {hi:.3g} Hz" in w for w in doc["warnings"])
+    f = np.linspace(0.5, 3.0, 20)
+    assert np.max(np.abs(evaluate(doc, f) / true_frf(f, FN, ZETA, TAU) - 1)) < 0.03
 
 
 def test_bad_input_never_a_traceback(tmp_path, plant_csv):
@@ -377,3 +379,32 @@ def test_the_command_module_imports_no_numpy():
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env(),
                        timeout=60, check=False)
     assert p.stdout.split() == ["False", "False"], p.stderr
+
+
+def test_recording_of_the_uniaxial_station(tmp_path):
+    """`vcontroller run --record` of stations/uniaxial.toml driven by band-limited noise (a
+    profile command), identified from the HDF5 file: its closed displacement loop has DC gain
+    1 (P control of an integrating actuator), and the fit predicts held-out data to within
+    its 5 µm LVDT noise and quantisation (~1 % of this 0.5 mm rms motion), allowed 3 %."""
+    shutil.copytree(ROOT / "calcs", tmp_path / "calcs")
+    (tmp_path / "stations").mkdir()
+    u = excitation(RATE, 30.0, 10.0, seed=5, rms=0.5)
+    t = 1.5 + np.arange(len(u)) / RATE
+    u = u * np.minimum(1.0, (t - 1.5) / 0.5)  # fade in: the error detector holds at 5 mm
+    with open(tmp_path / "stations" / "noise.csv", "w") as fh:
+        fh.write("time,value\n0,0\n")
+        np.savetxt(fh, np.column_stack([t, u]), delimiter=",", fmt="%.9g")
+    text = (ROOT / "stations" / "uniaxial.toml").read_text()
+    cyclic = text[text.index('  type = "cyclic"'):text.index("  cycles = 0")]
+    station = tmp_path / "stations" / "noise.toml"
+    station.write_text(text.replace(cyclic, '  type = "profile"\n  file = "noise.csv"\n'))
+    rec = tmp_path / "run.h5"
+    p = vcontroller("run", str(station), "--clock", "fast", "--duration", "32", "--record",
+                    str(rec), "--quiet", "--no-ports")
+    assert p.returncode == 0, p.stderr
+    doc = identify_json(tmp_path, [rec])
+    assert doc["rate_hz"] == 1024
+    assert not [w for w in doc["warnings"] if "clipped" in w or "tripped" in w]
+    assert abs(doc["dc_gain"] - 1.0) < 0.02
+    assert doc["quality"]["nrmse_heldout"] < 0.03
+    assert doc["frf"]["band_hz"][1] > 10.0

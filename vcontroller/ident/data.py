@@ -283,8 +283,11 @@ def clipped_mask(x: np.ndarray) -> np.ndarray:
     """Samples on a flat top at the signal's extreme (saturation), with a small margin.
 
     A stretch of at least 3 samples exactly at the maximum (or minimum) is clipping when the
-    signal arrives at it fast: entry slope × length / 4 above 0.1 % of the span.  A slow,
-    quantised peak (an LVDT's last bit) dwells on its top level, but arrives slowly.
+    signal arrives at it fast: entry slope × length / 4 above 0.1 % of the span and above two
+    quantisation steps.  A slow, quantised peak (an LVDT's last bit) dwells on its top level,
+    but arrives at most a step or two at a time.  And the top must be hit twice or more, or
+    once for 8 samples or more: a noisy signal's one highest peak may sit on its top level for
+    a few samples by chance, a limit flattens every peak that reaches it.
     """
     n = len(x)
     mask = np.zeros(n, dtype=bool)
@@ -296,10 +299,15 @@ def clipped_mask(x: np.ndarray) -> np.ndarray:
     if span <= 0:
         return mask
     tol = 1e-9 * span
+    steps = np.abs(np.diff(x[fin]))
+    steps = steps[steps > tol]
+    lsb = float(steps.min()) if len(steps) else 0.0
+    threshold = max(1e-3 * span, 2.0 * lsb)
     for level in (hi, lo):
         at = np.abs(np.where(fin, x, np.inf) - level) <= tol
         v = np.concatenate(([0], at.astype(np.int8), [0]))
         edges = np.flatnonzero(np.diff(v))
+        runs: list[tuple[int, int]] = []
         for a, b in zip(edges[::2], edges[1::2], strict=True):
             if b - a < 3:
                 continue
@@ -308,7 +316,10 @@ def clipped_mask(x: np.ndarray) -> np.ndarray:
                 slopes.append(abs(x[a - 1] - x[a - 3]) / 2)
             if b + 3 <= n and np.all(fin[b:b + 3]):
                 slopes.append(abs(x[b + 2] - x[b]) / 2)
-            if slopes and max(slopes) * (b - a) / 4 > 1e-3 * span:
+            if slopes and max(slopes) * (b - a) / 4 > threshold:
+                runs.append((a, b))
+        if len(runs) >= 2 or (runs and runs[0][1] - runs[0][0] >= 8):
+            for a, b in runs:
                 mask[max(0, a - CLIP_MARGIN):min(n, b + CLIP_MARGIN)] = True
     return mask
 

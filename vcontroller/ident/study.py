@@ -176,7 +176,7 @@ def identify(paths: list[str | Path], input_name: str, output_name: str, *,
     lo, hi = float(fb.min()), float(fb.max())
     inside = (frf.f >= lo) & (frf.f <= hi)
     holes = int((inside & ~band).sum())
-    if frf.method != "sine dwell" and (holes > 0.2 * inside.sum() or hi < 0.05 * fs):
+    if frf.method != "sine dwell" and holes > 0.2 * inside.sum():
         warnings.append(f"low coherence: usable band {lo:.3g}-{hi:.3g} Hz "
                         f"({int(band.sum())} of {int(inside.sum())} bins there with coherence "
                         f">= {est.COHERENCE_MIN}); the fit holds in that band only")
