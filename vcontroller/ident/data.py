@@ -95,57 +95,58 @@ def _is_number(text: str) -> bool:
     return True
 
 
-def _fast_numbers(lines: list[str], delim: str, ncol: int) -> np.ndarray | None:
+def _fast_numbers(text: str, delim: str, ncol: int) -> np.ndarray | None:
     """All rows complete and numeric: numpy's C parser; anything else: None (cell by cell)."""
+    import io
+
     try:
-        data = np.loadtxt(lines, delimiter=delim, ndmin=2, dtype=float)
+        data = np.loadtxt(io.StringIO(text), delimiter=delim, ndmin=2, dtype=float,
+                          comments="#")
     except ValueError:
         return None
     return data if data.shape[1] == ncol else None
+
+
+def _meaningful(lines: list[str], start: int) -> int:
+    """Index of the first line from ``start`` that is neither blank nor a # comment."""
+    i = start
+    while i < len(lines) and (not lines[i].strip() or lines[i].lstrip().startswith("#")):
+        i += 1
+    return i
 
 
 def read_text(path: Path) -> Table:
     """A comma-, semicolon- or tab-separated export: header of names, optional units row."""
     try:
         with open(path, newline="", encoding="utf-8-sig", errors="replace") as fh:
-            lines = [ln for ln in fh.read().splitlines() if ln.strip() and not ln.startswith("#")]
+            text = fh.read()
     except OSError as exc:
         raise IdentError(f"{path}: {exc.strerror or exc}") from None
-    if len(lines) < 2:
-        raise IdentError(f"{path}: no data rows (expected a header row of names, then rows)")
-    head = lines[0]
+    lines = text.splitlines()
+    h = _meaningful(lines, 0)
+    if h >= len(lines):
+        raise IdentError(f"{path}: empty (expected a header row of names, then rows)")
+    head = lines[h]
     delim = "\t" if "\t" in head else (";" if head.count(";") > head.count(",") else ",")
-    rows = list(csv.reader(lines, delimiter=delim))
-    header = [h.strip() for h in rows[0]]
-    if any(_is_number(h) and h for h in header):
-        raise IdentError(f"{path}: the first row must name the columns (got {lines[0][:60]!r})")
-    names, units = zip(*(split_name(h) for h in header), strict=True)
-    names, units = list(names), list(units)
-    body = rows[1:]
-    if body and not all(_is_number(c) for c in body[0]):  # a units row under the names
-        units = [(c.strip().strip("()[]") or units[i]) if i < len(body[0]) else units[i]
-                 for i, c in enumerate(body[0] + [""] * (len(names) - len(body[0])))]
-        body = body[1:]
+    header = [c.strip() for c in next(csv.reader([head], delimiter=delim))]
+    if any(_is_number(c) and c for c in header):
+        raise IdentError(f"{path}: the first row must name the columns (got {head[:60]!r})")
+    names, units = (list(v) for v in zip(*(split_name(c) for c in header), strict=True))
     if len(set(names)) != len(names):
         raise IdentError(f"{path}: repeated column names in the header")
-    if not body:
-        raise IdentError(f"{path}: no data rows after the header")
     ncol = len(names)
-    data = _fast_numbers(lines[len(rows) - len(body):], delim, ncol)
-    slow = np.full((len(body), ncol), np.nan)
-    for i, row in enumerate(body if data is None else ()):
-        if len(row) > ncol and any(c.strip() for c in row[ncol:]):
-            raise IdentError(f"{path}:{i + 2}: {len(row)} values for {ncol} columns")
-        for j, cell in enumerate(row[:ncol]):
-            cell = cell.strip()
-            if cell:
-                try:
-                    slow[i, j] = float(cell)
-                except ValueError:
-                    raise IdentError(f"{path}:{i + 2}: {cell!r} ({names[j]}) is not a "
-                                     "number") from None
+    first = _meaningful(lines, h + 1)
+    if first < len(lines):
+        row = next(csv.reader([lines[first]], delimiter=delim))
+        if not all(_is_number(c) for c in row):  # a units row under the names
+            row = row + [""] * (ncol - len(row))
+            units = [c.strip().strip("()[]") or units[i] for i, c in enumerate(row[:ncol])]
+            first = _meaningful(lines, first + 1)
+    if first >= len(lines):
+        raise IdentError(f"{path}: no data rows after the header")
+    data = _fast_numbers("\n".join(lines[first:]), delim, ncol)
     if data is None:
-        data = slow
+        data = _slow_numbers(path, lines, first, delim, names)
     cols = {n: data[:, j] for j, n in enumerate(names)}
     unit_map = dict(zip(names, units, strict=True))
     time = None
@@ -157,6 +158,31 @@ def read_text(path: Path) -> Table:
             time = cols.pop(n) * scale
             break
     return Table(str(path), cols, unit_map, time)
+
+
+def _slow_numbers(path: Path, lines: list[str], first: int, delim: str,
+                  names: list[str]) -> np.ndarray:
+    """Cell by cell: empty cells and short rows are NaN (dropouts); text is an error."""
+    ncol = len(names)
+    rows = []
+    for lineno in range(first, len(lines)):
+        line = lines[lineno]
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        cells = next(csv.reader([line], delimiter=delim))
+        if len(cells) > ncol and any(c.strip() for c in cells[ncol:]):
+            raise IdentError(f"{path}:{lineno + 1}: {len(cells)} values for {ncol} columns")
+        vals = [math.nan] * ncol
+        for j, cell in enumerate(cells[:ncol]):
+            cell = cell.strip()
+            if cell:
+                try:
+                    vals[j] = float(cell)
+                except ValueError:
+                    raise IdentError(f"{path}:{lineno + 1}: {cell!r} ({names[j]}) is not a "
+                                     "number") from None
+        rows.append(vals)
+    return np.array(rows, dtype=float).reshape(-1, ncol)
 
 
 def read_h5(path: Path, wanted: list[str]) -> Table:

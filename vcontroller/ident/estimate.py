@@ -21,6 +21,7 @@ COHERENCE_MIN = 0.8  # bins at or above this coherence form the usable band
 SINE_FRACTION = 0.95  # input variance one sinusoid must explain for a run to be a sine dwell
 MAX_FIT_BINS = 400
 MAX_ORDER = 4
+COARSE_BINS = 100  # bins the orders are first ranked on
 REFINE = 5  # orders refined by Levenberg–Marquardt after the linear fit ranked them
 
 
@@ -158,16 +159,28 @@ def sine_dwell(run: Run) -> tuple[float, complex, float] | None:
 
 def zpowers(f: np.ndarray, rate: float, order: int) -> np.ndarray:
     """Columns z^-0 .. z^-order at z = e^{j2πf/rate}."""
-    z1 = np.exp(-2j * np.pi * np.asarray(f) / rate)
-    return z1[:, None] ** np.arange(order + 1)[None, :]
+    z1 = np.exp(-2j * np.pi * np.asarray(f, dtype=float) / rate)
+    out = np.empty((len(z1), order + 1), dtype=complex)
+    out[:, 0] = 1.0
+    for k in range(1, order + 1):
+        out[:, k] = out[:, k - 1] * z1
+    return out
+
+
+def _poly(c: np.ndarray, z1: np.ndarray) -> np.ndarray:
+    """c[0] + c[1] z⁻¹ + ... by Horner, at z⁻¹ = z1."""
+    acc = np.full(z1.shape, c[-1], dtype=complex)
+    for v in c[-2::-1]:
+        acc = acc * z1 + v
+    return acc
 
 
 def model_frf(num, den, delay: float, f: np.ndarray, rate: float) -> np.ndarray:
     """H(e^{jωΔt}) = e^{−jω·delay}·num(e^{−jωΔt})/den(e^{−jωΔt})."""
-    num, den = np.atleast_1d(num), np.atleast_1d(den)
+    num, den = np.atleast_1d(num).astype(float), np.atleast_1d(den).astype(float)
     f = np.asarray(f, dtype=float)
-    return (np.exp(-2j * np.pi * f * delay) * (zpowers(f, rate, len(num) - 1) @ num)
-            / (zpowers(f, rate, len(den) - 1) @ den))
+    z1 = np.exp(-2j * np.pi * f / rate)
+    return np.exp(-2j * np.pi * f * delay) * _poly(num, z1) / _poly(den, z1)
 
 
 @dataclass
@@ -186,23 +199,33 @@ class Fit:
     delay_in_numerator: bool = False
 
 
-def _sk(G, Zb, Za, wrow, iters: int = 4):
-    """Sanathanan–Koerner: linear LS of num - G·(den - 1) = G with weights / |den_prev|."""
+def _sk(G, Zb, Za, wrow, iters: int = 2):
+    """Sanathanan–Koerner: linear LS of num − G·(den − 1) = G, rows weighted by
+    wrow / |den_prev|; G is (T, N), one row per trial delay, solved together (batched QR)."""
     nb1, na = Zb.shape[1], Za.shape[1] - 1
-    scale = wrow.copy()
-    x = None
-    A = np.hstack([Zb, -G[:, None] * Za[:, 1:]]) if na else Zb
+    T, N = G.shape
+    A = np.empty((T, N, nb1 + na), dtype=complex)
+    A[:, :, :nb1] = Zb[None]
+    if na:
+        A[:, :, nb1:] = -G[:, :, None] * Za[None, :, 1:]
+    scale = np.broadcast_to(wrow, (T, N))
     for _ in range(iters):
-        As = A * scale[:, None]
+        As = A * scale[:, :, None]
         rhs = G * scale
-        M = np.vstack([As.real, As.imag])
-        x, *_ = np.linalg.lstsq(M, np.concatenate([rhs.real, rhs.imag]), rcond=None)
+        M = np.concatenate([As.real, As.imag], axis=1)
+        r = np.concatenate([rhs.real, rhs.imag], axis=1)
+        Q, R = np.linalg.qr(M)
+        qtb = np.einsum("tnk,tn->tk", Q, r)
+        try:
+            x = np.linalg.solve(R, qtb[:, :, None])[:, :, 0]
+        except np.linalg.LinAlgError:
+            x = np.stack([np.linalg.lstsq(R[i], qtb[i], rcond=None)[0] for i in range(T)])
         if not na:
             break
-        d = Za @ np.concatenate(([1.0], x[nb1:]))
-        scale = wrow / np.maximum(np.abs(d), 1e-12)
-    num = x[:nb1]
-    den = np.concatenate(([1.0], x[nb1:])) if na else np.array([1.0])
+        d = Za @ np.concatenate([np.ones((T, 1)), x[:, nb1:]], axis=1).T  # (N, T)
+        scale = wrow[None, :] / np.maximum(np.abs(d.T), 1e-12)
+    num = x[:, :nb1]
+    den = np.concatenate([np.ones((T, 1)), x[:, nb1:]], axis=1)
     return num, den
 
 
@@ -247,23 +270,28 @@ def _levenberg(resid_jac, p0: np.ndarray, iters: int = 60) -> np.ndarray:
 
 
 def fit_order(frf: FRF, sel: np.ndarray, rate: float, nb: int, na: int,
-              delay: float | None, delay_max: float, refine: bool = True) -> Fit:
+              delay: float | None, delay_max: float, refine: bool = True,
+              Z: np.ndarray | None = None, start: Fit | None = None) -> Fit:
     """Best delay and coefficients for one order: grid + SK, then Levenberg–Marquardt."""
     fr, Hm, w = frf.f[sel], frf.H[sel], frf.weight[sel]
     mag = np.maximum(np.abs(Hm), 1e-300)
     wrow = np.sqrt(w) / mag
-    Zb, Za = zpowers(fr, rate, nb), zpowers(fr, rate, na)
+    if Z is None or Z.shape[1] <= max(nb, na):
+        Z = zpowers(fr, rate, max(nb, na))
+    Zb, Za = Z[:, :nb + 1], Z[:, :na + 1]
     omega = 2 * np.pi * fr
     grid = np.linspace(0.0, delay_max, 25) if delay is None else np.array([delay])
-    best = None
+    best = None if start is None else (0.0, start.delay, start.num, start.den)
     sw = np.sqrt(w)
-    for tau in grid:
-        E = np.exp(-1j * omega * tau)
-        num, den = _sk(Hm / E, Zb, Za, wrow, iters=2)
-        e = (E * (Zb @ num) / (Za @ den) - Hm) / mag * sw
-        c = float(np.sum(e.real**2 + e.imag**2))
-        if best is None or c < best[0]:
-            best = (c, tau, num, den)
+    if start is None:
+        E = np.exp(-1j * omega[None, :] * grid[:, None])  # (T, N)
+        nums, dens = _sk(Hm[None, :] / E, Zb, Za, wrow)
+        model = E * (nums @ Zb.T) / (dens @ Za.T)
+        e = (model - Hm[None, :]) / mag * sw
+        costs = np.sum(e.real**2 + e.imag**2, axis=1)
+        costs[~np.isfinite(costs)] = np.inf
+        i = int(np.argmin(costs))
+        best = (costs[i], grid[i], nums[i], dens[i])
     _, tau, num, den = best
     free = delay is None
     tick = 1.0 / rate
@@ -346,14 +374,26 @@ def select_order(frf: FRF, sel: np.ndarray, rate: float, order: tuple[int, int] 
         return ft
 
     cands = [(nb, na) for nb, na in cands if nb + 1 + na + (delay is None) < n_eq]
-    # every order by the linear fit; the REFINE best of them refined (the fit's cost)
-    fits = [scored(fit_order(frf, sel, rate, nb, na, delay, tmax, refine=len(cands) == 1))
-            for nb, na in cands]
-    if len(fits) > 1:
+    top = max([MAX_ORDER, *(max(c) for c in cands)])
+    Z = zpowers(frf.f[sel], rate, top)
+    if len(cands) == 1:
+        fits = [scored(fit_order(frf, sel, rate, *cands[0], delay, tmax, Z=Z))]
+    else:
+        # every order by the linear fit on every few bins; the REFINE best of them, from
+        # there, by Levenberg–Marquardt on all bins; the others scored on all bins as they are
+        coarse = sel[:: max(1, len(sel) // COARSE_BINS)]
+        Zc = zpowers(frf.f[coarse], rate, top)
+        fits = [fit_order(frf, coarse, rate, nb, na, delay, tmax, refine=False, Z=Zc)
+                for nb, na in cands]
+        for ft in fits:
+            ft.cost = _cost(ft.num, ft.den, ft.delay, frf.f[sel], rate, frf.H[sel],
+                            frf.weight[sel])
+            scored(ft)
         ranked = sorted(range(len(fits)), key=lambda i: (
             not fits[i].stable or fits[i].delay_in_numerator, fits[i].bic))[:REFINE]
         for i in ranked:
-            fits[i] = scored(fit_order(frf, sel, rate, fits[i].nb, fits[i].na, delay, tmax))
+            fits[i] = scored(fit_order(frf, sel, rate, fits[i].nb, fits[i].na, delay, tmax,
+                                       Z=Z, start=fits[i]))
     fits = [ft for ft in fits if ft.refined] + [ft for ft in fits if not ft.refined]
     if not fits:
         raise IdentError(f"too few FRF points ({len(sel)}) for the order asked")
@@ -376,7 +416,10 @@ def simulate(num, den, delay: float, rate: float, u: np.ndarray, pad: int = 0) -
     n = len(u)
     m = 1 << math.ceil(math.log2(n + pad + 1))
     f = np.fft.rfftfreq(m, 1.0 / rate)
-    return np.fft.irfft(np.fft.rfft(u, m) * model_frf(num, den, delay, f, rate), m)[:n]
+    # num and den on the FFT's grid are their own DFTs
+    H = np.fft.rfft(np.asarray(num, float), m) / np.fft.rfft(np.asarray(den, float), m)
+    H *= np.exp(-2j * np.pi * f * delay)
+    return np.fft.irfft(np.fft.rfft(u, m) * H, m)[:n]
 
 
 def settle_samples(num, den, rate: float, delay: float) -> int:

@@ -14,6 +14,7 @@ from vcontroller.ident.data import IdentError, Run, load_run
 
 HOLDOUT = 0.3  # share of a single run kept for the time-domain check
 MIN_BINS = 6  # usable (coherent) Welch bins below which the study is refused
+XCORR_SAMPLES = 1 << 16  # the cross-correlation delay is read off this many samples at most
 
 
 @dataclass
@@ -225,6 +226,7 @@ def xcorr_delay(runs: list[Run]) -> float | None:
     if best is None:
         return None
     a, b, r = best
+    b = min(b, a + XCORR_SAMPLES)
     u, y = est.detrend(r.u[a:b]), est.detrend(r.y[a:b])
     m = 1 << math.ceil(math.log2(2 * len(u)))
     c = np.fft.irfft(np.conj(np.fft.rfft(u, m)) * np.fft.rfft(y, m), m)[: len(u)]
