@@ -408,3 +408,35 @@ def test_recording_of_the_uniaxial_station(tmp_path):
     assert abs(doc["dc_gain"] - 1.0) < 0.02
     assert doc["quality"]["nrmse_heldout"] < 0.03
     assert doc["frf"]["band_hz"][1] > 10.0
+
+
+def test_into_writes_the_station_with_the_filter_replaced(plant_csv, tmp_path, capsys):
+    import tomllib
+
+    shutil.copytree(ROOT / "calcs", tmp_path / "calcs")
+    (tmp_path / "stations").mkdir()
+    station = tmp_path / "stations" / "uniaxial.toml"
+    shutil.copy(ROOT / "stations" / "uniaxial.toml", station)
+    doc = identify_json(tmp_path, [plant_csv], "--into", str(station), "--station-snippet",
+                        str(tmp_path / "snip.toml"))
+    dest = tmp_path / "stations" / "uniaxial.identified.toml"
+    assert doc["into"] == str(dest)
+    new, old = tomllib.loads(dest.read_text()), tomllib.loads(station.read_text())
+    filt = [c for c in new["calculated"] if c["script"].endswith("delay_filter.calc")]
+    assert len(filt) == 1 and filt[0]["name"] == "Loading train delay"
+    assert filt[0]["bind"] == next(c["bind"] for c in old["calculated"]
+                                   if c["script"].endswith("delay_filter.calc"))
+    st = doc["station_snippet"]
+    assert filt[0]["params"] == {"b": st["b"], "a": st["a"], "n": st["n"]}
+    others = [c for c in new["calculated"] if c is not filt[0]]
+    assert others == [c for c in old["calculated"] if not c["script"].endswith("delay_filter.calc")]
+    p = vcontroller("check", str(dest))
+    assert p.returncode == 0, p.stdout + p.stderr
+    # data at another rate do not go into a 1024 Hz station
+    t, u, y = plant_data(2048.0, 20.0, FN, ZETA, TAU, seed=50)
+    fast = write_csv(tmp_path / "fast.csv", t, u, y)
+    capsys.readouterr()
+    rc = identify_main([str(fast), "--input", "Ch 1 Command", "--output", "Ch 1 Displacement",
+                        "--into", str(station)])
+    assert rc == 1
+    assert "the station runs at 1024 Hz, the data at 2048 Hz" in capsys.readouterr().err

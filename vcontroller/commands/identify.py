@@ -63,6 +63,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", type=Path, metavar="FILE", help="write the result as JSON")
     parser.add_argument("--station-snippet", type=Path, metavar="FILE",
                         help="write the [[calculated]] block for calcs/plant/delay_filter.calc")
+    parser.add_argument("--into", type=Path, metavar="STATION.toml",
+                        help="write STATION.identified.toml beside it: the station with its "
+                        "delay filter's params replaced by the identified ones")
     parser.add_argument("--plot", type=Path, metavar="FILE.png",
                         help="measured vs fitted FRF, coherence and step response")
 
@@ -126,6 +129,12 @@ def run(args: argparse.Namespace) -> int:
                                       "snippet_frf_error_max": snippet_error(ident)}
             sys.stdout.write(f"wrote {args.station_snippet}: paste it over the station's "
                              "delay filter block, then `vcontroller check STATION.toml`\n")
+        if args.into:
+            from vcontroller.ident.snippet import into_station
+
+            dest = into_station(ident, args.into)
+            doc["into"] = str(dest)
+            sys.stdout.write(f"wrote {dest}: `vcontroller check {dest}`, then run it\n")
         if args.plot:
             from vcontroller.ident.plot import write_png
 
@@ -135,6 +144,9 @@ def run(args: argparse.Namespace) -> int:
             args.json.write_text(json.dumps(_finite(doc), indent=2, allow_nan=False) + "\n",
                                  encoding="utf-8")
             sys.stdout.write(f"wrote {args.json}\n")
+    except IdentError as exc:
+        err.write(f"vcontroller identify: error: {exc}\n")
+        return 1
     except OSError as exc:
         err.write(f"vcontroller identify: error: cannot write {exc.filename}: "
                   f"{exc.strerror or exc}\n")

@@ -11,6 +11,7 @@ phase error, reported as ``snippet_frf_error_max`` (docs/identification.md).
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -78,3 +79,55 @@ def station_snippet(ident: Identification, *, name: str = NAME, script: str = SC
 
 def _toml_str(s: str) -> str:
     return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def into_station(ident: Identification, station: str | Path) -> Path:
+    """Write ``<station>.identified.toml`` beside ``station`` (so its relative script paths
+    still resolve) with the delay filter's params replaced by the identified ones; the
+    block's name and bindings stay.  Refused when the station's rate is not the data's."""
+    import tomllib
+
+    from vcontroller.ident.data import IdentError
+
+    station = Path(station)
+    try:
+        text = station.read_text(encoding="utf-8")
+        cfg = tomllib.loads(text)
+    except (OSError, UnicodeDecodeError) as exc:
+        raise IdentError(f"--into {station}: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise IdentError(f"--into {station}: not valid TOML ({exc})") from None
+    rate = cfg.get("station", {}).get("system_rate", 1024)
+    if not isinstance(rate, int | float) or abs(rate - ident.rate) > 1e-9 * ident.rate:
+        raise IdentError(f"--into {station}: the station runs at {rate} Hz, the data at "
+                         f"{ident.rate:g} Hz; b, a and n hold for one rate only")
+    calcs = cfg.get("calculated", [])
+    which = [i for i, c in enumerate(calcs)
+             if str(c.get("script", "")).replace("\\", "/").endswith("delay_filter.calc")]
+    if not which:
+        raise IdentError(f"--into {station}: no [[calculated]] block runs delay_filter.calc; "
+                         "paste the --station-snippet block instead")
+    lines = text.splitlines(keepends=True)
+    heads = [i for i, ln in enumerate(lines) if ln.strip().startswith("[")]
+    blocks = [i for i in heads if lines[i].strip().replace(" ", "") == "[[calculated]]"]
+    start = blocks[which[0]]
+    stop = next((i for i in heads if i > start), len(lines))
+    b, a, n, _ = station_filter(ident)
+    params = ("params = { b = [" + ", ".join(_num(v) for v in b) + "], a = ["
+              + ", ".join(_num(v) for v in a) + f"], n = {n} }}\n")
+    note = (f"# params identified by `vcontroller identify` from {', '.join(ident.sources)}: "
+            f"delay {ident.delay * 1e3:.4g} ms, order {ident.fit.nb},{ident.fit.na}\n")
+    body = lines[start + 1:stop]
+    at = [i for i, ln in enumerate(body) if ln.lstrip().startswith("params")]
+    if at:
+        body[at[0]] = params
+        body.insert(at[0], note)
+    else:
+        body[0:0] = [note, params]
+    out = lines[:start + 1] + body + lines[stop:]
+    dest = station.with_name(f"{station.stem}.identified.toml")
+    try:
+        dest.write_text("".join(out), encoding="utf-8")
+    except OSError as exc:
+        raise IdentError(f"cannot write {dest}: {exc.strerror or exc}") from None
+    return dest
