@@ -373,7 +373,12 @@ def select_order(frf: FRF, sel: np.ndarray, rate: float, order: tuple[int, int] 
         ft.bic = n_eq * math.log(max(ft.cost, 1e-300) / n_eq) + k * math.log(n_eq)
         return ft
 
-    cands = [(nb, na) for nb, na in cands if nb + 1 + na + (delay is None) < n_eq]
+    def nparams(c: tuple[int, int]) -> int:
+        return c[0] + 1 + c[1] + (delay is None)
+
+    # fewer parameters than equations; exactly as many only if nothing else fits (one sine
+    # dwell: gain and delay)
+    cands = [c for c in cands if nparams(c) < n_eq] or [c for c in cands if nparams(c) <= n_eq]
     top = max([MAX_ORDER, *(max(c) for c in cands)])
     Z = zpowers(frf.f[sel], rate, top)
     if len(cands) == 1:

@@ -181,6 +181,10 @@ def identify(paths: list[str | Path], input_name: str, output_name: str, *,
         warnings.append(f"low coherence: usable band {lo:.3g}-{hi:.3g} Hz "
                         f"({int(band.sum())} of {int(inside.sum())} bins there with coherence "
                         f">= {est.COHERENCE_MIN}); the fit holds in that band only")
+    if band.sum() < 3:
+        warnings.append(f"{int(band.sum())} frequency point(s) only ({lo:.3g} Hz): the delay is "
+                        "the phase delay there, the lag included; dwell at more frequencies "
+                        "for a filter")
     sel = est.fit_bins(frf, band)
     fit, cands = est.select_order(frf, sel, fs, order, delay)
     ident = Identification(fs, fit, cands, frf, band, estimation, validation,
@@ -229,5 +233,6 @@ def xcorr_delay(runs: list[Run]) -> float | None:
     b = min(b, a + XCORR_SAMPLES)
     u, y = est.detrend(r.u[a:b]), est.detrend(r.y[a:b])
     m = 1 << math.ceil(math.log2(2 * len(u)))
-    c = np.fft.irfft(np.conj(np.fft.rfft(u, m)) * np.fft.rfft(y, m), m)[: len(u)]
+    c = np.fft.irfft(np.conj(np.fft.rfft(u, m)) * np.fft.rfft(y, m), m)[: len(u) // 2]
+    c /= len(u) - np.arange(len(c))  # per overlapping sample: no bias toward short lags
     return float(int(np.argmax(c)) / r.rate)
