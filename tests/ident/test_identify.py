@@ -218,8 +218,11 @@ def test_bad_input_never_a_traceback(tmp_path, plant_csv):
                     "".join(f"{v},{i},{i}\n" for i, v in enumerate([0, 0.1, 0.05, 0.2] * 30)))
     junk = tmp_path / "junk.h5"
     junk.write_bytes(b"\x89HDF\r\n\x1a\nnot really")
+    binary = tmp_path / "binary.csv"
+    binary.write_bytes(bytes(range(256)) * 8)
     cases = [
         ([str(tmp_path / "missing.csv")], "no such file"),
+        ([str(binary)], "neither a recording (HDF5) nor a text export"),
         ([str(bad)], "is not a number"),
         ([str(plant_csv), "--rate", "2048"], "disagrees with the time column"),
         ([str(const)], "does not move"),
@@ -277,6 +280,18 @@ def test_output_freezing_ends_the_data(tmp_path):
     path = write_csv(tmp_path / "frozen.csv", t, u, y)
     doc = identify_json(tmp_path, [path])
     assert any("output frozen" in w and "t = 30" in w for w in doc["warnings"])
+    assert_plant(doc)
+
+
+def test_nan_to_the_end_ends_the_data(tmp_path):
+    """A controller export that goes on writing rows after its feedback was lost."""
+    t, u, y = plant_data(RATE, 40.0, FN, ZETA, TAU, seed=16)
+    y = y.copy()
+    y[t >= 28.0] = np.nan
+    path = write_csv(tmp_path / "lost.csv", t, u, y)
+    doc = identify_json(tmp_path, [path])
+    assert any("output NaN to the end" in w and "t = 28" in w for w in doc["warnings"])
+    assert not any("dropout" in w for w in doc["warnings"])
     assert_plant(doc)
 
 

@@ -82,6 +82,9 @@ def _report(ident, out) -> None:
       f"cross-correlation peak {q['xcorr_delay_s'] * 1e3:.4g} ms incl. the lag)\n"
       if q.get("xcorr_delay_s") is not None else
       f"  delay        {ident.delay * 1e3:.4g} ms\n")
+    if q.get("phase_slope_delay_s") is not None:
+        w(f"  group delay  {q['phase_slope_delay_s'] * 1e3:.4g} ms below the bandwidth "
+          "(phase slope, lag included)\n")
     chosen = "given" if ident.order_given else "by BIC"
     w(f"  order        NB,NA = {ident.fit.nb},{ident.fit.na} ({chosen})\n")
     w(f"  num          {', '.join(f'{v:.10g}' for v in ident.num)}\n")

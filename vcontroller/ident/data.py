@@ -122,6 +122,8 @@ def read_text(path: Path) -> Table:
             text = fh.read()
     except OSError as exc:
         raise IdentError(f"{path}: {exc.strerror or exc}") from None
+    if "\x00" in text or text.count("\ufffd") > 0.01 * len(text):
+        raise IdentError(f"{path}: neither a recording (HDF5) nor a text export")
     lines = text.splitlines()
     h = _meaningful(lines, 0)
     if h >= len(lines):

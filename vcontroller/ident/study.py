@@ -210,6 +210,7 @@ def identify(paths: list[str | Path], input_name: str, output_name: str, *,
         "frf_mag_error_max_below_bw": float(mag[below].max()) if below.any() else None,
         "frf_phase_error_deg_max_below_bw": float(ph[below].max()) if below.any() else None,
         "xcorr_delay_s": xcorr_delay(estimation),
+        "phase_slope_delay_s": phase_slope_delay(frf, band, bw),
     }
     if bw is not None and bw > hi:
         warnings.append(f"the -3 dB bandwidth {bw:.3g} Hz is above the usable band (to "
@@ -217,6 +218,19 @@ def identify(paths: list[str | Path], input_name: str, output_name: str, *,
     if math.isnan(val):
         warnings.append("no held-out stretch long enough for the time-domain check")
     return ident
+
+
+def phase_slope_delay(frf: est.FRF, band: np.ndarray, bw: float | None) -> float | None:
+    """−d∠H/dω over the usable bins below the bandwidth (least squares through the origin
+    phase): the low-frequency group delay, lag included; for comparison, like the
+    cross-correlation."""
+    keep = band & (frf.f <= (bw if bw is not None else np.inf))
+    if keep.sum() < 2:
+        return None
+    w = 2 * np.pi * frf.f[keep]
+    ph = np.unwrap(np.angle(frf.H[keep]))
+    slope = np.polyfit(w, ph, 1)[0]
+    return float(-slope)
 
 
 def xcorr_delay(runs: list[Run]) -> float | None:
