@@ -22,6 +22,7 @@ SINE_FRACTION = 0.95  # input variance one sinusoid must explain for a run to be
 MAX_FIT_BINS = 400
 MAX_ORDER = 4
 COARSE_BINS = 100  # bins the orders are first ranked on
+SLOW_WINDOWS = 4
 REFINE = 5  # orders refined by Levenberg–Marquardt after the linear fit ranked them
 
 
@@ -34,6 +35,7 @@ class FRF:
     coh: np.ndarray
     averages: int
     method: str  # "welch" or "sine dwell"
+    window: int = 0  # samples per Welch window (0: sine dwells, no window)
 
     @property
     def weight(self) -> np.ndarray:
@@ -94,7 +96,7 @@ def welch(runs: list[Run], nperseg: int) -> FRF:
         coh = np.abs(suy) ** 2 / (suu * syy)
     coh = np.nan_to_num(coh, nan=0.0)
     H = np.nan_to_num(H, nan=0.0)
-    return FRF(f[1:], H[1:], coh[1:], count, "welch")
+    return FRF(f[1:], H[1:], coh[1:], count, "welch", nperseg)
 
 
 def _sine_fit(t: np.ndarray, x: np.ndarray, f: float) -> tuple[complex, float]:
@@ -197,6 +199,8 @@ class Fit:
     # a zero outside the unit circle with Re z > 0 lags the phase at low frequency just like
     # a delay: such a fit hides part of the delay in num, so it is no candidate
     delay_in_numerator: bool = False
+    # a pole slower than SLOW_WINDOWS Welch windows is below what the FRF resolves: no candidate
+    too_slow: bool = False
 
 
 def _sk(G, Zb, Za, wrow, iters: int = 2):
@@ -333,8 +337,12 @@ def fit_order(frf: FRF, sel: np.ndarray, rate: float, nb: int, na: int,
     stable = bool(np.all(np.abs(poles) < 1.0 - 1e-9))
     zeros = np.roots(num) if nb and np.any(num) else np.array([])
     hidden = bool(np.any((np.abs(zeros) > 1.0) & (zeros.real > 0)))
+    slow = False
+    if stable and len(poles) and frf.window:
+        r = float(np.max(np.abs(poles)))
+        slow = r > 0 and math.log(1e-3) / math.log(r) > SLOW_WINDOWS * frf.window
     return Fit(nb, na, np.asarray(num, float), np.asarray(den, float), float(tau), cost,
-               stable=stable, refined=refine, delay_in_numerator=hidden)
+               stable=stable, refined=refine, delay_in_numerator=hidden, too_slow=slow)
 
 
 def fit_bins(frf: FRF, band: np.ndarray) -> np.ndarray:
@@ -395,15 +403,17 @@ def select_order(frf: FRF, sel: np.ndarray, rate: float, order: tuple[int, int] 
                             frf.weight[sel])
             scored(ft)
         ranked = sorted(range(len(fits)), key=lambda i: (
-            not fits[i].stable or fits[i].delay_in_numerator, fits[i].bic))[:REFINE]
+            not fits[i].stable or fits[i].delay_in_numerator or fits[i].too_slow,
+            fits[i].bic))[:REFINE]
         for i in ranked:
             fits[i] = scored(fit_order(frf, sel, rate, fits[i].nb, fits[i].na, delay, tmax,
                                        Z=Z, start=fits[i]))
     fits = [ft for ft in fits if ft.refined] + [ft for ft in fits if not ft.refined]
     if not fits:
         raise IdentError(f"too few FRF points ({len(sel)}) for the order asked")
-    good = [ft for ft in fits if ft.stable and not ft.delay_in_numerator] or [
-        ft for ft in fits if ft.stable]
+    good = ([ft for ft in fits if ft.stable and not ft.delay_in_numerator and not ft.too_slow]
+            or [ft for ft in fits if ft.stable and not ft.too_slow]
+            or [ft for ft in fits if ft.stable])
     if not good:
         raise IdentError("every fitted model is unstable: the data do not look like a stable "
                          "loop (check --input/--output)")
@@ -438,18 +448,20 @@ def settle_samples(num, den, rate: float, delay: float) -> int:
 
 
 def nrmse(runs: list[Run], num, den, delay: float) -> tuple[float, int]:
-    """rms(y − ŷ)/rms(y − ȳ) over the valid stretches (each linearly detrended in u and y,
+    """rms(y − ŷ)/rms(y − ȳ) over the valid stretches (u, y and ŷ each linearly detrended,
     the start transient skipped); and the number of samples it is over."""
     err2 = tot2 = 0.0
     count = 0
     for r in runs:
-        skip = settle_samples(num, den, r.rate, delay)
+        longest = max((b - a for a, b in r.segments()), default=0)
+        skip = min(settle_samples(num, den, r.rate, delay), longest // 4)
         for a, b in r.segments(4 * skip + 16):
             u = detrend(r.u[a:b])
             y = detrend(r.y[a:b])
             yh = simulate(num, den, delay, r.rate, u, pad=skip)
-            e = (y - yh)[skip:]
-            yy = y[skip:]
+            # offsets and drifts are not the model's to predict: removed from both sides
+            yy = detrend(y[skip:])
+            e = yy - detrend(yh[skip:])
             err2 += float(np.dot(e, e))
             tot2 += float(np.dot(yy - yy.mean(), yy - yy.mean()))
             count += len(e)

@@ -96,7 +96,8 @@ class Identification:
             "quality": self.quality,
             "candidates": [{"nb": c.nb, "na": c.na, "bic": c.bic, "delay_s": c.delay,
                             "stable": c.stable, "refined": c.refined,
-                            "delay_in_numerator": c.delay_in_numerator}
+                            "delay_in_numerator": c.delay_in_numerator,
+                            "too_slow": c.too_slow}
                            for c in self.candidates],
             "sources": self.sources,
             "estimation": [r.source for r in self.estimation],
@@ -137,7 +138,7 @@ def _frf(runs: list[Run]) -> est.FRF:
     return est.FRF(np.concatenate([p.f for p in parts])[order],
                    np.concatenate([p.H for p in parts])[order],
                    np.concatenate([p.coh for p in parts])[order],
-                   sum(p.averages for p in parts), "welch + sine dwell")
+                   sum(p.averages for p in parts), "welch + sine dwell", parts[0].window)
 
 
 def identify(paths: list[str | Path], input_name: str, output_name: str, *,
