@@ -192,8 +192,6 @@ def identify(paths: list[str | Path], input_name: str, output_name: str, *,
                            runs[0].input_name, runs[0].output_name, runs[0].input_unit,
                            runs[0].output_unit, [r.source for r in runs], warnings=warnings,
                            order_given=order is not None)
-    if not fit.stable:
-        warnings.append("the fitted model at the given order is unstable")
     Hm, Hf = frf.H[band], ident.response(fb)
     rel = np.abs(Hf - Hm) / np.abs(Hm)
     mag = np.abs(np.abs(Hf) / np.abs(Hm) - 1)
