@@ -164,13 +164,15 @@ def check_amplitude(station: Station, channel: str, center: float, peak: float) 
             f"{max(0.0, min(center - lo, hi - center)):g} {unit}")
 
 
-def hydraulics_up(station: Station) -> None:
+def hydraulics_up(station: Station, events: list[str] | None = None) -> None:
     """Bring the HSM to high pressure (as the operator does before a test) and wait for it.
 
     Parameters
     ----------
     station : Station
         The station (fast clock: the pressure rises in station time).
+    events : list of str, optional
+        The station's log lines so far (the last one says why a program stopped).
 
     Raises
     ------
@@ -186,7 +188,9 @@ def hydraulics_up(station: Station) -> None:
         why = "; ".join(station.interlocks) or f"HSM {station.hsm_state}"
         raise CharacterizeError(f"hydraulics did not reach high pressure ({why})")
     if station.program_state != "run":
-        raise CharacterizeError(f"the program is in {station.program_state}, not run")
+        why = next((e for e in reversed(events or []) if "program" in e), "")
+        raise CharacterizeError(f"the program is in {station.program_state}, not run"
+                                + (f" ({why})" if why else ""))
 
 
 def _load_table(station: Station, channel: str, values: Any) -> None:
@@ -204,19 +208,20 @@ def _load_table(station: Station, channel: str, values: Any) -> None:
     rt.set(prefix + L.CH_SOURCE, L.SRC_TABLE)
 
 
-def _tripped(station: Station) -> str:
-    """Why the test cannot go on ("" while it can)."""
+def _tripped(station: Station, events: list[str]) -> str:
+    """Why the test cannot go on ("" while it can); ``events``: the log lines of the test."""
     rt = station.runtime
     if rt.get(L.INTERLOCKED):
         return "the station interlocked (" + ("; ".join(rt.interlocks()) or "interlock") + ")"
+    cause = f" ({events[-1]})" if events else ""
     if rt.hsm_state() != "high":
-        return f"the hydraulics dropped (HSM {rt.hsm_state()})"
+        return f"the hydraulics dropped to {rt.hsm_state()}{cause}"
     if rt.program_state() != "run":
-        return f"the program went to {rt.program_state()}"
+        return f"the program went to {rt.program_state()}{cause}"
     return ""
 
 
-def _run_ticks(station: Station, n: int, clock: str) -> str:
+def _run_ticks(station: Station, n: int, clock: str, tripped: Callable[[], str]) -> str:
     """Run n ticks (paced by the wall clock with ``realtime``); stop at a trip, say why."""
     rate = station.system_rate
     if clock == "fast":
@@ -227,7 +232,7 @@ def _run_ticks(station: Station, n: int, clock: str) -> str:
             start = station.tick
             station.run(ticks=k)
             left -= station.tick - start
-            why = _tripped(station)
+            why = tripped()
             if why:
                 return why
         return ""
@@ -243,7 +248,7 @@ def _run_ticks(station: Station, n: int, clock: str) -> str:
         due = min(n - done, 1 + late // period if late >= period else 1)
         station.run(ticks=int(due))
         done += int(due)
-        why = _tripped(station)
+        why = tripped()
         if why:
             return why
     return ""
@@ -301,7 +306,7 @@ def run_characterization(station: Station, channel: str, excitation: Excitation,
             f'"{s}"' for s in missing) + " (record.signals)")
     rt.take_command(channel)  # the station's own generator stops; the command holds
     check_amplitude(station, channel, sum(rt.command_parts(channel)), excitation.peak)
-    hydraulics_up(station)
+    hydraulics_up(station, events)
     setpoint, program = rt.command_parts(channel)
     center = setpoint + program
     if not math.isfinite(center):
@@ -309,6 +314,10 @@ def run_characterization(station: Station, channel: str, excitation: Excitation,
     check_amplitude(station, channel, center, excitation.peak)
     log = events if events is not None else []
     seen = len(log)
+
+    def run_ticks(n: int) -> str:
+        return _run_ticks(station, n, clock, lambda: _tripped(station, log[seen:]))
+
     rate = station.system_rate
     pre, post = round(pre_s * rate), round(post_s * rate)
     with contextlib.ExitStack() as stack:
@@ -316,12 +325,12 @@ def run_characterization(station: Station, channel: str, excitation: Excitation,
             recorder = stack.enter_context(station.record(path))
         except StationError as exc:
             raise CharacterizeError(str(exc)) from None
-        why = _run_ticks(station, pre, clock)
+        why = run_ticks(pre)
         start = station.time  # the next tick's Time: the table's first point
         if not why:
             # and back to the held command after the last point
             _load_table(station, channel, [*(program + excitation.values), program])
-            why = _run_ticks(station, len(excitation.values) + post, clock)
+            why = run_ticks(len(excitation.values) + 1 + post)
     end = (station.tick - 1) / rate
     result = CharacterizeResult(sigs, center, start, end, not why, why,
                                 recorder.rows_written, log[seen:])
