@@ -252,6 +252,8 @@ def test_a_trip_stops_the_test_and_keeps_the_recording(tmp_path: Path, capsys, s
      "hydraulics did not reach high pressure (limit limits[0]"),
     (["--test", "sine", "--frequency", "2", "--set", "channels[0].setpoint=6.0"],
      'the program is in hold, not run (limit limits[2]: "Ch 1 Error" crossed its upper limit'),
+    (["--test", "sine", "--frequency", "1", "--amplitude", "1", "--duration", "3000"],
+     "longer than the longest test"),
     (["--test", "triangle", "--frequency", "2"], "invalid choice: 'triangle'"),
     (["--test", "sine", "--frequency", "x"], "invalid float value: 'x'"),
 ], ids=lambda v: v if isinstance(v, str) else None)
@@ -320,3 +322,24 @@ def test_subprocess_default_recording_name(tmp_path: Path) -> None:
     assert proc.stdout.splitlines()[-1] == ('next: vcontroller identify uniaxial-sine.h5 '
                                             '--input "Ch 1 Command" --output '
                                             '"Ch 1 Displacement"')
+
+
+def test_force_mode_and_the_default_amplitude(tmp_path: Path, capsys) -> None:
+    """The test runs in the active control mode: its feedback first, the amplitude in its
+    unit, 2 % of its full scale by default (500 kN -> 10 kN; here 2 kN is asked)."""
+    path = tmp_path / "force.h5"
+    rc, out, _ = characterize(capsys, UNIAXIAL, *CH, "--test", "sine", "--frequency", "1",
+                              "--amplitude", "2", "--duration", "2", "--record", str(path),
+                              "--set", 'channels[0].mode="Force"')
+    assert rc == 0 and "amplitude 2 kN about 0 kN" in out and "(Force mode)" in out
+    assert out.splitlines()[-1].endswith('--input "Ch 1 Command" --output "Ch 1 Force"')
+    info, rec, i0, n = window(path)
+    assert info["feedbacks"] == ["Ch 1 Force", "Ch 1 Displacement"]
+    assert info["control_mode"] == "Force"
+    f, p = spectrum(rec["Ch 1 Force"][i0:i0 + n])
+    assert f[np.argmax(p)] == 1.0
+    path = tmp_path / "default.h5"
+    rc, out, _ = characterize(capsys, UNIAXIAL, *CH, "--test", "sine", "--frequency", "0.5",
+                              "--duration", "2", "--record", str(path))
+    assert rc == 0 and "amplitude 5 mm" in out  # 2 % of 250 mm
+    assert read_characterization(path)["amplitude"] == 5.0

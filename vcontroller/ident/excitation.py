@@ -1,11 +1,12 @@
 """Excitation signals for characterization tests: square wave, sine dwell, sine sweep, noise.
 
 Each is sampled at the station's system rate, one value per tick, and is an offset about the
-channel's command when the test starts (docs/characterization.md).  They start and end at 0,
-so the command neither jumps when the test starts nor when it ends: the sine dwell and the
-square wave run whole cycles, the sweep fades out over its last cycles, and the noise fades in
-and out.  The noise is periodic over one repeat (made in the frequency domain), so repeats
-join without a seam and an FRF from whole periods has no leakage.
+channel's command when the test starts (docs/characterization.md).  The sine dwell, sweep and
+noise start and end at 0, so the command does not jump: the dwell runs whole cycles, the
+sweep fades out over its last cycles, and the noise fades in and out.  The square wave steps
+at once (its response is a step response) and runs whole cycles.  The noise is periodic over
+one repeat (made in the frequency domain), so repeats join without a seam and an FRF from
+whole periods has no leakage.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ TESTS = ("square", "sine", "sweep", "noise")
 SWEEPS = ("log", "linear")
 NOISE_FADE_S = 0.25  # fade-in and fade-out of a noise test (at most a tenth of it)
 SWEEP_FADE_CYCLES = 2.0  # the sweep fades out over its last cycles at the top frequency
+MAX_TICKS = 1 << 21  # longest test (every repeat): its table holds two floats per tick
 
 
 class ExcitationError(ValueError):
@@ -146,6 +148,9 @@ def make_excitation(test: str, rate: int, amplitude: float, duration: float,
         raise ExcitationError(f"the amplitude must be a positive number, not {amplitude:g}")
     if repeats < 1:
         raise ExcitationError(f"repeats must be at least 1, not {repeats}")
+    if math.isfinite(duration) and duration * rate * repeats > MAX_TICKS:
+        raise ExcitationError(f"{repeats} x {duration:g} s is longer than the longest test, "
+                              f"{MAX_TICKS} ticks ({MAX_TICKS / rate:g} s at {rate} Hz)")
     desc: dict[str, Any] = {}
     if test in ("square", "sine"):
         if frequency is None:
