@@ -343,3 +343,26 @@ def test_force_mode_and_the_default_amplitude(tmp_path: Path, capsys) -> None:
                               "--duration", "2", "--record", str(path))
     assert rc == 0 and "amplitude 5 mm" in out  # 2 % of 250 mm
     assert read_characterization(path)["amplitude"] == 5.0
+
+
+def test_python_api_refusals(tmp_path: Path) -> None:
+    from vcontroller import Station
+    from vcontroller.ident.characterize import CharacterizeError, run_characterization
+    from vcontroller.ident.excitation import make_excitation
+
+    quiet = {"log": lambda line: None}
+    ex = make_excitation("sine", RATE, 1.0, 1.0, frequency=2.0)
+    st = Station.from_file(UNIAXIAL, overrides=['record.signals=["Ch 1 Force"]'], **quiet)
+    with pytest.raises(CharacterizeError, match='does not record "Ch 1 Command", "Ch 1 Output"'):
+        run_characterization(st, "Ch 1", ex, tmp_path / "a.h5")
+    st = Station.from_file(UNIAXIAL, **quiet)
+    with pytest.raises(CharacterizeError, match="sampled at 2048 Hz, the station runs at 1024"):
+        run_characterization(st, "Ch 1", make_excitation("sine", 2048, 1.0, 1.0, frequency=2.0),
+                             tmp_path / "b.h5")
+    with pytest.raises(CharacterizeError, match='clock must be "fast" or "realtime"'):
+        run_characterization(st, "Ch 1", ex, tmp_path / "c.h5", clock="slow")
+    with st.serve(port=0), pytest.raises(CharacterizeError, match="being served"):
+        run_characterization(st, "Ch 1", ex, tmp_path / "d.h5")
+    assert not any((tmp_path / n).exists() for n in ("a.h5", "b.h5", "c.h5", "d.h5"))
+    res = run_characterization(st, "Ch 1", ex, tmp_path / "e.h5")  # after the server stopped
+    assert res.completed and res.center == 0.0

@@ -259,7 +259,8 @@ def run_characterization(station: Station, channel: str, excitation: Excitation,
                          pre_s: float = PRE_S, post_s: float = POST_S) -> CharacterizeResult:
     """Run one characterization test on a station and record it to HDF5.
 
-    The hydraulics come up first; the channel's command is taken over and held; the
+    The hydraulics come up first (as fast as the CPU allows, whatever the clock); the
+    channel's command is taken over and held; the
     recording starts ``pre_s`` before the excitation and ends ``post_s`` after it (or at a
     trip).  The file gets an attribute ``characterization`` (JSON) saying what the test was.
 
@@ -291,13 +292,18 @@ def run_characterization(station: Station, channel: str, excitation: Excitation,
     ------
     CharacterizeError
         The test cannot start (no channel, hydraulics, amplitude beyond full scale, a rate
-        that is not the station's, the file cannot be written).
+        that is not the station's, the station is being served, the file cannot be
+        written).
     """
     if clock not in ("fast", "realtime"):
         raise CharacterizeError(f'clock must be "fast" or "realtime", not "{clock}"')
     if excitation.rate != station.system_rate:
         raise CharacterizeError(f"the excitation is sampled at {excitation.rate} Hz, the "
                                 f"station runs at {station.system_rate} Hz")
+    try:
+        station.run(ticks=0)  # refuses while a server's loop owns the ticks
+    except StationError as exc:
+        raise CharacterizeError(str(exc)) from None
     sigs = channel_signals(station, channel)
     rt = station.runtime
     missing = [s for s in sigs.recorded if s not in rt.program.recorded]
