@@ -12,6 +12,30 @@ import csv
 import json
 import sys
 
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The `vcontroller calc` options."""
+    parser.add_argument("file", metavar="FILE")
+    parser.add_argument("--rate", type=int, default=1024, metavar="HZ", help="system rate (1024)")
+    parser.add_argument("--ticks", type=int, default=None, metavar="N",
+                   help="ticks to run (required unless --dump-source)")
+    parser.add_argument("--dump-source", action="store_true",
+                   help="print the generated Python (names in comments) instead of running")
+    parser.add_argument("--input", action="append", default=[], metavar="NAME=VALUE",
+                   help="a constant input signal (repeatable)")
+    parser.add_argument("--inputs", metavar="FILE.csv",
+                   help="input signals per tick: header = signal names, row k = tick k; "
+                   "the last row holds after the end")
+    parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="a calculation parameter; arrays as 'b=[1, -0.5]' (repeatable)")
+    parser.add_argument("--output", action="append", default=None, metavar="NAME",
+                   help="print only these signals (repeatable; default: all it writes)")
+    parser.add_argument("--every", type=int, default=1, metavar="K", help="print every K-th tick")
+    parser.add_argument("--seed", type=int, default=0, metavar="S", help="noise seed (0)")
+    parser.add_argument("--budget", type=int, default=None, metavar="OPS",
+                   help="per-tick operation budget for loops (the watchdog)")
+
+
 CHUNK = 1 << 16
 
 

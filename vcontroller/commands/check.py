@@ -12,6 +12,17 @@ import sys
 from pathlib import Path
 
 
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The `vcontroller check` options."""
+    parser.add_argument("files", nargs="+", metavar="FILE",
+                        help="a .calc script or a station .toml")
+    parser.add_argument("--rate", type=int, default=None,
+                        help="system rate in Hz (default 1024)")
+    parser.add_argument("--quiet", "-q", action="store_true", help="print diagnostics only")
+    parser.add_argument("--dump-source", action="store_true",
+                   help="print each station's generated tick function (diagnostics to stderr)")
+
+
 def check_calc(path: str, rate: int) -> tuple[int, int, str]:
     """(errors, warnings, rendered diagnostics) of one calculation script."""
     from vcontroller.calc import compile_file
