@@ -57,7 +57,9 @@ def uniaxial(uniaxial_running: StationRuntime) -> Iterator[StationRuntime]:
 
 @pytest.fixture(scope="module")
 def ideal() -> StationRuntime:
-    rt = make_runtime(STATIONS / "ideal.toml")
+    # three DOFs: the ideal station has as many channels as its stiffness has rows
+    k3 = "specimen.stiffness=[[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]"
+    rt = make_runtime(STATIONS / "ideal.toml", [k3])
     rt.start()
     rt.run(200)
     return rt
