@@ -8,8 +8,8 @@
    El Centro x 0.4) against an ideal virtual test system and against the uniaxial station,
    each compared with the elastic reference, so the station's delay, friction and noise show.
 
-Everything goes to out/ (recording, plots, hybrid histories).  Exit status 0 when every step
-worked.
+Everything goes to out/ (recording, plots, hybrid histories), or to the folder named by the
+environment variable VCONTROLLER_OUT.  Exit status 0 when every step worked.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-OUT = ROOT / "out"
+OUT = Path(os.environ.get("VCONTROLLER_OUT") or ROOT / "out").resolve()
 PY = sys.executable
 VC = [PY, "-m", "vcontroller"]
 
@@ -213,7 +213,7 @@ def main() -> int:
     calc_examples()
     station_run()
     rehearsal()
-    print(f"\nAll done in {time.perf_counter() - t0:.1f} s; results in {OUT.relative_to(ROOT)}/")
+    print(f"\nAll done in {time.perf_counter() - t0:.1f} s; results in {OUT}/")
     return 0
 
 

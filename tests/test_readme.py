@@ -1,0 +1,60 @@
+"""The README's commands: exactly two set-up commands, the main job, and the first try.
+
+Every command the README shows is run here (``sh tools/test.sh`` is this suite itself: CI runs
+it through .ci/run).  ``sh tools/main.sh`` is the set-up (tools/setup.sh, which the test
+command has just run) followed by ``examples/rehearsal_demo.py``; the demo is run here with
+its output in a temporary folder.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text()
+
+
+def sh_blocks() -> list[str]:
+    return re.findall(r"```sh\n(.*?)```", README, re.S)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_exactly_two_setup_commands_and_ci_runs_the_second() -> None:
+    first = [line.split("#")[0].strip() for line in sh_blocks()[0].splitlines()]
+    assert first == ["sh tools/main.sh", "sh tools/test.sh"]
+    assert "tools/test.sh" in (ROOT / ".ci" / "run").read_text()
+    main = (ROOT / "tools" / "main.sh").read_text()
+    assert "setup.sh" in main and "examples/rehearsal_demo.py" in main
+
+
+def test_the_main_job_runs_and_reports_the_rehearsal(tmp_path: Path) -> None:
+    env = dict(os.environ, VCONTROLLER_OUT=str(tmp_path), MPLBACKEND="Agg")
+    proc = subprocess.run([sys.executable, "examples/rehearsal_demo.py"], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "The ideal station reproduces the elastic model exactly" in proc.stdout
+    assert (tmp_path / "uniaxial.h5").exists()
+    assert (tmp_path / "hybrid-uniaxial.json").exists()
+
+
+def test_the_first_try_with_the_ideal_station_ends_by_itself() -> None:
+    """The station and the model of the README's ideal-station block, as a user runs them
+    (the port number swapped for a free one, the venv's programs for this interpreter)."""
+    (block,) = [b for b in sh_blocks() if "stations/ideal.toml" in b]
+    script = block.replace("8090", str(free_port()))
+    script = script.replace(".venv/bin/vcontroller", f"{sys.executable} -m vcontroller")
+    script = script.replace(".venv/bin/python", sys.executable)
+    proc = subprocess.run(["bash", "-e", "-c", script + "\nwait $!\n"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "peak" in proc.stdout.lower()
