@@ -11,7 +11,18 @@ import argparse
 import sys
 from pathlib import Path
 
-__all__ = ["check_calc", "check_station_file", "run", "station_source"]
+__all__ = ["add_arguments", "check_calc", "check_station_file", "run", "station_source"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The `vcontroller check` options."""
+    parser.add_argument("files", nargs="+", metavar="FILE",
+                        help="a .calc script or a station .toml")
+    parser.add_argument("--rate", type=int, default=None,
+                        help="system rate in Hz (default 1024)")
+    parser.add_argument("--quiet", "-q", action="store_true", help="print diagnostics only")
+    parser.add_argument("--dump-source", action="store_true",
+                   help="print each station's generated tick function (diagnostics to stderr)")
 
 
 def check_calc(path: str, rate: int) -> tuple[int, int, str]:
