@@ -16,6 +16,20 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+__all__ = [
+    "DEFAULT_AMPLITUDE",
+    "DEFAULT_DURATION_S",
+    "DESCRIPTION",
+    "EXIT_TRIPPED",
+    "HELP",
+    "PROG",
+    "UsageError",
+    "add_arguments",
+    "build_parser",
+    "main",
+    "run",
+]
+
 HELP = "run a characterization test (square, sine, sweep, noise) and record it"
 DESCRIPTION = ("Drive a control channel's command with a square wave, a sine dwell, a sine "
                "sweep or band-limited noise about its current command; record command, "

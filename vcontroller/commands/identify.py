@@ -12,6 +12,8 @@ import math
 import sys
 from pathlib import Path
 
+__all__ = ["add_arguments", "run"]
+
 
 def _order(text: str) -> tuple[int, int]:
     try:

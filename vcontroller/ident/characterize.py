@@ -26,6 +26,23 @@ from vcontroller.ident.excitation import Excitation
 from vcontroller.station import layout as L
 from vcontroller.station.control import StationError
 
+__all__ = [
+    "ATTR",
+    "CHUNK_S",
+    "HYDRAULICS_MAX_S",
+    "POST_S",
+    "PRE_S",
+    "ChannelSignals",
+    "CharacterizeError",
+    "CharacterizeResult",
+    "channel_signals",
+    "check_amplitude",
+    "hydraulics_up",
+    "identify_command",
+    "read_characterization",
+    "run_characterization",
+]
+
 PRE_S = 0.5  # recorded hold before the excitation (the baseline)
 POST_S = 0.5  # recorded hold after it (the response dies out)
 HYDRAULICS_MAX_S = 60.0  # station time to wait for HSM high

@@ -15,6 +15,25 @@ from pathlib import Path
 
 import numpy as np
 
+__all__ = [
+    "CLIP_MARGIN",
+    "FREEZE_SECONDS",
+    "GAP_FACTOR",
+    "JITTER_TOLERANCE",
+    "RATE_TOLERANCE",
+    "IdentError",
+    "Run",
+    "Table",
+    "clipped_mask",
+    "detect_rate",
+    "load_run",
+    "read_h5",
+    "read_text",
+    "regrid",
+    "split_name",
+    "trip_end",
+]
+
 RATE_TOLERANCE = 0.01  # a --rate off the time column's rate by more than this is refused
 JITTER_TOLERANCE = 0.01  # time stamps off the uniform grid by more than this fraction: resample
 GAP_FACTOR = 1.5  # a step longer than this many sample periods is a dropout (missing rows)

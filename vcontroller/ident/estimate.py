@@ -17,6 +17,32 @@ import numpy as np
 
 from vcontroller.ident.data import IdentError, Run
 
+__all__ = [
+    "COARSE_BINS",
+    "COHERENCE_MIN",
+    "FRF",
+    "MAX_FIT_BINS",
+    "MAX_ORDER",
+    "REFINE",
+    "SINE_FRACTION",
+    "SLOW_WINDOWS",
+    "Fit",
+    "delay_upper",
+    "detrend",
+    "detrend_rows",
+    "fit_bins",
+    "fit_order",
+    "model_frf",
+    "nrmse",
+    "select_order",
+    "settle_samples",
+    "simulate",
+    "sine_dwell",
+    "welch",
+    "window_length",
+    "zpowers",
+]
+
 COHERENCE_MIN = 0.8  # bins at or above this coherence form the usable band
 SINE_FRACTION = 0.95  # input variance one sinusoid must explain for a run to be a sine dwell
 MAX_FIT_BINS = 400

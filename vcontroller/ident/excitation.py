@@ -15,6 +15,17 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+__all__ = [
+    "MAX_TICKS",
+    "NOISE_FADE_S",
+    "SWEEPS",
+    "SWEEP_FADE_CYCLES",
+    "TESTS",
+    "Excitation",
+    "ExcitationError",
+    "make_excitation",
+]
+
 TESTS = ("square", "sine", "sweep", "noise")
 SWEEPS = ("log", "linear")
 NOISE_FADE_S = 0.25  # fade-in and fade-out of a noise test (at most a tenth of it)

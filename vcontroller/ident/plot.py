@@ -12,6 +12,8 @@ import numpy as np
 from vcontroller.ident.estimate import COHERENCE_MIN, settle_samples, simulate
 from vcontroller.ident.study import Identification
 
+__all__ = ["step_response", "write_png"]
+
 
 def step_response(ident: Identification) -> tuple[np.ndarray, np.ndarray]:
     """(t, y) of the fitted model to a unit step, long enough to settle."""

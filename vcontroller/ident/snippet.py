@@ -18,6 +18,17 @@ import numpy as np
 from vcontroller.ident.estimate import model_frf
 from vcontroller.ident.study import Identification
 
+__all__ = [
+    "BIND_INPUT",
+    "BIND_OUTPUT",
+    "NAME",
+    "SCRIPT",
+    "into_station",
+    "snippet_error",
+    "station_filter",
+    "station_snippet",
+]
+
 SCRIPT = "../calcs/plant/delay_filter.calc"  # as seen from a file in stations/
 NAME = "Loading train delay"
 BIND_INPUT = "Piston Displacement"  # what stations/uniaxial.toml wires into the script

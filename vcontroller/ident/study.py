@@ -12,6 +12,16 @@ import numpy as np
 from vcontroller.ident import estimate as est
 from vcontroller.ident.data import IdentError, Run, load_run
 
+__all__ = [
+    "HOLDOUT",
+    "MIN_BINS",
+    "XCORR_SAMPLES",
+    "Identification",
+    "identify",
+    "phase_slope_delay",
+    "xcorr_delay",
+]
+
 HOLDOUT = 0.3  # share of a single run kept for the time-domain check
 MIN_BINS = 6  # usable (coherent) Welch bins below which the study is refused
 XCORR_SAMPLES = 1 << 16  # the cross-correlation delay is read off this many samples at most
