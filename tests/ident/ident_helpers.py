@@ -1,5 +1,6 @@
 """Running `vcontroller identify` in the tests: in-process through its own argparse, or in a
-fresh process; and writing real station recordings with the project's Recorder."""
+fresh process as the user types it (`python -m vcontroller identify`); and writing real station
+recordings with the project's Recorder."""
 
 from __future__ import annotations
 
@@ -13,12 +14,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
-
-# the command line the coordinator registers as `vcontroller identify`, built the same way
-IDENTIFY = ("import sys, argparse; from vcontroller.commands import identify; "
-            "p = argparse.ArgumentParser(prog='vcontroller identify'); "
-            "identify.add_arguments(p); sys.exit(identify.run(p.parse_args(sys.argv[1:])))")
-
 
 def identify_main(argv: list[str]) -> int:
     """``vcontroller identify ARGV`` in this process (capsys sees its output)."""
@@ -44,15 +39,13 @@ def env() -> dict[str, str]:
 
 def identify_process(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     """The command in a fresh process, as a user runs it."""
-    return subprocess.run([sys.executable, "-c", IDENTIFY, *args], capture_output=True,
-                          text=True, cwd=cwd, env=env(), timeout=180, check=False)
+    return vcontroller("identify", *args, cwd=cwd)
 
 
 def vcontroller(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    exe = Path(sys.executable).with_name("vcontroller")
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "vcontroller"]
-    return subprocess.run([*cmd, *args], capture_output=True, text=True, cwd=cwd, env=env(),
-                          timeout=180, check=False)
+    """``vcontroller ARGS`` (the package's command line) in a fresh process."""
+    return subprocess.run([sys.executable, "-m", "vcontroller", *args], capture_output=True,
+                          text=True, cwd=cwd, env=env(), timeout=180, check=False)
 
 
 def write_recording(path: Path, rate: int, time: np.ndarray,

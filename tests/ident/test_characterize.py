@@ -313,7 +313,7 @@ def test_subprocess_default_recording_name(tmp_path: Path) -> None:
     env = dict(os.environ)
     env["PYTHONPATH"] = str(REPO) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH")
                                      else "")
-    proc = subprocess.run([sys.executable, "-m", "vcontroller.commands.characterize", UNIAXIAL,
+    proc = subprocess.run([sys.executable, "-m", "vcontroller", "characterize", UNIAXIAL,
                            *CH, "--test", "sine", "--frequency", "5", "--amplitude", "1",
                            "--duration", "0.4"], cwd=tmp_path, env=env, capture_output=True,
                           text=True, timeout=TIMEOUT)
@@ -321,7 +321,7 @@ def test_subprocess_default_recording_name(tmp_path: Path) -> None:
     assert (tmp_path / "uniaxial-sine.h5").exists()
     assert proc.stdout.splitlines()[-1] == ('next: vcontroller identify uniaxial-sine.h5 '
                                             '--input "Ch 1 Command" --output '
-                                            '"Ch 1 Displacement"')
+                                            f'"Ch 1 Displacement" --into {UNIAXIAL}')
 
 
 def test_force_mode_and_the_default_amplitude(tmp_path: Path, capsys) -> None:

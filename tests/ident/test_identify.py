@@ -426,14 +426,19 @@ def test_recording_of_the_uniaxial_station(tmp_path):
 
 
 def test_into_writes_the_station_with_the_filter_replaced(plant_csv, tmp_path, capsys):
+    """A fit of the filter's own path (its bound input -> output) replaces its params only."""
     import tomllib
 
     shutil.copytree(ROOT / "calcs", tmp_path / "calcs")
     (tmp_path / "stations").mkdir()
     station = tmp_path / "stations" / "uniaxial.toml"
     shutil.copy(ROOT / "stations" / "uniaxial.toml", station)
-    doc = identify_json(tmp_path, [plant_csv], "--into", str(station), "--station-snippet",
-                        str(tmp_path / "snip.toml"))
+    t, u, y = plant_data(RATE, 40.0, FN, ZETA, TAU, seed=3)
+    train = write_csv(tmp_path / "train.csv", t, u, y, names=(
+        "Time (s)", "Piston Displacement (mm)", "Actuator Displacement (mm)"))
+    doc = identify_json(tmp_path, [train], "--into", str(station), "--station-snippet",
+                        str(tmp_path / "snip.toml"), inp="Piston Displacement",
+                        out="Actuator Displacement")
     dest = tmp_path / "stations" / "uniaxial.identified.toml"
     assert doc["into"] == str(dest)
     new, old = tomllib.loads(dest.read_text()), tomllib.loads(station.read_text())
@@ -447,6 +452,41 @@ def test_into_writes_the_station_with_the_filter_replaced(plant_csv, tmp_path, c
     assert others == [c for c in old["calculated"] if not c["script"].endswith("delay_filter.calc")]
     p = vcontroller("check", str(dest))
     assert p.returncode == 0, p.stdout + p.stderr
+
+
+def test_into_a_closed_loop_fit_stands_for_the_servo_hydraulics(plant_csv, tmp_path):
+    """A command -> displacement fit: the filter reads the command, the blocks that computed
+    its old input (servovalve, actuator) go, what only they made reads 0; the rest stays."""
+    import tomllib
+
+    shutil.copytree(ROOT / "calcs", tmp_path / "calcs")
+    (tmp_path / "stations").mkdir()
+    station = tmp_path / "stations" / "uniaxial.toml"
+    shutil.copy(ROOT / "stations" / "uniaxial.toml", station)
+    doc = identify_json(tmp_path, [plant_csv], "--into", str(station), "--station-snippet",
+                        str(tmp_path / "snip.toml"))
+    dest = tmp_path / "stations" / "uniaxial.identified.toml"
+    new, old = tomllib.loads(dest.read_text()), tomllib.loads(station.read_text())
+    assert [c["name"] for c in new["calculated"]] == [
+        "Loading train delay", "Swivel friction", "Specimen", "Load cell"]
+    filt = new["calculated"][0]
+    assert filt["bind"] == {"Command": "Ch 1 Command", "Displacement": "Actuator Displacement"}
+    st = doc["station_snippet"]
+    assert filt["params"] == {"b": st["b"], "a": st["a"], "n": st["n"]}
+    assert new["calculated"][1]["bind"] == {"Velocity": 0.0, "Friction Force": "Swivel Friction"}
+    assert new["calculated"][2]["bind"]["Velocity"] == 0.0
+    assert new["calculated"][3] == old["calculated"][5]
+    for key in ("station", "channels", "sensors", "limits", "ports", "record", "signals"):
+        assert new[key] == old[key], key
+    p = vcontroller("check", str(dest))
+    assert p.returncode == 0, p.stdout + p.stderr
+
+
+def test_into_refuses_another_rate(plant_csv, tmp_path, capsys):
+    shutil.copytree(ROOT / "calcs", tmp_path / "calcs")
+    (tmp_path / "stations").mkdir()
+    station = tmp_path / "stations" / "uniaxial.toml"
+    shutil.copy(ROOT / "stations" / "uniaxial.toml", station)
     # data at another rate do not go into a 1024 Hz station
     t, u, y = plant_data(2048.0, 20.0, FN, ZETA, TAU, seed=50)
     fast = write_csv(tmp_path / "fast.csv", t, u, y)
@@ -455,3 +495,22 @@ def test_into_writes_the_station_with_the_filter_replaced(plant_csv, tmp_path, c
                         "--into", str(station)])
     assert rc == 1
     assert "the station runs at 1024 Hz, the data at 2048 Hz" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("inp", ["Ch 1 Command", "Ch 1 Output"])
+def test_a_steady_station_recording_is_refused(tmp_path, inp):
+    """`vcontroller run --record` of stations/uniaxial.toml holding still: the command never
+    moves, yet the valve Output answers the LVDT noise and fits the displacement coherently
+    (it is the controller's own P path, not the plant); refused as no excitation."""
+    rec = tmp_path / "steady.h5"
+    p = vcontroller("run", str(ROOT / "stations" / "uniaxial.toml"), "--clock", "fast",
+                    "--duration", "10", "--record", str(rec), "--quiet", "--no-ports",
+                    "--set", "channels[0].command.amplitude=0.0")
+    assert p.returncode == 0, p.stderr
+    p = identify_process(str(rec), "--input", inp, "--output", "Ch 1 Displacement",
+                         "--json", str(tmp_path / "steady.json"))
+    assert p.returncode == 1 and p.stdout == ""
+    assert p.stderr.startswith(f"vcontroller identify: error: {rec}: no excitation: no "
+                               "channel's command moves in this recording"), p.stderr
+    assert "Traceback" not in p.stderr and len(p.stderr.splitlines()) == 1
+    assert not (tmp_path / "steady.json").exists()

@@ -3,7 +3,6 @@ command prints for the page's data (tests/ident/synth.py's plant, seeds 61-63)."
 
 from __future__ import annotations
 
-import functools
 import json
 import re
 import shlex
@@ -12,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ident_helpers import ROOT, evaluate, identify_process, vcontroller
+from ident_helpers import ROOT, evaluate, vcontroller
 from synth import plant_data, true_frf, write_csv
 
 DOC = ROOT / "docs" / "identification.md"
@@ -34,17 +33,9 @@ def workdir(tmp_path: Path) -> Path:
     return tmp_path
 
 
-@functools.cache
-def identify_registered() -> bool:
-    """Whether `vcontroller identify` is on the command line yet (vcontroller.cli)."""
-    return vcontroller("identify", "--help").returncode == 0
-
-
 def run_line(line: str, cwd: Path):
     args = shlex.split(line)
     assert args[0] == "vcontroller", line
-    if args[1] == "identify" and not identify_registered():
-        return identify_process(*args[2:], cwd=cwd)  # the same add_arguments/run
     return vcontroller(*args[1:], cwd=cwd)
 
 

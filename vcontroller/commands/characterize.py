@@ -198,7 +198,10 @@ def run(args: argparse.Namespace) -> int:
         out.flush()
         err.write(f"{PROG}: the test stopped at t = {result.end_s:.6f} s: {result.message}; "
                   f"the recording is kept up to there ({path})\n")
-    out.write(f"next: {identify_command(path, sigs)}\n")
+    # the identified-plant station is a copy of the station file: only when no --set changed
+    # what ran (docs/characterization.md)
+    into = args.station if not args.set else None
+    out.write(f"next: {identify_command(path, sigs, into=into)}\n")
     out.flush()
     return 0 if result.completed else EXIT_TRIPPED
 

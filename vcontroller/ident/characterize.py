@@ -397,8 +397,10 @@ def read_characterization(path: str | Path) -> dict[str, Any]:
 
 
 def identify_command(path: str | Path, signals: ChannelSignals,
-                     quote: Callable[[str], str] | None = None) -> str:
-    """The ``vcontroller identify`` line that fits command -> active feedback of a recording.
+                     quote: Callable[[str], str] | None = None,
+                     into: str | Path | None = None) -> str:
+    """The ``vcontroller identify`` line that fits command -> active feedback of a recording
+    (and, with ``into``, writes the identified-plant station beside that station file).
 
     Parameters
     ----------
@@ -408,6 +410,8 @@ def identify_command(path: str | Path, signals: ChannelSignals,
         The channel's signals.
     quote : callable, optional
         Quotes a word for the shell (default: double quotes around names with spaces).
+    into : str or Path, optional
+        The station file the test ran: ``--into`` it (docs/identification.md).
 
     Returns
     -------
@@ -419,5 +423,6 @@ def identify_command(path: str | Path, signals: ChannelSignals,
             return quote(word)
         return f'"{word}"' if any(ch.isspace() for ch in word) or not word else word
 
-    return (f"vcontroller identify {q(str(path))} --input {q(signals.command)} "
+    line = (f"vcontroller identify {q(str(path))} --input {q(signals.command)} "
             f"--output {q(signals.feedbacks[0])}")
+    return line + (f" --into {q(str(into))}" if into is not None else "")

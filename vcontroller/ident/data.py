@@ -209,8 +209,33 @@ def read_h5(path: Path, wanted: list[str]) -> Table:
     if missing:
         listed = ", ".join(repr(n) for n in available)
         raise IdentError(f"{path}: no signal {missing[0]!r}; the recording holds: {listed}")
+    _refuse_unexcited(path, available)
     return Table(str(path), cols_all, dict(rec.units), np.asarray(rec.time, dtype=float),
                  rec.sample_rate or None)
+
+
+def _refuse_unexcited(path: Path, available: list[str]) -> None:
+    """A recording in which no channel's command moves holds no excitation: what moves in it
+    (valve Output, feedbacks) is the loop answering its own sensor noise, which fits as
+    coherently as a plant would (docs/identification.md, "Data")."""
+    from vcontroller.record.reader import RecordingError, read_recording
+
+    commands = [n for n in available if n.endswith(" Command")]
+    if not commands:
+        return  # not a station's channels: nothing to say
+    try:
+        rec = read_recording(path, commands)
+    except (RecordingError, OSError, RuntimeError, KeyError, ValueError) as exc:
+        raise IdentError(f"{path}: not a readable recording ({exc})") from None
+    for n in commands:
+        v = np.asarray(rec.signals[n], dtype=float)
+        v = v[np.isfinite(v)]
+        if v.size and np.ptp(v) > 1e-12 * max(1.0, float(np.max(np.abs(v)))):
+            return
+    raise IdentError(f"{path}: no excitation: no channel's command moves in this recording "
+                     f"({', '.join(repr(n) for n in commands)} constant), so its signals are "
+                     "the loop's answer to its sensor noise; record a test that drives the "
+                     "channel (`vcontroller characterize`, docs/characterization.md)")
 
 
 def _flag_kind(name: str) -> str:

@@ -11,6 +11,7 @@ phase error, reported as ``snippet_frf_error_max`` (docs/identification.md).
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -84,7 +85,11 @@ def _toml_str(s: str) -> str:
 def into_station(ident: Identification, station: str | Path) -> Path:
     """Write ``<station>.identified.toml`` beside ``station`` (so its relative script paths
     still resolve) with the delay filter's params replaced by the identified ones; the
-    block's name and bindings stay.  Refused when the station's rate is not the data's."""
+    block's name and output binding stay.  When the fit's input is not the filter's own input
+    (the usual case: the channel's command, a closed-loop fit), the filter stands in for the
+    whole path from that input: its input is rebound to it, the blocks that computed its old
+    input are dropped and what only they produced reads 0 (docs/identification.md, "The
+    filter in a station").  Refused when the station's rate is not the data's."""
     import tomllib
 
     from vcontroller.ident.data import IdentError
@@ -107,27 +112,111 @@ def into_station(ident: Identification, station: str | Path) -> Path:
     if not which:
         raise IdentError(f"--into {station}: no [[calculated]] block runs delay_filter.calc; "
                          "paste the --station-snippet block instead")
+    k = which[0]
+    old_input = calcs[k].get("bind", {}).get("Command")
+    new_input = _station_signal(cfg, ident.input_name)
+    drop: set[int] = set()
+    dangling: set[str] = set()
+    if isinstance(old_input, str) and old_input != new_input:
+        drop, dangling = _upstream(station, calcs, k, old_input, new_input)
     lines = text.splitlines(keepends=True)
     heads = [i for i, ln in enumerate(lines) if ln.strip().startswith("[")]
     blocks = [i for i in heads if lines[i].strip().replace(" ", "") == "[[calculated]]"]
-    start = blocks[which[0]]
-    stop = next((i for i in heads if i > start), len(lines))
+    spans = [(s0, next((i for i in heads if i > s0), len(lines))) for s0 in blocks]
     b, a, n, _ = station_filter(ident)
     params = ("params = { b = [" + ", ".join(_num(v) for v in b) + "], a = ["
               + ", ".join(_num(v) for v in a) + f"], n = {n} }}\n")
     note = (f"# params identified by `vcontroller identify` from {', '.join(ident.sources)}: "
-            f"delay {ident.delay * 1e3:.4g} ms, order {ident.fit.nb},{ident.fit.na}\n")
-    body = lines[start + 1:stop]
-    at = [i for i, ln in enumerate(body) if ln.lstrip().startswith("params")]
-    if at:
-        body[at[0]] = params
-        body.insert(at[0], note)
-    else:
-        body[0:0] = [note, params]
-    out = lines[:start + 1] + body + lines[stop:]
+            f"{ident.input_name!r} -> {ident.output_name!r}, delay {ident.delay * 1e3:.4g} ms, "
+            f"order {ident.fit.nb},{ident.fit.na}\n")
+    if drop:
+        names = ", ".join(repr(calcs[i].get("name", f"calculated[{i}]")) for i in sorted(drop))
+        note += (f"# it stands for the whole path from {new_input!r}: {names} dropped"
+                 + (f"; {', '.join(repr(s) for s in sorted(dangling))} read 0" if dangling
+                    else "") + "\n")
+    out = lines[:spans[0][0]] if spans else lines
+    for i, (s0, s1) in enumerate(spans):
+        if i in drop:
+            out += lines[s1:spans[i + 1][0] if i + 1 < len(spans) else len(lines)]
+            continue
+        body = lines[s0 + 1:s1]
+        if i == k:
+            at = [j for j, ln in enumerate(body) if ln.lstrip().startswith("params")]
+            if at:
+                body[at[0]] = params
+                body.insert(at[0], note)
+            else:
+                body[0:0] = [note, params]
+            if drop:
+                body = [re.sub(r'("Command"\s*=\s*)"(?:[^"\\]|\\.)*"',
+                               lambda m: m.group(1) + _toml_str(new_input), ln)
+                        if ln.lstrip().startswith("bind") else ln for ln in body]
+        elif dangling:
+            body = [_unbind(ln, dangling) if ln.lstrip().startswith("bind") else ln
+                    for ln in body]
+        after = spans[i + 1][0] if i + 1 < len(spans) else len(lines)
+        out = [*out, lines[s0], *body, *lines[s1:after]]
     dest = station.with_name(f"{station.stem}.identified.toml")
     try:
         dest.write_text("".join(out), encoding="utf-8")
     except OSError as exc:
         raise IdentError(f"cannot write {dest}: {exc.strerror or exc}") from None
     return dest
+
+
+def _station_signal(cfg: dict, name: str) -> str:
+    """The station's spelling of the fit's input (a text export may write it in any case or
+    with its unit, e.g. "ch 1 command (mm)")."""
+    base = re.sub(r"\s*[\(\[][^\)\]]*[\)\]]\s*$", "", name).strip()
+    known = [f"{c.get('name')} {s}" for c in cfg.get("channels", [])
+             for s in ("Command", "Output", "Error")]
+    known += [str(s.get("name")) for s in cfg.get("signals", [])]
+    for c in cfg.get("calculated", []):
+        known += [v for v in c.get("bind", {}).values() if isinstance(v, str)]
+    return next((k for k in known if k.lower() == base.lower()), base)
+
+
+def _outputs(station: Path, script: str) -> set[str]:
+    """The script's @output names (the calculation language's pragmas)."""
+    try:
+        src = (station.parent / script).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return set()
+    return set(re.findall(r'^\s*//\s*@output\s+"([^"]+)"', src, flags=re.M))
+
+
+def _upstream(station: Path, calcs: list[dict], k: int, old: str,
+              new: str) -> tuple[set[int], set[str]]:
+    """The blocks that compute ``old`` (and what they need, back to ``new`` or the channels),
+    and the signals only they produced that the kept blocks read."""
+    produced: dict[str, int] = {}
+    for i, c in enumerate(calcs):
+        bind = c.get("bind", {})
+        for key in _outputs(station, str(c.get("script", ""))):
+            sig = bind.get(key, key)
+            if isinstance(sig, str):
+                produced.setdefault(sig, i)
+    drop: set[int] = set()
+    todo = [old]
+    while todo:
+        sig = todo.pop()
+        i = produced.get(sig)
+        if sig == new or i is None or i == k or i in drop:
+            continue
+        drop.add(i)
+        outs = {calcs[i].get("bind", {}).get(o, o)
+                for o in _outputs(station, str(calcs[i].get("script", "")))}
+        todo += [v for v in calcs[i].get("bind", {}).values()
+                 if isinstance(v, str) and v not in outs]
+    gone = {s for s, i in produced.items() if i in drop}
+    read = {v for i, c in enumerate(calcs) if i not in drop and i != k
+            for v in c.get("bind", {}).values() if isinstance(v, str)}
+    keep_out = {s for s, i in produced.items() if i not in drop}
+    return drop, (gone & read) - keep_out - {new}
+
+
+def _unbind(line: str, signals: set[str]) -> str:
+    """A bind line with the given signals read as the constant 0."""
+    for sig in signals:
+        line = line.replace(f"= {_toml_str(sig)}", "= 0.0")
+    return line
