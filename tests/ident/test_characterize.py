@@ -73,7 +73,7 @@ def test_sine_dwell_peaks_at_its_frequency(tmp_path: Path, capsys) -> None:
     assert np.all(rec["Ch 1 Command"][:i0] == 0.0)
     assert np.all(rec["Ch 1 Command"][i0 + n:] == 0.0)
     assert out.splitlines()[-1] == (f'next: vcontroller identify {path} --input "Ch 1 Command" '
-                                    f'--output "Ch 1 Displacement"')
+                                    f'--output "Ch 1 Displacement" --into {UNIAXIAL}')
 
 
 def test_square_wave_levels_and_settled_response(tmp_path: Path, capsys) -> None:

@@ -115,6 +115,7 @@ def test_round_trip_of_the_uniaxial_station(tmp_path: Path) -> None:
     y, e = orig[i0:], ident[i0:] - orig[i0:]
     assert np.max(np.abs(y)) > 9.0  # the command reached the displacement
     nrmse = np.sqrt(np.mean(e**2)) / np.sqrt(np.mean((y - y.mean())**2))
+    print(f"round trip: NRMSE {nrmse:.4%}")
     assert nrmse < 0.02, nrmse
 
     # the original's equivalent delay from its own sine dwells, against the identified filter's
@@ -126,4 +127,5 @@ def test_round_trip_of_the_uniaxial_station(tmp_path: Path) -> None:
     original = slope_delay(f, H)
     assert 0.010 < original < 0.025  # the loop's lag (1/35 s less its lead) and its delays
     fitted = slope_delay(f, evaluate(doc, f))
+    print(f"equivalent delay: original {original * 1e3:.3f} ms, identified {fitted * 1e3:.3f} ms")
     assert abs(fitted - original) < 0.5e-3, (fitted, original)
