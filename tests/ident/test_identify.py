@@ -514,3 +514,21 @@ def test_a_steady_station_recording_is_refused(tmp_path, inp):
                                "channel's command moves in this recording"), p.stderr
     assert "Traceback" not in p.stderr and len(p.stderr.splitlines()) == 1
     assert not (tmp_path / "steady.json").exists()
+
+
+def test_into_refuses_an_input_the_station_does_not_have(tmp_path, capsys):
+    """The filter would be bound to a signal the station never computes."""
+    shutil.copytree(ROOT / "calcs", tmp_path / "calcs")
+    (tmp_path / "stations").mkdir()
+    station = tmp_path / "stations" / "uniaxial.toml"
+    shutil.copy(ROOT / "stations" / "uniaxial.toml", station)
+    t, u, y = plant_data(RATE, 40.0, FN, ZETA, TAU, seed=3)
+    other = write_csv(tmp_path / "other.csv", t, u, y, names=(
+        "Time (s)", "Actuator 1 Cmd (mm)", "Actuator 1 Disp (mm)"))
+    capsys.readouterr()
+    rc = identify_main([str(other), "--input", "Actuator 1 Cmd", "--output", "Actuator 1 Disp",
+                        "--into", str(station)])
+    assert rc == 1
+    assert ("the fit's input 'Actuator 1 Cmd' is no signal of this station"
+            in capsys.readouterr().err)
+    assert not (tmp_path / "stations" / "uniaxial.identified.toml").exists()

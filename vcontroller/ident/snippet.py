@@ -115,6 +115,10 @@ def into_station(ident: Identification, station: str | Path) -> Path:
     k = which[0]
     old_input = calcs[k].get("bind", {}).get("Command")
     new_input = _station_signal(cfg, ident.input_name)
+    if new_input is None:
+        raise IdentError(f"--into {station}: the fit's input {ident.input_name!r} is no signal "
+                         "of this station; give --input as the station names it, or paste the "
+                         "--station-snippet block and bind it by hand")
     drop: set[int] = set()
     dangling: set[str] = set()
     if isinstance(old_input, str) and old_input != new_input:
@@ -164,7 +168,7 @@ def into_station(ident: Identification, station: str | Path) -> Path:
     return dest
 
 
-def _station_signal(cfg: dict, name: str) -> str:
+def _station_signal(cfg: dict, name: str) -> str | None:
     """The station's spelling of the fit's input (a text export may write it in any case or
     with its unit, e.g. "ch 1 command (mm)")."""
     base = re.sub(r"\s*[\(\[][^\)\]]*[\)\]]\s*$", "", name).strip()
@@ -173,7 +177,7 @@ def _station_signal(cfg: dict, name: str) -> str:
     known += [str(s.get("name")) for s in cfg.get("signals", [])]
     for c in cfg.get("calculated", []):
         known += [v for v in c.get("bind", {}).values() if isinstance(v, str)]
-    return next((k for k in known if k.lower() == base.lower()), base)
+    return next((k for k in known if k.lower() == base.lower()), None)
 
 
 def _outputs(station: Path, script: str) -> set[str]:
@@ -201,7 +205,7 @@ def _upstream(station: Path, calcs: list[dict], k: int, old: str,
     while todo:
         sig = todo.pop()
         i = produced.get(sig)
-        if sig == new or i is None or i == k or i in drop:
+        if sig == new or i is None or i == k or i in drop or produced.get(new) == i:
             continue
         drop.add(i)
         outs = {calcs[i].get("bind", {}).get(o, o)
