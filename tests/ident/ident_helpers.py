@@ -4,7 +4,6 @@ recordings with the project's Recorder."""
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
@@ -16,12 +15,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 
 def identify_main(argv: list[str]) -> int:
-    """``vcontroller identify ARGV`` in this process (capsys sees its output)."""
-    from vcontroller.commands import identify
+    """``vcontroller identify ARGV`` in this process, through the package's command line
+    (capsys sees its output)."""
+    from vcontroller import cli
 
-    parser = argparse.ArgumentParser(prog="vcontroller identify")
-    identify.add_arguments(parser)
-    return identify.run(parser.parse_args(argv))
+    return cli.main(["identify", *argv])
 
 
 def identify_json(tmp_path: Path, data: list[Path], *extra: str,

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from vcontroller import cli
 from vcontroller.commands import characterize as cmd
 from vcontroller.ident.characterize import read_characterization
 from vcontroller.record import read_recording
@@ -32,8 +33,9 @@ SETTLED_MM = 0.05
 
 
 def characterize(capsys, *args: str) -> tuple[int, str, str]:
-    """Run the command in this process; (exit status, stdout, stderr)."""
-    rc = cmd.main([*args])
+    """`vcontroller characterize ARGS` in this process, through the package's command line;
+    (exit status, stdout, stderr)."""
+    rc = cli.main(["characterize", *args])
     out, err = capsys.readouterr()
     assert "Traceback" not in err
     return rc, out, err
@@ -262,7 +264,7 @@ def test_bad_input_is_refused(tmp_path: Path, capsys, args, message) -> None:
     if "--channel" not in args:
         args = [*CH, *args]
     try:  # argparse's own refusals exit through SystemExit, with status 1 here too
-        rc = cmd.main([UNIAXIAL, *args, "--record", str(path)])
+        rc = cli.main(["characterize", UNIAXIAL, *args, "--record", str(path)])
     except SystemExit as exc:
         rc = exc.code
     err = capsys.readouterr().err

@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from collections.abc import Sequence
 from pathlib import Path
 
 HELP = "run a characterization test (square, sine, sweep, noise) and record it"
@@ -204,39 +203,3 @@ def run(args: argparse.Namespace) -> int:
     out.write(f"next: {identify_command(path, sigs, into=into)}\n")
     out.flush()
     return 0 if result.completed else EXIT_TRIPPED
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """The command's parser on its own (``python -m vcontroller.commands.characterize``).
-
-    Returns
-    -------
-    argparse.ArgumentParser
-        With ``add_arguments``'s arguments.
-    """
-    p = argparse.ArgumentParser(prog=PROG, description=DESCRIPTION)
-    add_arguments(p)
-    return p
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Parse ``argv`` and run.
-
-    Parameters
-    ----------
-    argv : sequence of str, optional
-        The arguments (default: ``sys.argv[1:]``).
-
-    Returns
-    -------
-    int
-        The exit status.
-    """
-    try:
-        return run(build_parser().parse_args(argv))
-    except KeyboardInterrupt:
-        return 130
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
