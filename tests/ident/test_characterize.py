@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from vcontroller import cli
 from vcontroller.commands import characterize as cmd
 from vcontroller.ident.characterize import read_characterization
 from vcontroller.record import read_recording
@@ -32,8 +33,9 @@ SETTLED_MM = 0.05
 
 
 def characterize(capsys, *args: str) -> tuple[int, str, str]:
-    """Run the command in this process; (exit status, stdout, stderr)."""
-    rc = cmd.main([*args])
+    """`vcontroller characterize ARGS` in this process, through the package's command line;
+    (exit status, stdout, stderr)."""
+    rc = cli.main(["characterize", *args])
     out, err = capsys.readouterr()
     assert "Traceback" not in err
     return rc, out, err
@@ -73,7 +75,7 @@ def test_sine_dwell_peaks_at_its_frequency(tmp_path: Path, capsys) -> None:
     assert np.all(rec["Ch 1 Command"][:i0] == 0.0)
     assert np.all(rec["Ch 1 Command"][i0 + n:] == 0.0)
     assert out.splitlines()[-1] == (f'next: vcontroller identify {path} --input "Ch 1 Command" '
-                                    f'--output "Ch 1 Displacement"')
+                                    f'--output "Ch 1 Displacement" --into {UNIAXIAL}')
 
 
 def test_square_wave_levels_and_settled_response(tmp_path: Path, capsys) -> None:
@@ -262,7 +264,7 @@ def test_bad_input_is_refused(tmp_path: Path, capsys, args, message) -> None:
     if "--channel" not in args:
         args = [*CH, *args]
     try:  # argparse's own refusals exit through SystemExit, with status 1 here too
-        rc = cmd.main([UNIAXIAL, *args, "--record", str(path)])
+        rc = cli.main(["characterize", UNIAXIAL, *args, "--record", str(path)])
     except SystemExit as exc:
         rc = exc.code
     err = capsys.readouterr().err
@@ -313,7 +315,7 @@ def test_subprocess_default_recording_name(tmp_path: Path) -> None:
     env = dict(os.environ)
     env["PYTHONPATH"] = str(REPO) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH")
                                      else "")
-    proc = subprocess.run([sys.executable, "-m", "vcontroller.commands.characterize", UNIAXIAL,
+    proc = subprocess.run([sys.executable, "-m", "vcontroller", "characterize", UNIAXIAL,
                            *CH, "--test", "sine", "--frequency", "5", "--amplitude", "1",
                            "--duration", "0.4"], cwd=tmp_path, env=env, capture_output=True,
                           text=True, timeout=TIMEOUT)
@@ -321,7 +323,7 @@ def test_subprocess_default_recording_name(tmp_path: Path) -> None:
     assert (tmp_path / "uniaxial-sine.h5").exists()
     assert proc.stdout.splitlines()[-1] == ('next: vcontroller identify uniaxial-sine.h5 '
                                             '--input "Ch 1 Command" --output '
-                                            '"Ch 1 Displacement"')
+                                            f'"Ch 1 Displacement" --into {UNIAXIAL}')
 
 
 def test_force_mode_and_the_default_amplitude(tmp_path: Path, capsys) -> None:
