@@ -6,6 +6,10 @@ state, control mode, gains, setpoints, ramps, limits, offsets); record to HDF5; 
 hybrid ports and console from a background thread.  docs/python-api.md shows each with a
 runnable snippet.
 
+``vcontroller run`` is a user of this module: it builds a ``Station``, opens its ports and
+console with ``serve(background=False)``, records with ``start_recording``, runs
+``run_loop`` in its own (main) thread and prints ``report``'s summary.
+
 The station runs in the caller's process.  ``serve()`` runs the loop in a thread, which suits
 the fast clock (simulated time advances only as clients demand).  A real-time loop competes
 for the interpreter with the caller, so a rehearsal that must keep the system rate belongs in
@@ -20,14 +24,23 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import json
 import math
+import shlex
+import sys
 import threading
 import time as _time
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from vcontroller.loop.exit_status import (
+    EXIT_ERROR,
+    EXIT_OK,
+    EXIT_RECORDING_LOST,
+    EXIT_STATION_FAULT,
+)
 from vcontroller.station import layout as L
 from vcontroller.station.build import StationBuildError, build_station
 from vcontroller.station.config import PROTOCOLS, StationConfig, StationConfigError
@@ -35,9 +48,12 @@ from vcontroller.station.control import ChannelInfo, LimitInfo, StationError
 from vcontroller.station.loading import config_from_text, toml_text
 from vcontroller.station.runtime import StationRuntime
 
-__all__ = ["Server", "Station", "StationBuildError", "StationConfigError", "StationError"]
+__all__ = ["EXIT_ERROR", "EXIT_OK", "EXIT_RECORDING_LOST", "EXIT_STATION_FAULT", "RunReport",
+           "Server", "Station", "StationBuildError", "StationConfigError", "StationError",
+           "report"]
 
 IDLE_WAIT_S = 0.02  # how long the background fast loop waits for clients per turn
+
 
 
 class _Gate:
@@ -63,6 +79,26 @@ class _Gate:
         """Called by the loop without the lock: let a waiting caller in."""
         while self.waiting > 0:
             _time.sleep(0.0005)
+
+    def turn(self) -> _Turn:
+        """The loop's side: the lock for one turn, then a step aside for waiting callers."""
+        return _Turn(self)
+
+
+class _Turn:
+    """One turn of the background loop under the gate (loop/runner.py's ``turn``)."""
+
+    __slots__ = ("gate",)
+
+    def __init__(self, gate: _Gate) -> None:
+        self.gate = gate
+
+    def __enter__(self) -> None:
+        self.gate.lock.acquire()
+
+    def __exit__(self, *exc: object) -> None:
+        self.gate.lock.release()
+        self.gate.step_aside()
 
 
 # ----------------------------------------------------------------------------- loading
@@ -104,6 +140,11 @@ class Station:
         A validated station (``vcontroller.station.config.load_station``).
     log : callable, optional
         Called with each station log line (default: written to stderr, as the CLI does).
+    overrides : sequence of str
+        The ``"KEY=VALUE"`` overrides ``cfg`` was loaded with (a recording's provenance).
+    startup : bool
+        Request the start-up hydraulics state now (False: call ``startup()`` later, as
+        ``vcontroller run`` does once its ports and recording are open).
 
     Raises
     ------
@@ -111,7 +152,8 @@ class Station:
         The station does not build; ``str()`` is the CLI's report.
     """
 
-    def __init__(self, cfg: StationConfig, log: Callable[[str], None] | None = None):
+    def __init__(self, cfg: StationConfig, log: Callable[[str], None] | None = None, *,
+                 overrides: Sequence[str] = (), startup: bool = True):
         try:
             program = build_station(cfg)
         except StationBuildError as exc:
@@ -120,14 +162,23 @@ class Station:
             raise err from None
         self.diagnostics = "\n".join(b.render() for b in program.bags if b.items)
         self.runtime = StationRuntime(program, log=log)
+        self.overrides = list(overrides)
         self._lock = _Gate()  # held by the background loop while it works
         self._server: Server | None = None
-        self.runtime.start()
+        self._recorder: Any = None
+        if startup:
+            self.runtime.start()
+
+    def startup(self) -> None:
+        """Request the station's start-up hydraulics state (``hydraulics.startup``)."""
+        with self._lock:
+            self.runtime.start()
 
     # ----- constructors
     @classmethod
     def from_file(cls, path: str | Path, overrides: Sequence[str] | str = (),
-                  seed: int | None = None, log: Callable[[str], None] | None = None) -> Station:
+                  seed: int | None = None, log: Callable[[str], None] | None = None, *,
+                  startup: bool = True) -> Station:
         """A station from its TOML file.
 
         Parameters
@@ -140,6 +191,8 @@ class Station:
             Noise seed (overrides ``station.seed``), as ``--seed``.
         log : callable, optional
             Called with each station log line (default: stderr).
+        startup : bool
+            Request the start-up hydraulics state now (False: ``startup()`` does it later).
 
         Returns
         -------
@@ -149,7 +202,7 @@ class Station:
         from vcontroller.station.config import load_station
 
         sets = _sets(overrides, seed)
-        return cls(load_station(path, sets), log=log)
+        return cls(load_station(path, sets), log=log, overrides=sets, startup=startup)
 
     @classmethod
     def from_toml(cls, text: str, base_dir: str | Path = ".",
@@ -176,7 +229,8 @@ class Station:
             The built station at tick 0; messages name the file ``BASE_DIR/<string>``.
         """
         sets = _sets(overrides, seed)
-        return cls(config_from_text(text, Path(base_dir) / "<string>", sets), log=log)
+        return cls(config_from_text(text, Path(base_dir) / "<string>", sets), log=log,
+                   overrides=sets)
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], base_dir: str | Path = ".",
@@ -205,7 +259,8 @@ class Station:
         """
         text = toml_text(copy.deepcopy(dict(d)))
         sets = _sets(overrides, seed)
-        return cls(config_from_text(text, Path(base_dir) / "<dict>", sets), log=log)
+        return cls(config_from_text(text, Path(base_dir) / "<dict>", sets), log=log,
+                   overrides=sets)
 
     # ----- what it is
     @property
@@ -608,48 +663,128 @@ class Station:
             return self.runtime.status_line()
 
     # ----- recording
-    @contextlib.contextmanager
-    def record(self, path: str | Path) -> Iterator[Any]:
-        """Record the station's recorded signals to an HDF5 file while the block runs.
+    def start_recording(self, path: str | Path, *, on_full: str | None = None,
+                        command_line: str | None = None) -> Any:
+        """Start recording the station's recorded signals to an HDF5 file.
 
-        The file is written by a separate writer process (record/recorder.py) and closed on
-        leaving the block; read it with ``vcontroller.record.read_recording``.  Every row is
-        kept (the station waits for the writer, as ``vcontroller run --clock fast`` does).
+        The file is written by a separate writer process (record/recorder.py); its attributes
+        hold the provenance ``vcontroller run --record`` stores (the station as it ran after
+        every override, the overrides, the seed, the version, the command line; see
+        ``vcontroller.record.provenance``).  ``stop_recording`` finishes it.
 
         Parameters
         ----------
         path : str or Path
             The HDF5 file (overwritten).
+        on_full : str, optional
+            When the writer falls behind: ``"wait"`` (every row kept) or ``"drop"`` (drop a
+            block, counted; the real-time clock never waits for a disk).  Default: ``"drop"``
+            while served with the real-time clock, else ``"wait"``.
+        command_line : str, optional
+            The command line stored as provenance (default: ``"python API: "`` and this
+            process's ``sys.argv``).
+
+        Returns
+        -------
+        Recorder
+            ``rows_written``, ``dropped_rows``, ``error``.
+
+        Raises
+        ------
+        StationError
+            Already recording, or the file or its writer cannot be set up (the CLI's message).
+        """
+        if on_full is None:
+            served = self._server
+            on_full = "drop" if served is not None and served.clock == "realtime" else "wait"
+        if command_line is None:
+            command_line = "python API: " + shlex.join(sys.argv)
+        with self._lock:
+            if self.runtime.recording is not None:
+                raise StationError("the station is already recording")
+            try:
+                recorder = start_recording(self.runtime, str(path), on_full=on_full,
+                                           overrides=self.overrides,
+                                           command_line=command_line)
+            except Exception as exc:  # the CLI's message; the station stays as it was
+                self._detach_recording()
+                raise StationError(f"cannot record to {path}: {exc}") from exc
+            self._recorder = recorder
+            return recorder
+
+    def _detach_recording(self) -> None:
+        rt = self.runtime
+        if rt.recording is not None:
+            rt.recording.flush()
+        rt.recording = None
+        rt.set(L.RECORDING, False)
+
+    def stop_recording(self) -> str | None:
+        """Write the last rows and finish the recording started by ``start_recording``.
+
+        Returns
+        -------
+        str or None
+            Why the recording was lost (its writer died; the file keeps the rows written
+            before), or None when it went well or nothing was recording.
+        """
+        from vcontroller.record.recorder import RecorderError
+
+        with self._lock:
+            recorder, self._recorder = self._recorder, None
+            self._detach_recording()
+        if recorder is None:
+            return None
+        try:
+            recorder.close()
+        except RecorderError as exc:
+            return str(exc)
+        return recorder.error
+
+    @contextlib.contextmanager
+    def record(self, path: str | Path, *, on_full: str | None = None,
+               command_line: str | None = None) -> Iterator[Any]:
+        """Record the station's recorded signals to an HDF5 file while the block runs.
+
+        ``start_recording`` on entering, and the file closed on leaving the block; read it
+        with ``vcontroller.record.read_recording`` (``.provenance`` says how it was made).
+        By default every row is kept (the station waits for the writer, as ``vcontroller run
+        --clock fast`` does).
+
+        Parameters
+        ----------
+        path : str or Path
+            The HDF5 file (overwritten).
+        on_full : str, optional
+            ``"wait"`` or ``"drop"``, as for ``start_recording``.
+        command_line : str, optional
+            The command line stored as provenance, as for ``start_recording``.
 
         Returns
         -------
         contextlib.AbstractContextManager
             Yields the ``Recorder`` (``rows_written``, ``dropped_rows``).
+
+        Raises
+        ------
+        RecorderError
+            On leaving the block: the writer failed (the file keeps what it wrote).
         """
-        with self._lock:
-            if self.runtime.recording is not None:
-                raise StationError("the station is already recording")
-            try:
-                recorder = _start_recording(self.runtime, str(path), fast=True)
-            except Exception as exc:  # the CLI's message; the station stays as it was
-                self.runtime.recording = None
-                self.runtime.set(L.RECORDING, False)
-                raise StationError(f"cannot record to {path}: {exc}") from exc
+        recorder = self.start_recording(path, on_full=on_full, command_line=command_line)
         try:
             yield recorder
         finally:
             with self._lock:
-                rt = self.runtime
-                if rt.recording is not None:
-                    rt.recording.flush()
-                rt.recording = None
-                rt.set(L.RECORDING, False)
-                recorder.close()
+                if self._recorder is recorder:
+                    self._recorder = None
+                    self._detach_recording()
+            recorder.close()
 
     # ----- serving
     def serve(self, port: int | None = 0, protocol: str | None = "genericclient",
               clock: str = "fast", console: str | None = None, udp: bool = False,
-              bind: str | None = None, ports: bool = True) -> Server:
+              bind: str | None = None, ports: bool = True, *,
+              background: bool = True, strategy: str = "sleep") -> Server:
         """Open the station's hybrid port (and console) and run its loop in the background.
 
         Use it as a context manager: leaving the block (or ``server.stop()``) stops the loop
@@ -676,11 +811,19 @@ class Station:
             Address the ports and console bind to (default: the station file's, 127.0.0.1).
         ports : bool
             Serve the station's ``[[ports]]`` (False: the console only).
+        background : bool
+            Run the loop in a background thread now (False: the ports are open and
+            ``server.run(duration)`` runs the loop in the calling thread, as ``vcontroller
+            run`` does; close them with ``stop()``).
+        strategy : str
+            How the real-time clock waits for a deadline (``sleep``, ``sleep-spin``, ``spin``;
+            a background loop should sleep, so the caller's thread keeps running).
 
         Returns
         -------
         Server
-            Running; ``port``, ``ports``, ``console_port``, ``console_pty``, ``stop()``.
+            ``port``, ``ports``, ``console_port``, ``console_pty``, ``stop()``; after
+            ``stop()``, ``result`` and ``summary`` (ticks, stopped_by, faults, exit_status).
 
         Raises
         ------
@@ -714,21 +857,72 @@ class Station:
             raise StationConfigError([f"{cfg.path}: nothing to serve: the station has no "
                                       "[[ports]] entry and no console was asked for"])
         server = Server(self, port_cfgs, clock, console,
-                        bind if bind is not None else cfg.console.bind)
+                        bind if bind is not None else cfg.console.bind, strategy)
         self._server = server
         try:
-            server._start()
+            server._open()
+            if background:
+                server._start()
         except BaseException:
+            server._close()
             self._server = None
             raise
         return server
+
+    def run_loop(self, clock: str = "fast", duration: float | None = None, *,
+                 strategy: str = "sleep-spin", server: Server | None = None,
+                 status: Any = None, stop: threading.Event | None = None,
+                 turn: Any = None) -> Any:
+        """Run the station loop (loop/runner.py) in this thread, as ``vcontroller run`` does.
+
+        The growth watch (vcontroller.loop.watch) looks at the control channels between
+        ticks; latched interlocks and stopping limits are noted for the result.
+
+        Parameters
+        ----------
+        clock : str
+            ``"fast"`` or ``"realtime"``.
+        duration : float, optional
+            Simulated seconds to run (None: until Ctrl-C, SIGTERM or ``stop``).
+        strategy : str
+            How the real-time clock waits for a deadline.
+        server : Server, optional
+            Service its ports and console between ticks (``serve(background=False)``).
+        status : StatusLine, optional
+            A live status line (loop/runner.py).
+        stop : threading.Event, optional
+            Set from another thread to end the loop at its next turn.
+        turn : context manager, optional
+            Entered around each turn of the loop (a lock shared with other threads).
+
+        Returns
+        -------
+        RunResult
+            Ticks, wall and simulated time, what stopped it, faults, interlocks, stopping
+            limits, growing oscillations (``report`` makes the CLI's summary of it).
+        """
+        from vcontroller.loop.runner import run_fast, run_realtime
+        from vcontroller.loop.watch import GrowthWatch
+
+        rt = self.runtime
+        hub = server._hub if server is not None else None
+        services = [hub] if hub is not None else []
+        with self._lock:
+            watch = GrowthWatch(rt, rt.log)
+        if clock == "fast":
+            return run_fast(rt, duration, services, status=status, idle_timeout=(
+                IDLE_WAIT_S if stop is not None else 0.05),
+                clients=server.clients if server is not None else None, watch=watch,
+                stop=stop, turn=turn)
+        return run_realtime(rt, duration, strategy, services, status=status, watch=watch,
+                            stop=stop, turn=turn)
 
     def __repr__(self) -> str:
         return f"<Station {self.name!r} at t={self.time:.6f} s>"
 
 
 class Server:
-    """A station served from a background thread: its ports, console and loop.
+    """A station's hybrid ports and console, served by the station loop (loop/runner.py).
 
     Attributes
     ----------
@@ -736,10 +930,14 @@ class Server:
         The first hybrid port's bound port number.
     ports : list of int
         Every hybrid port's bound port number, in ``[[ports]]`` order.
+    listening : list of (str, int)
+        Every hybrid port's protocol and bound port number.
     console_port : int or None
         The console's TCP port (with ``console="tcp:..."``).
     console_pty : str
         The console's pty device (with ``console="pty"``).
+    result : RunResult or None
+        How the loop ended (after ``stop()`` or ``run()``).
 
     Parameters
     ----------
@@ -753,25 +951,31 @@ class Server:
         The console's spec (``tcp:PORT``, ``pty`` or a pyserial URL), or None.
     bind : str
         The address the ports and the console bind to.
+    strategy : str
+        How the real-time clock waits for a deadline.
     """
 
     def __init__(self, station: Station, port_cfgs: list, clock: str, console: str | None,
-                 bind: str):
+                 bind: str, strategy: str = "sleep"):
         self.station = station
         self.clock = clock
+        self.strategy = strategy
         self._port_cfgs = port_cfgs
         self._console_spec = console
         self._bind = bind
         self.port: int | None = None
         self.ports: list[int] = []
+        self.listening: list[tuple[str, int]] = []
         self.console_port: int | None = None
         self.console_pty = ""
         self.error: BaseException | None = None
+        self.result: Any = None
+        self._opened: list[Any] = []
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._hub: Any = None
 
-    def _start(self) -> None:
+    def _open(self) -> None:
         from vcontroller.ports.console import Console
         from vcontroller.ports.server import open_ports
         from vcontroller.ports.transport import Hub
@@ -787,57 +991,78 @@ class Server:
         except (OSError, ValueError) as exc:
             hub.close()
             raise StationConfigError([f"cannot open the ports: {exc}"]) from None
+        self._opened = opened
         self.ports = [p.port for p in opened]
+        self.listening = [(p.cfg.protocol, p.port) for p in opened]
         self.port = self.ports[0] if self.ports else None
         self._hub = hub
-        target = self._loop_fast if self.clock == "fast" else self._loop_realtime
-        self._thread = threading.Thread(target=self._guard, args=(target,),
+
+    def _start(self) -> None:
+        self._thread = threading.Thread(target=self._guard,
                                         name=f"station {self.station.name}", daemon=True)
         self._thread.start()
 
-    def _guard(self, loop: Callable[[], None]) -> None:
+    def _guard(self) -> None:
         try:
-            loop()
+            self.result = self.station.run_loop(
+                self.clock, None, strategy=self.strategy, server=self, stop=self._stop,
+                turn=self.station._lock.turn())
         except BaseException as exc:  # reported by stop(); the station's state is kept
             self.error = exc
 
-    def _loop_fast(self) -> None:
-        """loop/runner.py's ``run_fast`` with services, stoppable from another thread."""
-        rt, hub, lock = self.station.runtime, self._hub, self.station._lock
-        rate = rt.system_rate
-        while not self._stop.is_set():
-            with lock.lock:
-                need = rt.pending_ticks()
-                if need:
-                    rt.run(min(need, rate))
-                    hub.after_ticks()  # answer what the ticks finished
-                else:
-                    hub.service(IDLE_WAIT_S)  # wait for the clients
-            lock.step_aside()
+    def clients(self) -> int:
+        """Clients connected to the hybrid and CSI ports (not the console)."""
+        return sum(len(getattr(p, "clients", ())) + len(getattr(p, "conns", ()))
+                   for p in self._opened)
 
-    def _loop_realtime(self) -> None:
-        """Ticks paced by the wall clock (sleeping, so the caller's thread keeps running)."""
-        from vcontroller.loop.clocks import RealtimeClock
+    def run(self, duration: float | None = None, status: Any = None) -> Any:
+        """Run the loop in this thread (a server made with ``background=False``).
 
-        rt, hub, lock = self.station.runtime, self._hub, self.station._lock
-        clock = RealtimeClock(rt.system_rate, "sleep")
-        clock.start()
-        period = clock.period_ns
-        done = 0
-        while not self._stop.is_set():
-            now = clock.wait(clock.deadline(done))
-            late = now - clock.deadline(done)
-            due = 1 + late // period if late >= period else 1
-            with lock.lock:
-                hub.service(0.0)
-                rt.run(int(due))
-            done += int(due)
-            lock.step_aside()
+        Parameters
+        ----------
+        duration : float, optional
+            Simulated seconds to run (None: until Ctrl-C or SIGTERM).
+        status : StatusLine, optional
+            A live status line.
+
+        Returns
+        -------
+        RunResult
+            As ``Station.run_loop``; also kept as ``result``.
+        """
+        if self._thread is not None:
+            raise StationError("the loop already runs in the background")
+        self.result = self.station.run_loop(self.clock, duration, strategy=self.strategy,
+                                            server=self, status=status)
+        return self.result
 
     @property
     def running(self) -> bool:
         """Whether the background loop is running."""
         return self._thread is not None and self._thread.is_alive()
+
+    @property
+    def summary(self) -> dict | None:
+        """The run's summary as ``vcontroller run --summary-json`` writes it (None: no run).
+
+        Ticks, simulated and wall time, ``stopped_by`` (``"stop"`` for ``stop()``), faults,
+        interlocks, stopping limits, growing oscillations and ``exit_status``.
+        """
+        if self.result is None:
+            return None
+        return report(self.station.runtime, self.clock, self.result).summary
+
+    @property
+    def exit_status(self) -> int | None:
+        """``vcontroller run``'s exit status for the run (0, 3; None: no run yet)."""
+        summary = self.summary
+        return None if summary is None else summary["exit_status"]
+
+    def _close(self) -> None:
+        if self._hub is not None:
+            with self.station._lock:
+                hub, self._hub = self._hub, None
+                hub.close()
 
     def stop(self, timeout: float = 30.0) -> None:
         """Stop the loop at its next turn, close the ports and the console.
@@ -855,10 +1080,7 @@ class Server:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout)
-        if self._hub is not None:
-            with self.station._lock:
-                hub, self._hub = self._hub, None
-                hub.close()
+        self._close()
         if self.station._server is self:
             self.station._server = None
         if self.error is not None:
@@ -872,11 +1094,107 @@ class Server:
         self.stop()
 
 
+# ----------------------------------------------------------------------------- the summary
+@dataclass
+class RunReport:
+    """What ``vcontroller run`` prints and writes at the end of a run.
+
+    Attributes
+    ----------
+    summary : dict
+        The ``--summary-json`` document, ``exit_status`` last.
+    lines : list of str
+        The summary lines written to stderr.
+    exit_status : int
+        ``EXIT_OK``, ``EXIT_STATION_FAULT`` or ``EXIT_RECORDING_LOST`` (docs/running.md).
+    """
+
+    summary: dict
+    lines: list[str]
+    exit_status: int
+
+
+def report(runtime: StationRuntime, clock: str, result: Any, recording: str | None = None,
+           recorder: Any = None, recording_error: str | None = None) -> RunReport:
+    """The summary of a run of the station loop, its lines and its exit status.
+
+    Parameters
+    ----------
+    runtime : StationRuntime
+        The station after the run.
+    clock : str
+        ``"fast"`` or ``"realtime"``.
+    result : RunResult
+        What the loop returned.
+    recording : str, optional
+        The recording's path, when one was made.
+    recorder : Recorder, optional
+        Its recorder (rows written and dropped).
+    recording_error : str, optional
+        Why the recording was lost (``Station.stop_recording``).
+
+    Returns
+    -------
+    RunReport
+        A station fault (3) takes precedence over a lost recording (4).
+    """
+    summary = {
+        "station": runtime.name,
+        "clock": clock,
+        "ticks": result.ticks,
+        "simulated_s": round(result.sim_s, 6),
+        "wall_s": round(result.wall_s, 3),
+        "stopped_by": result.stopped_by,
+        "faults": result.faults,
+        "interlocks": runtime.interlocks(),
+        "interlocks_during_run": result.interlocks,
+        "stopping_limits": result.stops,
+        "limit_trips": runtime.trip_count,
+        "growing_oscillations": result.oscillations,
+    }
+    if result.lateness:
+        summary["lateness"] = result.lateness
+    if recorder is not None:
+        summary["recording"] = {"path": recording, "rows": recorder.rows_written,
+                                "dropped_rows": recorder.dropped_rows,
+                                "error": recording_error}
+    lines = [f"{runtime.name}: {result.ticks} ticks, {result.sim_s:.3f} s simulated in "
+             f"{result.wall_s:.3f} s ({result.stopped_by})"]
+    if result.lateness:
+        lat = result.lateness
+        lines.append(f"  real time ({lat['strategy']}): {lat['late_ticks']} late ticks of "
+                     f"{lat['ticks']} ({lat['late_fraction']:.2e}); lateness p50 "
+                     f"{lat['lateness_p50_us']:.0f} us, p99 {lat['lateness_p99_us']:.0f} us, max "
+                     f"{lat['lateness_max_us']:.0f} us")
+    if runtime.interlocks():
+        lines.append("  interlocked: " + "; ".join(runtime.interlocks()))
+    code = EXIT_OK
+    if recording_error is not None:
+        lines.append(f"  recording lost: {recording_error}; {recording} keeps the "
+                     f"{recorder.rows_written} rows written before (vcontroller plot reads it; "
+                     "vcontroller.record.repair_recording makes a plain-HDF5 copy)")
+        code = EXIT_RECORDING_LOST
+    if result.station_fault:
+        what = [f"{len(result.faults)} calculation fault(s)"] if result.faults else []
+        what += [f"interlock ({c})" for c in result.interlocks]
+        what += [f"limit {s}" for s in result.stops]
+        lines.append("  station fault: " + "; ".join(what))
+        code = EXIT_STATION_FAULT
+    summary["exit_status"] = code
+    return RunReport(summary, lines, code)
+
+
 # ----------------------------------------------------------------------------- recording
-def _start_recording(runtime: StationRuntime, path: str, fast: bool = False):
-    """Spawn the HDF5 writer and attach a preallocated block buffer (commands/run.py's)."""
+def start_recording(runtime: StationRuntime, path: str, on_full: str = "wait",
+                    overrides: Sequence[str] = (), command_line: str = "") -> Any:
+    """Spawn the HDF5 writer and attach a preallocated block buffer to the station.
+
+    The file's attributes hold the recording's provenance (vcontroller.record.provenance):
+    the station as it ran after every override, the overrides, the seed, the command line.
+    """
     import numpy as np
 
+    from vcontroller.record.provenance import to_toml
     from vcontroller.record.recorder import Recorder
     from vcontroller.station.runtime import RecordingBuffer
 
@@ -889,9 +1207,12 @@ def _start_recording(runtime: StationRuntime, path: str, fast: bool = False):
         "station_file": prog.cfg.text,
         "station_path": str(prog.cfg.path),
         "seed": prog.cfg.seed,
+        "station_effective": to_toml(prog.cfg.raw),
+        "overrides": json.dumps(list(overrides)),
+        "command_line": command_line,
     }
     recorder = Recorder(path, meta, runtime.system_rate, decimation=runtime.every,
-                        attrs=attrs, overwrite=True, on_full="wait" if fast else "drop")
+                        attrs=attrs, overwrite=True, on_full=on_full)
     recorder.start()
     cols = 1 + len(names)
 

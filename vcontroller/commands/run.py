@@ -1,4 +1,10 @@
-"""`vcontroller run STATION.toml`: run a virtual station at its system rate."""
+"""`vcontroller run STATION.toml`: run a virtual station at its system rate.
+
+A thin user of the Python API (vcontroller/api.py): it turns the arguments into a
+``Station`` (``from_file`` with the overrides and the seed), its served ports and console
+(``serve(background=False)``), a recording (``start_recording``), runs the loop in this
+thread (single-threaded, as loop/runner.py says) and prints ``report``'s summary.
+"""
 
 from __future__ import annotations
 
@@ -8,10 +14,15 @@ import shlex
 import sys
 from pathlib import Path
 
-EXIT_OK = 0
-EXIT_ERROR = 1  # the station file, the ports or the recording could not be set up
-EXIT_STATION_FAULT = 3  # a calculation fault, an interlock or a stopping limit (docs/running.md)
-EXIT_RECORDING_LOST = 4  # the recording writer died; the file keeps what it wrote before
+from vcontroller.loop.exit_status import (
+    EXIT_ERROR,
+    EXIT_OK,
+    EXIT_RECORDING_LOST,
+    EXIT_STATION_FAULT,
+)
+
+__all__ = ["EXIT_ERROR", "EXIT_OK", "EXIT_RECORDING_LOST", "EXIT_STATION_FAULT",
+           "add_arguments", "run"]
 
 EPILOG = """\
 how a run ends:
@@ -66,20 +77,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def effective_overrides(overrides: list[str], seed: int | None) -> list[str]:
-    """The --set list load_runtime applies: the given ones, then --seed."""
+    """The --set list the station is loaded with: the given ones, then --seed."""
     return [*overrides, *([f"station.seed={seed}"] if seed is not None else [])]
 
 
-def load_runtime(station: str, overrides: list[str], seed: int | None, log=None):
-    """Station file -> running StationRuntime; errors print and raise SystemExit(1)."""
-    from vcontroller.station.build import StationBuildError, build_station
-    from vcontroller.station.config import StationConfigError, load_station
-    from vcontroller.station.runtime import StationRuntime
+def load_station(station: str, overrides: list[str], seed: int | None, log=None):
+    """Station file -> ``Station`` (start-up hydraulics not yet requested); errors print
+    and raise SystemExit(1)."""
+    from vcontroller.api import Station, StationBuildError, StationConfigError
 
-    sets = effective_overrides(overrides, seed)
     try:
-        cfg = load_station(station, sets)
-        program = build_station(cfg)
+        st = Station.from_file(station, overrides, seed, log=log, startup=False)
     except StationConfigError as exc:
         sys.stderr.write("\n".join(exc.problems) + "\n")
         raise SystemExit(1) from None
@@ -89,65 +97,14 @@ def load_runtime(station: str, overrides: list[str], seed: int | None, log=None)
         sys.stderr.write("\n".join(p for p in exc.problems if not p.endswith("has errors"))
                          + "\n")
         raise SystemExit(1) from None
-    for bag in program.bags:
-        if bag.items:
-            sys.stderr.write(bag.render() + "\n")
-    return StationRuntime(program, log=log)
-
-
-def start_recording(runtime, path: str, fast: bool = False, overrides: list[str] | None = None,
-                    command_line: str = ""):
-    """Spawn the HDF5 writer and attach a preallocated block buffer to the station.
-
-    The file's attributes hold the recording's provenance (vcontroller.record.provenance):
-    the station as it ran after every override, the overrides, the seed, the command line.
-    """
-    import numpy as np
-
-    from vcontroller.record.provenance import to_toml
-    from vcontroller.record.recorder import Recorder
-    from vcontroller.station.runtime import RecordingBuffer
-
-    prog = runtime.program
-    names = prog.recorded
-    meta = [(n, prog.signals[n].unit, prog.signals[n].dimension) for n in names]
-    attrs = {
-        "station": prog.cfg.name,
-        "system_units": "mm, kN, s",
-        "station_file": prog.cfg.text,
-        "station_path": str(prog.cfg.path),
-        "seed": prog.cfg.seed,
-        "station_effective": to_toml(prog.cfg.raw),
-        "overrides": json.dumps(list(overrides or [])),
-        "command_line": command_line,
-    }
-    # the fast clock waits for the writer (every row kept, runs reproducible); real time never
-    # waits for a disk and drops a block instead (counted and reported)
-    recorder = Recorder(path, meta, runtime.system_rate, decimation=runtime.every,
-                        attrs=attrs, overwrite=True, on_full="wait" if fast else "drop")
-    recorder.start()
-    cols = 1 + len(names)
-    rows = recorder.slot_rows
-
-    def sink(view: memoryview, n: int) -> None:
-        block = np.frombuffer(view, dtype="<f8").reshape(n, cols)
-        recorder.write_decimated(block, n)
-
-    runtime.attach_recording(RecordingBuffer(cols, rows, sink))
-    return recorder
+    if st.diagnostics:
+        sys.stderr.write(st.diagnostics + "\n")
+    return st
 
 
 def command_line() -> str:
     """This process's command line as a shell would take it (provenance of a recording)."""
     return shlex.join(["vcontroller", *sys.argv[1:]])
-
-
-def hybrid_clients(ports) -> int:
-    """Clients connected to the station's hybrid and CSI ports (not the console)."""
-    n = 0
-    for p in ports:
-        n += len(getattr(p, "clients", ())) + len(getattr(p, "conns", ()))
-    return n
 
 
 def port_overrides(args: argparse.Namespace, station: str) -> list[str]:
@@ -164,138 +121,75 @@ def port_overrides(args: argparse.Namespace, station: str) -> list[str]:
     return sets
 
 
-def open_services(runtime, args: argparse.Namespace):
-    """The hub with the station's ports and the console; None when there is nothing to serve."""
-    from vcontroller.ports.console import Console
-    from vcontroller.ports.server import open_ports
-    from vcontroller.ports.transport import Hub
+def open_services(station, args: argparse.Namespace):
+    """The station's ports and console served (loop in this thread); None: nothing to serve.
 
-    cfg = runtime.cfg
-    if getattr(args, "no_ports", False):
-        cfg.ports = []
+    Raises StationConfigError when a port or the console cannot be opened.
+    """
+    cfg = station.runtime.cfg
+    serve_ports = bool(cfg.ports) and not args.no_ports
     console = args.console or (f"tcp:{cfg.console.tcp}" if cfg.console.tcp is not None
                                else cfg.console.serial)
-    if not cfg.ports and not console:
-        return None, []
-    hub = Hub(log=runtime.log)
-    ports = open_ports(hub, runtime, cfg.ports, runtime.log)
-    if console:
-        bind = args.bind or cfg.console.bind
-        con = Console(hub, runtime, console, bind=bind, log=runtime.log)
-        if console == "pty":
-            sys.stdout.write(f"console pty {con.name}\n")
-            sys.stdout.flush()
-        elif con.port is not None:  # tcp:PORT; with tcp:0 this is the port the OS chose
-            sys.stdout.write(f"console tcp {con.port}\n")
-            sys.stdout.flush()
-    for p in ports:
-        sys.stdout.write(f"listening {p.cfg.protocol} {p.port}\n")
+    if not serve_ports and not console:
+        return None
+    server = station.serve(port=None, protocol=None, clock=args.clock, console=console or None,
+                           bind=args.bind, ports=serve_ports, background=False,
+                           strategy=args.strategy)
+    if console == "pty":
+        sys.stdout.write(f"console pty {server.console_pty}\n")
+    elif server.console_port is not None:  # tcp:PORT; with tcp:0 the port the OS chose
+        sys.stdout.write(f"console tcp {server.console_port}\n")
+    for protocol, port in server.listening:
+        sys.stdout.write(f"listening {protocol} {port}\n")
     sys.stdout.flush()
-    return hub, ports
+    return server
 
 
 def run(args: argparse.Namespace) -> int:
-    from vcontroller.loop.runner import StatusLine, run_fast, run_realtime
-    from vcontroller.loop.watch import GrowthWatch
+    from vcontroller.api import StationConfigError, StationError, report
+    from vcontroller.loop.runner import StatusLine
 
     sets = list(args.set)
     if any(v is not None for v in (args.port, args.protocol, args.bind)) or args.udp:
         sets += port_overrides(args, args.station)
-    runtime = load_runtime(args.station, sets, args.seed)
+    station = load_station(args.station, sets, args.seed)
+    runtime = station.runtime
     if (args.port is not None or args.protocol or args.udp) and not runtime.cfg.ports:
         sys.stderr.write(f"vcontroller run: {args.station} has no [[ports]] entry for --port, "
                          "--protocol or --udp to change\n")
         return EXIT_ERROR
     try:
-        hub, ports = open_services(runtime, args)
-    except (OSError, ValueError) as exc:
-        sys.stderr.write(f"vcontroller run: cannot open the ports: {exc}\n")
+        server = open_services(station, args)
+    except StationConfigError as exc:  # "cannot open the ports: ..."
+        sys.stderr.write(f"vcontroller run: {exc}\n")
         return EXIT_ERROR
-    services = [hub] if hub is not None else []
     recorder = None
     if args.record:
+        # the fast clock waits for the writer (every row kept, runs reproducible); real time
+        # never waits for a disk and drops a block instead (counted and reported)
         try:
-            recorder = start_recording(runtime, args.record, fast=args.clock == "fast",
-                                       overrides=effective_overrides(sets, args.seed),
-                                       command_line=command_line())
-        except Exception as exc:
-            if hub is not None:
-                hub.close()
-            sys.stderr.write(f"vcontroller run: cannot record to {args.record}: {exc}\n")
+            recorder = station.start_recording(
+                args.record, on_full="wait" if args.clock == "fast" else "drop",
+                command_line=command_line())
+        except StationError as exc:  # "cannot record to FILE: ..."
+            if server is not None:
+                server.stop()
+            sys.stderr.write(f"vcontroller run: {exc}\n")
             return EXIT_ERROR
     status = None if args.quiet else StatusLine(runtime)
-    watch = GrowthWatch(runtime, runtime.log)
-    runtime.start()
+    station.startup()
     try:
-        if args.clock == "fast":
-            result = run_fast(runtime, args.duration, services, status=status,
-                              clients=lambda: hybrid_clients(ports), watch=watch)
+        if server is not None:
+            result = server.run(args.duration, status=status)
         else:
-            result = run_realtime(runtime, args.duration, args.strategy, services,
-                                  status=status, watch=watch)
+            result = station.run_loop(args.clock, args.duration, strategy=args.strategy,
+                                      status=status)
     finally:
-        if hub is not None:
-            hub.close()
-        if runtime.recording is not None:
-            runtime.recording.flush()
-        recording_error = close_recording(recorder)
-    summary = {
-        "station": runtime.name,
-        "clock": args.clock,
-        "ticks": result.ticks,
-        "simulated_s": round(result.sim_s, 6),
-        "wall_s": round(result.wall_s, 3),
-        "stopped_by": result.stopped_by,
-        "faults": result.faults,
-        "interlocks": runtime.interlocks(),
-        "interlocks_during_run": result.interlocks,
-        "stopping_limits": result.stops,
-        "limit_trips": runtime.trip_count,
-        "growing_oscillations": result.oscillations,
-    }
-    if result.lateness:
-        summary["lateness"] = result.lateness
-    if recorder is not None:
-        summary["recording"] = {"path": args.record, "rows": recorder.rows_written,
-                                "dropped_rows": recorder.dropped_rows,
-                                "error": recording_error}
-    lines = [f"{runtime.name}: {result.ticks} ticks, {result.sim_s:.3f} s simulated in "
-             f"{result.wall_s:.3f} s ({result.stopped_by})"]
-    if result.lateness:
-        lat = result.lateness
-        lines.append(f"  real time ({lat['strategy']}): {lat['late_ticks']} late ticks of "
-                     f"{lat['ticks']} ({lat['late_fraction']:.2e}); lateness p50 "
-                     f"{lat['lateness_p50_us']:.0f} us, p99 {lat['lateness_p99_us']:.0f} us, max "
-                     f"{lat['lateness_max_us']:.0f} us")
-    if runtime.interlocks():
-        lines.append("  interlocked: " + "; ".join(runtime.interlocks()))
-    code = EXIT_OK
-    if recording_error is not None:
-        lines.append(f"  recording lost: {recording_error}; {args.record} keeps the "
-                     f"{recorder.rows_written} rows written before (vcontroller plot reads it; "
-                     "vcontroller.record.repair_recording makes a plain-HDF5 copy)")
-        code = EXIT_RECORDING_LOST
-    if result.station_fault:
-        what = [f"{len(result.faults)} calculation fault(s)"] if result.faults else []
-        what += [f"interlock ({c})" for c in result.interlocks]
-        what += [f"limit {s}" for s in result.stops]
-        lines.append("  station fault: " + "; ".join(what))
-        code = EXIT_STATION_FAULT
-    sys.stderr.write("\n".join(lines) + "\n")
+        if server is not None:
+            server.stop()
+        recording_error = station.stop_recording()
+    rep = report(runtime, args.clock, result, args.record, recorder, recording_error)
+    sys.stderr.write("\n".join(rep.lines) + "\n")
     if args.summary_json:
-        summary["exit_status"] = code
-        Path(args.summary_json).write_text(json.dumps(summary, indent=2) + "\n")
-    return code
-
-
-def close_recording(recorder) -> str | None:
-    """Finish the recording; the writer's failure as a message (None when it went well)."""
-    if recorder is None:
-        return None
-    from vcontroller.record.recorder import RecorderError
-
-    try:
-        recorder.close()
-    except RecorderError as exc:
-        return str(exc)
-    return recorder.error
+        Path(args.summary_json).write_text(json.dumps(rep.summary, indent=2) + "\n")
+    return rep.exit_status

@@ -7,9 +7,12 @@ client connected it runs freely to the end (the channels hold their command).
 ``--clock realtime`` paces every tick by the wall clock with absolute deadlines and services
 the ports between ticks without blocking.  Either way the loop runs single-threaded with the
 garbage collector frozen after set-up, and Ctrl-C or SIGTERM ends it cleanly at the next tick
-boundary.  Every few ticks, between ticks, the loop notes latched interlocks and stopping
-limits and feeds the growth watch (vcontroller.loop.watch).  The station is anything that
-implements ``LoopStation`` (StationControl plus the loop's own needs).
+boundary; so does ``stop`` (a ``threading.Event`` set from another thread: the Python API's
+``Station.serve`` runs this loop in a background thread, entering its ``turn`` lock for each
+turn so that the caller's thread reads a consistent station between turns).  Every few
+ticks, between ticks, the loop notes latched interlocks and stopping limits and feeds the
+growth watch (vcontroller.loop.watch).  The station is anything that implements
+``LoopStation`` (StationControl plus the loop's own needs).
 """
 
 from __future__ import annotations
@@ -19,8 +22,10 @@ import gc
 import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -84,6 +89,12 @@ class RunResult:
 class _StopFlag:
     def __init__(self) -> None:
         self.reason = ""
+
+    def stopped(self, stop: threading.Event | None) -> bool:
+        """Whether to end the loop now: a signal came, or another thread asked."""
+        if not self.reason and stop is not None and stop.is_set():
+            self.reason = "stop"
+        return bool(self.reason)
 
     def __call__(self, signum, frame) -> None:  # a signal handler: just note it
         self.reason = signal.Signals(signum).name
@@ -199,13 +210,17 @@ def run_fast(
     *,
     clients: Callable[[], int] | None = None,
     watch: GrowthWatch | None = None,
+    stop: threading.Event | None = None,
+    turn: AbstractContextManager | None = None,
 ) -> RunResult:
     """Simulated time as fast as the CPU allows; with services, only as clients demand.
 
     With a ``duration`` and services whose ``clients()`` count is zero, nobody demands
     anything: simulated time then runs freely (the channels a port owns hold their command)
     until a client connects or the duration is reached.  Without a duration the loop waits
-    for clients as long as it runs.
+    for clients as long as it runs.  ``stop`` set from another thread ends the loop at its
+    next turn (``stopped_by`` "stop"); ``turn`` is entered around each turn (a lock shared
+    with other threads that use the station).
     """
     flag = _StopFlag()
     previous = _install_stop_handlers(flag)
@@ -220,39 +235,42 @@ def run_fast(
     gc.freeze()
     t0 = time.perf_counter()
     chunk = rate  # one simulated second per call when nothing else is going on
+    turn = turn if turn is not None else contextlib.nullcontext()
     try:
-        while not flag.reason:
+        while not flag.stopped(stop):
             if end_tick is not None and runtime.tick >= end_tick:
                 flag.reason = "duration"
                 break
             room = chunk if end_tick is None else min(chunk, end_tick - runtime.tick)
-            if not services:
-                drive.advance(room)
-            else:
-                need = runtime.pending_ticks()
-                idle = free_run and not need and (clients is None or clients() == 0)
-                if free_run and not need and idle != freely:
-                    freely = idle
-                    runtime.log(_free_run_text(idle, runtime.time(), duration))
-                if need or idle:
-                    if need:
-                        drive.advance(min(need, room), split=False)
-                    else:
-                        drive.advance(min(room, max(1, rate // 8)))
-                    for s in services:  # answer what the ticks finished, then wait again
-                        after = getattr(s, "after_ticks", None)
-                        if after is not None and not idle:
-                            after()
-                        else:
-                            s.service(0.0)
+            with turn:
+                if not services:
+                    drive.advance(room)
                 else:
-                    if not waiting_said and end_tick is None:
-                        waiting_said = True
-                        runtime.log(f"fast clock at t = {runtime.time():.3f} s: waiting for "
-                                    "clients; simulated time advances only as they ask "
-                                    "(with --duration it runs freely while none is connected)")
-                    for i, s in enumerate(services):  # wait for the clients (one blocking wait)
-                        s.service(idle_timeout if i == 0 else 0.0)
+                    need = runtime.pending_ticks()
+                    idle = free_run and not need and (clients is None or clients() == 0)
+                    if free_run and not need and idle != freely:
+                        freely = idle
+                        runtime.log(_free_run_text(idle, runtime.time(), duration))
+                    if need or idle:
+                        if need:
+                            drive.advance(min(need, room), split=False)
+                        else:
+                            drive.advance(min(room, max(1, rate // 8)))
+                        for s in services:  # answer what the ticks finished, then wait again
+                            after = getattr(s, "after_ticks", None)
+                            if after is not None and not idle:
+                                after()
+                            else:
+                                s.service(0.0)
+                    else:
+                        if not waiting_said and end_tick is None:
+                            waiting_said = True
+                            runtime.log(f"fast clock at t = {runtime.time():.3f} s: waiting "
+                                        "for clients; simulated time advances only as they "
+                                        "ask (with --duration it runs freely while none is "
+                                        "connected)")
+                        for i, s in enumerate(services):  # wait for clients (one blocking wait)
+                            s.service(idle_timeout if i == 0 else 0.0)
             if status is not None:
                 status.maybe(time.perf_counter_ns())
     finally:
@@ -282,8 +300,13 @@ def run_realtime(
     status: StatusLine | None = None,
     *,
     watch: GrowthWatch | None = None,
+    stop: threading.Event | None = None,
+    turn: AbstractContextManager | None = None,
 ) -> RunResult:
-    """Pace ticks by the wall clock with absolute deadlines; service ports between ticks."""
+    """Pace ticks by the wall clock with absolute deadlines; service ports between ticks.
+
+    ``stop`` and ``turn`` as for ``run_fast``; the wait for a deadline is outside the turn.
+    """
     flag = _StopFlag()
     previous = _install_stop_handlers(flag)
     clock = RealtimeClock(runtime.system_rate, strategy)
@@ -296,7 +319,9 @@ def run_realtime(
     gc.freeze()
     # Tick 0 runs first and the schedule starts after it: a script's load-time work (a matrix
     # exponential computed on its first tick, say) must not count as a late tick.
-    advance(1)
+    turn = turn if turn is not None else contextlib.nullcontext()
+    with turn:
+        advance(1)
     done = 1
     clock.start()
     wait, add = clock.wait, clock.stats.add
@@ -308,7 +333,7 @@ def run_realtime(
 
     t0 = time.perf_counter()
     try:
-        while not flag.reason:
+        while not flag.stopped(stop):
             if end is not None and done >= end:
                 flag.reason = "duration"
                 break
@@ -320,9 +345,10 @@ def run_realtime(
                 due = min(due, end - done)
             for j in range(due):
                 add(late - j * period)
-            for s in services:
-                s.service(0.0)
-            advance(due)
+            with turn:
+                for s in services:
+                    s.service(0.0)
+                advance(due)
             done += due
             if status is not None:
                 status.maybe(now, clock)
