@@ -131,3 +131,46 @@ def test_serve_with_the_realtime_clock_advances_with_the_wall_clock() -> None:
     stopped_at = st.tick
     time.sleep(0.05)
     assert st.tick == stopped_at  # and stop when the block ends
+
+
+def test_a_stopped_server_reports_its_run_as_vcontroller_run_does() -> None:
+    st = Station.from_file(IDEAL, overrides=["specimen.stiffness=[[100.0]]"],
+                           log=lambda _m: None)
+    with st.serve() as server:
+        assert server.result is None and server.summary is None
+        client = GcClient(server.port, 1)
+        assert client.force([0.25]) == [25.0]
+        client.sock.close()
+    summary = server.summary
+    assert summary is not None and server.result is not None
+    assert summary["ticks"] == server.result.ticks == st.tick > 0
+    assert summary["stopped_by"] == "stop"
+    assert (summary["faults"], summary["exit_status"], server.exit_status) == ([], 0, 0)
+    assert summary["growing_oscillations"] == 0  # the growth watch looked at the run
+    assert list(summary)[-1] == "exit_status"
+
+
+def test_a_calculation_fault_while_served_is_a_station_fault(tmp_path: Path) -> None:
+    from api_helpers import twice_station
+
+    log: list[str] = []
+    st = Station.from_file(twice_station(tmp_path), log=log.append)
+    with st.serve(ports=False, console="tcp:0", clock="realtime") as server:
+        assert wait_until(lambda: st.tick > 0)
+    assert server.exit_status == 3  # vcontroller run's EXIT_STATION_FAULT
+    assert server.summary["faults"] == st.faults and len(st.faults) == 1
+    assert "integer division by zero" in st.faults[0]
+
+
+def test_serve_without_background_runs_the_loop_in_this_thread() -> None:
+    st = Station.from_file(IDEAL, overrides=["specimen.stiffness=[[100.0]]"],
+                           log=lambda _m: None)
+    server = st.serve(ports=False, console="tcp:0", background=False)
+    try:
+        assert not server.running and server.console_port
+        result = server.run(0.5)  # no client: the fast clock runs freely to the duration
+    finally:
+        server.stop()
+    assert (result.ticks, result.stopped_by) == (512, "duration")
+    assert server.summary["simulated_s"] == 0.5 == st.time
+    st.run(ticks=1)  # served no more

@@ -248,3 +248,45 @@ def test_toml_text_reads_back_to_the_dict() -> None:
     back = tomllib.loads(toml_text(d))
     assert back == d
     assert math.isnan(tomllib.loads(toml_text({"v": math.nan}))["v"])
+
+
+def test_a_recording_through_the_facade_keeps_the_provenance_of_vcontroller_run(
+        tmp_path: Path) -> None:
+    """The same station, overrides and seed recorded by ``Station.record`` and by ``vcontroller
+    run --record``: the same effective station, overrides, seed and version; only the command
+    line says which made it."""
+    from vcontroller.record import read_recording
+
+    sets = [*K1, "station.name=\"Ideal, overridden\""]
+    st = Station.from_file(IDEAL, overrides=sets, seed=7, log=lambda _m: None)
+    with st.record(tmp_path / "api.h5"):
+        st.run(ticks=8)
+    args = [a for s in sets for a in ("--set", s)]
+    out = vcontroller("run", str(IDEAL), *args, "--seed", "7", "--clock", "fast", "--no-ports",
+                      "--duration", "0.01", "-q", "--record", str(tmp_path / "cli.h5"))
+    assert out.returncode == 0, out.stderr
+    api = read_recording(tmp_path / "api.h5").provenance
+    cli = read_recording(tmp_path / "cli.h5").provenance
+    assert api.overrides == [*sets, "station.seed=7"] == cli.overrides
+    assert api.seed == 7 == cli.seed
+    assert api.version == vc.__version__ == cli.version
+    assert api.effective_station == cli.effective_station
+    effective = tomllib.loads(api.effective_station)
+    assert effective["station"]["name"] == "Ideal, overridden" == st.name
+    assert effective["station"]["seed"] == 7
+    assert (api.station_path, api.station_file) == (cli.station_path, cli.station_file)
+    assert api.command_line.startswith("python API: ")
+    assert cli.command_line.startswith("vcontroller run ")
+    with st.record(tmp_path / "named.h5", command_line="sweep 3 of 12"):
+        st.run(ticks=1)
+    assert read_recording(tmp_path / "named.h5").provenance.command_line == "sweep 3 of 12"
+
+
+def test_start_and_stop_recording_say_what_was_lost(tmp_path: Path) -> None:
+    st = ideal()
+    assert st.stop_recording() is None  # nothing recording: nothing lost
+    recorder = st.start_recording(tmp_path / "run.h5", on_full="drop")
+    st.run(ticks=64)
+    assert st.stop_recording() is None
+    assert recorder.rows_written == 64 and st.runtime.recording is None
+    st.run(ticks=1)  # no writer needed any more
