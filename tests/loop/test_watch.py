@@ -5,7 +5,7 @@ the watch says so once; with its own gain, or a sweep of stable gains, it says n
 from __future__ import annotations
 
 import pytest
-from loop_helpers import UNIAXIAL, runtime
+from loop_helpers import ROOT, UNIAXIAL, runtime
 
 from vcontroller.loop.runner import run_fast, run_realtime
 from vcontroller.loop.watch import GrowthWatch
@@ -65,3 +65,20 @@ def test_a_control_mode_change_starts_the_channel_afresh():
     assert after is not before
     assert after.floor == pytest.approx(2e-4 * 1000.0)  # of the load cell's +-500 kN
     assert growing(rt.log) == []
+
+
+def test_a_quiet_station_is_sampled_coarsely_and_a_swing_restores_the_full_rate():
+    """While no error swings the loop runs the tick function in chunks of 3 strides; the
+    oscillation of a gain far too high is followed at the full rate, and still logged."""
+    rt = runtime(ROOT / "stations" / "rths-benchmark-2020.toml")
+    watch = GrowthWatch(rt, rt.log)
+    assert watch.step == watch.stride  # at the full rate until it knows the station is quiet
+    run_fast(rt, 2.0, watch=watch)
+    assert watch.step == 3 * watch.stride and watch.step % 2 == 1  # odd, as the stride
+    rt = runtime(UNIAXIAL, [f"{P}=15"])
+    watch = GrowthWatch(rt, rt.log)
+    run_fast(rt, 2.0, watch=watch)
+    assert watch.step == watch.stride
+    assert len(growing(rt.log)) == 1
+    with pytest.raises(ValueError):
+        GrowthWatch(rt, rt.log, coarse=2)

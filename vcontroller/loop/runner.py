@@ -144,9 +144,11 @@ class _Driver:
     def look(self) -> None:
         st = self.station
         tick = st.tick
-        self.next_look = tick + self.stride
         if self.watch is not None:
             self.watch.sample(tick)
+            self.next_look = tick + self.watch.step
+        else:
+            self.next_look = tick + self.stride
         for cause in st.interlocks():
             if cause not in self.interlocks:
                 self.interlocks.append(cause)

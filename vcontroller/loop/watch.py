@@ -5,7 +5,10 @@ the servo loop oscillate, and a hybrid model coupled to the station can self-exc
 step's force feeding the next step's command).  ``GrowthWatch`` samples every control
 channel's error signal (``"<channel> Error"``) about 100 times a second (once per model step
 while a hybrid client drives the fast clock), between the loop's calls to
-the tick function, never inside it, and follows its swings with a hysteresis of
+the tick function, never inside it; while no error has swung for ``quiet_after`` samples it
+samples ``coarse`` times less often (each call of the tick function costs as much as a few
+ticks, so a quiet station runs in longer chunks), and back at the full rate from the first
+swing on.  It follows its swings with a hysteresis of
 ``floor_fraction`` of the active feedback's full-scale span (a zigzag: a swing ends when the
 error retreats from its extreme by more than that).  A run of ``swings`` successive swings,
 each ``factor`` times the one before, is a growing oscillation: it is logged once, and the
@@ -56,16 +59,23 @@ class GrowthWatch:
         swings: int = 4,
         floor_fraction: float = 2e-4,
         stride: int | None = None,
+        quiet_after: int = 16,
+        coarse: int = 3,
     ) -> None:
         if stride is None:  # about 100 samples a second, an odd number of ticks apart, so a
             stride = max(1, round(station.system_rate / 100)) | 1  # tick-to-tick swing shows
-        if factor <= 1.0 or swings < 2 or stride < 1:
-            raise ValueError("factor > 1, swings >= 2 and stride >= 1 are needed")
+        if factor <= 1.0 or swings < 2 or stride < 1 or coarse < 1 or coarse % 2 == 0:
+            raise ValueError("factor > 1, swings >= 2, stride >= 1 and an odd coarse >= 1 "
+                             "are needed")
         self.station = station
         self.log = log
         self.factor = factor
         self.swings = swings
         self.stride = stride
+        self.step = stride  # ticks to the next sample: ``stride``, or ``coarse`` times it
+        self.quiet_after = quiet_after
+        self.coarse = coarse
+        self._since_swing = 0  # samples since an error last swung (or set its direction)
         self.rate = station.system_rate
         info = {s.name: s for s in station.signals()}
         self.floor_fraction = floor_fraction
@@ -138,8 +148,15 @@ class GrowthWatch:
                     c.pivot, c.direction, c.extreme, c.pivot_tick = c.high, -1, v, tick
                 elif v - c.low >= h:
                     c.pivot, c.direction, c.extreme, c.pivot_tick = c.low, 1, v, tick
+                else:
+                    continue
+                self._since_swing = 0
+        self._since_swing += 1
+        self.step = (self.stride if self._since_swing <= self.quiet_after
+                     else self.stride * self.coarse)
 
     def _swing(self, c: _Channel, swing: float, tick: int) -> None:
+        self._since_swing = 0
         grew = c.last_swing > 0.0 and swing >= self.factor * c.last_swing
         if grew:
             if c.growing == 0:
