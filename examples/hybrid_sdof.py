@@ -29,6 +29,26 @@ HERE = Path(__file__).resolve().parent
 RECORD = HERE / "data" / "elcentro-1940-ns.csv"
 
 
+def wait_for_station(host: str, port: int, timeout: float) -> None:
+    """Wait until the station's port accepts a connection (a station started a moment ago
+    in the background may not listen yet, and a genericClient that cannot connect crashes
+    the interpreter).  The probe closes at once without a message, so a station run with
+    --until-done does not take it for a client."""
+    import socket
+    import time
+
+    end = time.monotonic() + timeout
+    while True:
+        try:
+            socket.create_connection((host, port), timeout=1.0).close()
+            return
+        except OSError:
+            if time.monotonic() > end:
+                why = f"no station listening on {host}:{port} after {timeout:g} s"
+                raise SystemExit(why) from None
+            time.sleep(0.1)
+
+
 def ground_motion(scale: float) -> tuple[float, list[float]]:
     """El Centro 1940 NS in mm/s², with the record's time step."""
     times, accel = [], []
@@ -45,6 +65,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--port", type=int, default=8090, help="the station's genericClient port")
     ap.add_argument("--host", default="127.0.0.1")
+    ap.add_argument("--wait", type=float, default=30.0,
+                    help="seconds to wait for the station to listen (default 30)")
     ap.add_argument("--reference", action="store_true", help="elastic element, no station")
     ap.add_argument("--stiffness", type=float, default=1.19, help="storey stiffness, kN/mm")
     ap.add_argument("--period", type=float, default=0.5, help="natural period, s")
@@ -82,7 +104,8 @@ def main(argv: list[str] | None = None) -> int:
         # so a reference that compares with it needs -doRayleigh 1 (docs/hybrid.md)
         rayleigh = [] if args.no_do_rayleigh else ["-doRayleigh", 1]
         ops.element("zeroLength", 1, 1, 2, "-mat", 1, "-dir", 1, *rayleigh)
-    else:  # the station must already be listening: the element connects right here
+    else:  # the element connects right here: the station must be listening first
+        wait_for_station(args.host, args.port, args.wait)
         ops.element("genericClient", 1, "-node", 2, "-dof", 1, "-server", args.port, args.host)
     ops.timeSeries("Path", 1, "-dt", dt, "-values", *accel)
     ops.pattern("UniformExcitation", 1, 1, "-accel", 1)

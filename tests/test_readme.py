@@ -52,8 +52,8 @@ def test_the_first_try_with_the_ideal_station_ends_by_itself() -> None:
     (the port number swapped for a free one, the venv's programs for this interpreter)."""
     (block,) = [b for b in sh_blocks() if "stations/ideal.toml" in b]
     script = block.replace("8090", str(free_port()))
-    script = script.replace(".venv/bin/vcontroller", f"{sys.executable} -m vcontroller")
-    script = script.replace(".venv/bin/python", sys.executable)
+    script = re.sub(r"(?m)^\.venv/bin/vcontroller", f"{sys.executable} -m vcontroller", script)
+    script = re.sub(r"(?m)^\.venv/bin/python", sys.executable, script)
     proc = subprocess.run(["bash", "-e", "-c", script + "\nwait $!\n"], cwd=ROOT,
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]

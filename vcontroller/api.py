@@ -872,7 +872,7 @@ class Station:
     def run_loop(self, clock: str = "fast", duration: float | None = None, *,
                  strategy: str = "sleep-spin", server: Server | None = None,
                  status: Any = None, stop: threading.Event | None = None,
-                 turn: Any = None) -> Any:
+                 turn: Any = None, until_done: bool = False) -> Any:
         """Run the station loop (loop/runner.py) in this thread, as ``vcontroller run`` does.
 
         The growth watch (vcontroller.loop.watch) looks at the control channels between
@@ -894,6 +894,9 @@ class Station:
             Set from another thread to end the loop at its next turn.
         turn : context manager, optional
             Entered around each turn of the loop (a lock shared with other threads).
+        until_done : bool
+            End the loop once a hybrid or CSI client has connected and the last one has
+            left (needs ``server``), as ``vcontroller run --until-done``.
 
         Returns
         -------
@@ -913,9 +916,12 @@ class Station:
             return run_fast(rt, duration, services, status=status, idle_timeout=(
                 IDLE_WAIT_S if stop is not None else 0.05),
                 clients=server.clients if server is not None else None, watch=watch,
-                stop=stop, turn=turn)
+                stop=stop, turn=turn, until_done=until_done,
+                engaged=server.engaged if server is not None else None)
         return run_realtime(rt, duration, strategy, services, status=status, watch=watch,
-                            stop=stop, turn=turn)
+                            stop=stop, turn=turn, until_done=until_done,
+                            clients=server.clients if server is not None else None,
+                            engaged=server.engaged if server is not None else None)
 
     def __repr__(self) -> str:
         return f"<Station {self.name!r} at t={self.time:.6f} s>"
@@ -1015,7 +1021,13 @@ class Server:
         return sum(len(getattr(p, "clients", ())) + len(getattr(p, "conns", ()))
                    for p in self._opened)
 
-    def run(self, duration: float | None = None, status: Any = None) -> Any:
+    def engaged(self) -> int:
+        """Clients that have sent the station a message (a port probe is not one)."""
+        return sum(sum(1 for c in p.clients.values() if c.messages) if hasattr(p, "clients")
+                   else len(getattr(p, "conns", ())) for p in self._opened)
+
+    def run(self, duration: float | None = None, status: Any = None,
+            until_done: bool = False) -> Any:
         """Run the loop in this thread (a server made with ``background=False``).
 
         Parameters
@@ -1024,6 +1036,8 @@ class Server:
             Simulated seconds to run (None: until Ctrl-C or SIGTERM).
         status : StatusLine, optional
             A live status line.
+        until_done : bool
+            End once a client has connected and the last one has left.
 
         Returns
         -------
@@ -1033,7 +1047,8 @@ class Server:
         if self._thread is not None:
             raise StationError("the loop already runs in the background")
         self.result = self.station.run_loop(self.clock, duration, strategy=self.strategy,
-                                            server=self, status=status)
+                                            server=self, status=status,
+                                            until_done=until_done)
         return self.result
 
     @property

@@ -30,7 +30,9 @@ how a run ends:
   clock and hybrid ports open, simulated time advances as the connected clients ask; while no
   client is connected the fast clock runs freely to the end of the duration (the channels a
   port owns hold their command).  Without --duration the run ends on Ctrl-C or SIGTERM, and
-  with ports open the fast clock waits for clients.
+  with ports open the fast clock waits for clients.  --until-done ends it once a hybrid or
+  CSI client has connected and the last one has left (a genericClient's DIE at the end of
+  its analysis, or a closed connection), as OpenFresco's SimAppSiteServer does.
 
 exit status:
   0  the run ended as asked (--duration, Ctrl-C, SIGTERM) without a station fault
@@ -52,6 +54,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "as the CPU allows (deterministic for a seed)")
     p.add_argument("--strategy", choices=("sleep", "sleep-spin", "spin"), default="sleep-spin",
                    help="how the real-time clock waits for a deadline (default sleep-spin)")
+    p.add_argument("--until-done", action="store_true",
+                   help="end the run once a hybrid or CSI client has connected and the last "
+                   "one has left")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="simulated seconds to run (default: until Ctrl-C or SIGTERM); with "
                    "ports open and no client connected the fast clock runs freely to the end")
@@ -158,6 +163,10 @@ def run(args: argparse.Namespace) -> int:
         sys.stderr.write(f"vcontroller run: {args.station} has no [[ports]] entry for --port, "
                          "--protocol or --udp to change\n")
         return EXIT_ERROR
+    if args.until_done and (args.no_ports or not runtime.cfg.ports):
+        sys.stderr.write(f"vcontroller run: --until-done waits for hybrid clients, and "
+                         f"{args.station} serves no [[ports]] here\n")
+        return EXIT_ERROR
     try:
         server = open_services(station, args)
     except StationConfigError as exc:  # "cannot open the ports: ..."
@@ -180,7 +189,7 @@ def run(args: argparse.Namespace) -> int:
     station.startup()
     try:
         if server is not None:
-            result = server.run(args.duration, status=status)
+            result = server.run(args.duration, status=status, until_done=args.until_done)
         else:
             result = station.run_loop(args.clock, args.duration, strategy=args.strategy,
                                       status=status)

@@ -214,6 +214,8 @@ def run_fast(
     watch: GrowthWatch | None = None,
     stop: threading.Event | None = None,
     turn: AbstractContextManager | None = None,
+    until_done: bool = False,
+    engaged: Callable[[], int] | None = None,
 ) -> RunResult:
     """Simulated time as fast as the CPU allows; with services, only as clients demand.
 
@@ -222,8 +224,12 @@ def run_fast(
     until a client connects or the duration is reached.  Without a duration the loop waits
     for clients as long as it runs.  ``stop`` set from another thread ends the loop at its
     next turn (``stopped_by`` "stop"); ``turn`` is entered around each turn (a lock shared
-    with other threads that use the station).
+    with other threads that use the station).  ``until_done`` ends the loop (``stopped_by``
+    "clients done") once a client has spoken (``engaged()``: clients that sent a message; a
+    connection that only probes the port does not count) and the last one has left with
+    nothing pending.
     """
+    done_watch = _ClientsDone(clients, engaged) if until_done else None
     flag = _StopFlag()
     previous = _install_stop_handlers(flag)
     rate = runtime.system_rate
@@ -242,6 +248,9 @@ def run_fast(
         while not flag.stopped(stop):
             if end_tick is not None and runtime.tick >= end_tick:
                 flag.reason = "duration"
+                break
+            if done_watch is not None and done_watch.done(runtime):
+                flag.reason = "clients done"
                 break
             room = chunk if end_tick is None else min(chunk, end_tick - runtime.tick)
             with turn:
@@ -285,6 +294,27 @@ def run_fast(
     return drive.result(runtime.tick - start_tick, wall, flag.reason)
 
 
+class _ClientsDone:
+    """``--until-done``: true once a client has spoken and no client is connected any more."""
+
+    __slots__ = ("clients", "engaged", "seen")
+
+    def __init__(self, clients: Callable[[], int] | None,
+                 engaged: Callable[[], int] | None) -> None:
+        if clients is None:
+            raise ValueError("until_done needs the ports' client count")
+        self.clients = clients
+        self.engaged = engaged or clients
+        self.seen = False
+
+    def done(self, runtime: LoopStation) -> bool:
+        if self.clients():
+            if not self.seen and self.engaged():
+                self.seen = True
+            return False
+        return self.seen and not runtime.pending_ticks()
+
+
 def _free_run_text(idle: bool, now: float, duration: float | None) -> str:
     if idle:
         return (f"fast clock at t = {now:.3f} s: no client connected; simulated time runs "
@@ -304,11 +334,16 @@ def run_realtime(
     watch: GrowthWatch | None = None,
     stop: threading.Event | None = None,
     turn: AbstractContextManager | None = None,
+    clients: Callable[[], int] | None = None,
+    until_done: bool = False,
+    engaged: Callable[[], int] | None = None,
 ) -> RunResult:
     """Pace ticks by the wall clock with absolute deadlines; service ports between ticks.
 
-    ``stop`` and ``turn`` as for ``run_fast``; the wait for a deadline is outside the turn.
+    ``stop``, ``turn``, ``clients``, ``until_done`` and ``engaged`` as for ``run_fast``; the
+    wait for a deadline is outside the turn.
     """
+    done_watch = _ClientsDone(clients, engaged) if until_done else None
     flag = _StopFlag()
     previous = _install_stop_handlers(flag)
     clock = RealtimeClock(runtime.system_rate, strategy)
@@ -338,6 +373,9 @@ def run_realtime(
         while not flag.stopped(stop):
             if end is not None and done >= end:
                 flag.reason = "duration"
+                break
+            if done_watch is not None and done_watch.done(runtime):
+                flag.reason = "clients done"
                 break
             due_at = deadline(done)
             now = wait(due_at)
