@@ -24,8 +24,6 @@ __all__ = [
     "PROG",
     "UsageError",
     "add_arguments",
-    "build_parser",
-    "main",
     "run",
 ]
 
