@@ -1,9 +1,15 @@
-"""Helpers for the end-to-end hybrid tests: the real station (``vcontroller run``) and its
-clients, always in separate processes, under a watchdog.
+"""Helpers for the end-to-end hybrid tests: the real station and its clients, under a
+watchdog.
 
 * ``Station``: ``python -m vcontroller run STATION.toml …`` with stdout and stderr drained by
   threads (the station must never block on a full pipe), the ``listening <protocol> <port>``
-  / ``console pty|tcp …`` lines parsed, and the log kept for assertions.
+  / ``console pty|tcp …`` lines parsed, and the log kept for assertions.  For the tests
+  about the command line and the station's process (exit codes, signals, two processes on
+  one port, the real-time clock), and one end-to-end test per protocol.
+* ``InProcessStation``: the same interface over ``vcontroller.Station.serve`` (the loop in
+  a thread of the test process), for the tests that only need a station to talk to
+  (docs/python-api.md).  Its clients stay real: sockets, ptys, and openseespy in its own
+  process (it holds the interpreter while it waits on its socket, wire-protocols.md §5.7).
 * ``run_model``: an openseespy model (tests/clients/opensees_models.py) in its own process; a
   genericClient whose server died spins forever (wire-protocols.md §5.8), so a timeout kills
   the client *and* the station and fails the test with both outputs.
@@ -29,6 +35,7 @@ import subprocess
 import sys
 import threading
 import time
+import traceback
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -67,6 +74,7 @@ class Watchdog:
 
     def __init__(self) -> None:
         self.procs: list[subprocess.Popen] = []
+        self.stoppers: list[Callable[[], object]] = []  # in-process stations' abort()
         self.fired = ""
         self._timer: threading.Timer | None = None
         self._lock = threading.Lock()
@@ -74,6 +82,11 @@ class Watchdog:
     def register(self, proc: subprocess.Popen) -> None:
         with self._lock:
             self.procs.append(proc)
+
+    def register_stopper(self, stop: Callable[[], object]) -> None:
+        """An in-process station: stopping it closes its sockets, which unblocks the test."""
+        with self._lock:
+            self.stoppers.append(stop)
 
     def arm(self, seconds: float, what: str) -> None:
         self.disarm()
@@ -90,8 +103,12 @@ class Watchdog:
         self.fired = reason
         with self._lock:
             procs = list(self.procs)
+            stoppers = list(self.stoppers)
         for proc in procs:
             kill(proc)
+        for stop in stoppers:
+            with contextlib.suppress(Exception):
+                stop()
 
 
 WATCHDOG = Watchdog()  # one per test session; conftest arms it around every test
@@ -218,6 +235,10 @@ class Station:
     def alive(self) -> bool:
         return self.proc.poll() is None
 
+    def abort(self) -> None:
+        """Kill the station at once (a hung client's watchdog)."""
+        kill(self.proc)
+
     def log(self) -> str:
         return self.err.text()
 
@@ -274,6 +295,174 @@ class Station:
         self.stop()
 
 
+class _LogLines:
+    """The station's log lines as ``vcontroller run`` writes them to stderr, collected from
+    the facade's ``log=`` callable (called from the loop's thread)."""
+
+    def __init__(self) -> None:
+        self.lines: list[str] = []
+        self.cond = threading.Condition()
+
+    def __call__(self, message: str) -> None:
+        self.add(f"vcontroller: {message}")  # station/runtime.py's stderr format
+
+    def add(self, line: str) -> None:
+        with self.cond:
+            self.lines.append(line)
+            self.cond.notify_all()
+
+    def wait_for(self, pred: Callable[[list[str]], object], timeout: float,
+                 running: Callable[[], bool]) -> object:
+        """Wait until ``pred(lines)`` is truthy (returns it) or the station stops (None)."""
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while True:
+                got = pred(self.lines)
+                if got:
+                    return got
+                left = deadline - time.monotonic()
+                if left <= 0 or not running():
+                    return None
+                self.cond.wait(min(left, 0.5))
+
+
+def _serve_args(args: Sequence[str]) -> dict:
+    """The ``vcontroller run`` options an in-process station takes, as ``serve()`` keywords.
+
+    Only the options ``Station.serve`` has; anything else (``--duration``, ``--record``,
+    ``--strategy`` …) belongs to a test of the command line, which uses ``Station``.
+    """
+    import argparse
+
+    p = argparse.ArgumentParser(prog="InProcessStation", add_help=False, exit_on_error=False)
+    p.add_argument("--protocol", default=None)
+    p.add_argument("--udp", action="store_true")
+    p.add_argument("--bind", default=None)
+    p.add_argument("--console", default=None)
+    p.add_argument("--no-ports", dest="ports", action="store_false")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("-q", "--quiet", action="store_true")
+    ns, rest = p.parse_known_args(list(args))
+    if rest:
+        raise ValueError(f"InProcessStation: not a serve() option: {rest} (use Station)")
+    return vars(ns)
+
+
+class InProcessStation:
+    """``Station.serve`` in this process, with ``Station``'s interface (ports, console,
+    ``wait_log``, ``alive``, ``stop``, ``describe``).
+
+    ``args`` are ``vcontroller run`` options (``--protocol``, ``--udp``, ``--bind``,
+    ``--console``, ``--no-ports``, ``--seed``); ``wait_for`` is accepted for the same call
+    shape and needs no waiting: ``serve()`` returns with every port bound.
+    """
+
+    def __init__(
+        self,
+        station: Path | str = IDEAL,
+        *args: str,
+        clock: str = "fast",
+        sets: Sequence[str] = (),
+        port: int | None = 0,
+        wait_for: Sequence[str] = ("listening",),
+    ) -> None:
+        from vcontroller import Station as Facade
+
+        self.cmd = ["Station.serve", str(station), "--clock", clock, *args,
+                    *(f"--set {s}" for s in sets)]
+        opts = _serve_args(args)
+        self.logs = _LogLines()
+        self.error = ""
+        self.facade = Facade.from_file(REPO / station, overrides=list(sets), seed=opts["seed"],
+                                       log=self.logs)
+        for line in self.facade.diagnostics.splitlines():  # what the CLI prints before running
+            self.logs.add(line)
+        self.server = self.facade.serve(
+            port=port, protocol=opts["protocol"], clock=clock, console=opts["console"],
+            udp=opts["udp"], bind=opts["bind"], ports=opts["ports"])
+        WATCHDOG.register_stopper(self.abort)
+        cfgs = self.facade.runtime.cfg.ports if opts["ports"] else []
+        self.ports: dict[str, int] = {}
+        for i, (cfg, bound) in enumerate(zip(cfgs, self.server.ports, strict=True)):
+            name = opts["protocol"] if i == 0 and opts["protocol"] else cfg.protocol
+            self.ports[name] = bound
+        self.console_pty = self.server.console_pty
+        self.console_tcp: int | None = (self.server.console_port if not self.console_pty
+                                        else None)
+
+    @property
+    def port(self) -> int:
+        """The first (usually only) hybrid port."""
+        return next(iter(self.ports.values()))
+
+    def alive(self) -> bool:
+        return self.server.running and not self.error
+
+    def abort(self) -> None:
+        """Stop the loop and close every socket (a hung client's watchdog)."""
+        self._stop(5.0)
+
+    def log(self) -> str:
+        with self.logs.cond:
+            return "\n".join(self.logs.lines)
+
+    def log_lines(self) -> list[str]:
+        with self.logs.cond:
+            return list(self.logs.lines)
+
+    def mark(self) -> int:
+        """A position in the log, for ``wait_log(..., since=mark)``."""
+        with self.logs.cond:
+            return len(self.logs.lines)
+
+    def wait_log(
+        self, pattern: str, timeout: float = 30.0, count: int = 1, since: int = 0
+    ) -> list[str]:
+        """Wait for ``count`` log lines matching the regex (among the lines from ``since``
+        on); returns them, or fails the test with the station's log."""
+        rx = re.compile(pattern)
+
+        def pred(lines: list[str]) -> list[str]:
+            hits = [ln for ln in lines[since:] if rx.search(ln)]
+            return hits if len(hits) >= count else []
+
+        got = self.logs.wait_for(pred, timeout, lambda: self.server.running)
+        if not got:
+            pytest.fail(f"no {count} station log line(s) matching {pattern!r}:\n{self.describe()}")
+        return got  # type: ignore[return-value]
+
+    def describe(self, tail: int = 60) -> str:
+        lines = self.log_lines()
+        state = "running" if self.server.running else "stopped"
+        return (
+            f"$ {' '.join(self.cmd)}\n(in process, {state}; t = {self.facade.time:.6f} s)\n"
+            + (f"--- loop error\n{self.error}\n" if self.error else "")
+            + f"--- station log (last {tail} lines of {len(lines)})\n" + "\n".join(lines[-tail:])
+        )
+
+    def _stop(self, timeout: float) -> None:
+        try:
+            self.server.stop(timeout)
+        except Exception:  # what ended the loop early; kept for describe()
+            self.error = self.error or traceback.format_exc()
+
+    def stop(self, timeout: float = 20.0) -> int:
+        """Stop the loop and close the ports; 0, or the test fails with what broke the loop."""
+        self._stop(timeout)
+        if self.error:
+            pytest.fail(f"the in-process station's loop failed:\n{self.describe()}")
+        return 0
+
+    def __enter__(self) -> InProcessStation:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+AnyStation = Station | InProcessStation
+
+
 # ----------------------------------------------------------------------------- openseespy
 
 
@@ -291,7 +480,7 @@ def run_model(
     port: int | None,
     args: Sequence[str],
     out: Path,
-    station: Station | None = None,
+    station: AnyStation | None = None,
     timeout: float = MODEL_TIMEOUT,
 ) -> dict:
     """Run opensees_models.py (``port`` None: ``--reference``); returns its JSON result.
@@ -311,7 +500,7 @@ def run_model(
         kill(proc)
         stdout, stderr = proc.communicate()
         if station is not None:
-            kill(station.proc)
+            station.abort()
         pytest.fail(
             f"openseespy client hung for {timeout} s (watchdog killed it and the station)\n"
             f"$ {' '.join(cmd)}\n--- client stdout\n{stdout[-3000:]}\n--- client stderr\n"
@@ -627,8 +816,10 @@ __all__ = [
     "REPO",
     "UNIAXIAL",
     "WATCHDOG",
+    "AnyStation",
     "ConsoleLink",
     "GcClient",
+    "InProcessStation",
     "Station",
     "UdpGc",
     "connect",

@@ -25,7 +25,7 @@ from hybrid_helpers import (
     IDEAL,
     ConsoleLink,
     GcClient,
-    Station,
+    InProcessStation,
     UdpGc,
     connect,
     doubles,
@@ -53,8 +53,8 @@ def msg(code: float, *slots: float) -> bytes:
 
 
 @pytest.fixture(scope="module")
-def station() -> Iterator[Station]:
-    st = Station(
+def station() -> Iterator[InProcessStation]:
+    st = InProcessStation(
         IDEAL,
         "--console",
         "tcp:0",
@@ -66,7 +66,7 @@ def station() -> Iterator[Station]:
 
 
 @pytest.fixture
-def console(station: Station) -> Iterator[ConsoleLink]:
+def console(station: InProcessStation) -> Iterator[ConsoleLink]:
     assert station.console_tcp is not None
     link = ConsoleLink.tcp(station.console_tcp)
     yield link
@@ -74,7 +74,7 @@ def console(station: Station) -> Iterator[ConsoleLink]:
 
 
 @pytest.fixture
-def good(station: Station) -> Iterator[GcClient]:
+def good(station: InProcessStation) -> Iterator[GcClient]:
     """The well-behaved client that stays connected through the whole test."""
     client = GcClient(station.port, 2)
     yield client
@@ -103,7 +103,7 @@ def assert_holds(console: ConsoleLink, d: list[float]) -> None:
     assert got == [*d, *d, *matvec(K, d)]
 
 
-def closed_with(station: Station, peer: str, reason: str, since: int) -> str:
+def closed_with(station: InProcessStation, peer: str, reason: str, since: int) -> str:
     """The log line closing ``peer``, with ``reason`` (a regex) and the hold notice."""
     pattern = rf"\): {re.escape(peer)} closed: .*{reason}.*{re.escape(HOLD)}$"
     return station.wait_log(pattern, since=since)[0]
@@ -171,7 +171,7 @@ BAD_STREAMS: list[tuple[str, bytes, str, str]] = [
 
 
 def test_bad_genericclient_streams_close_only_their_connection(
-    station: Station, good: GcClient, console: ConsoleLink
+    station: InProcessStation, good: GcClient, console: ConsoleLink
 ) -> None:
     last = [1.25, -0.5]
     check_good(good, last)
@@ -194,7 +194,7 @@ def test_bad_genericclient_streams_close_only_their_connection(
 
 
 def test_disconnect_after_a_trial_holds_that_command(
-    station: Station, good: GcClient, console: ConsoleLink
+    station: InProcessStation, good: GcClient, console: ConsoleLink
 ) -> None:
     check_good(good, [1.0, 1.0])
     mark = station.mark()
@@ -211,7 +211,7 @@ def test_disconnect_after_a_trial_holds_that_command(
     check_good(good, [2.0, -2.0])
 
 
-def test_client_that_stops_reading_is_dropped(station: Station, good: GcClient) -> None:
+def test_client_that_stops_reading_is_dropped(station: InProcessStation, good: GcClient) -> None:
     """A client that pipelines getForce and never reads: the station's output queue for it
     grows past MAX_PENDING_OUT (16 MiB) and the station drops it, with a log line."""
     check_good(good, [0.5, 0.25])
@@ -239,7 +239,7 @@ def test_client_that_stops_reading_is_dropped(station: Station, good: GcClient) 
 
 
 def test_100_simultaneous_connections(
-    station: Station, good: GcClient, console: ConsoleLink
+    station: InProcessStation, good: GcClient, console: ConsoleLink
 ) -> None:
     held = [2.5, -1.0]
     check_good(good, held)
@@ -284,7 +284,7 @@ def test_csi_bad_input_holds_the_command(tmp_path) -> None:
     """CSI: malformed lines close that connection; a CSI client still reads the held command."""
     cfg = mtscs(tmp_path / "dof1.mtscs", 1)
     with (
-        Station(IDEAL, "--protocol", "csi", sets=["specimen.stiffness=[[250.0]]"]) as st,
+        InProcessStation(IDEAL, "--protocol", "csi", sets=["specimen.stiffness=[[250.0]]"]) as st,
         CsiFactory.newController(port=st.ports["csi"], timeout=30.0) as ctl,
     ):
         ctl.loadConfiguration(cfg)
@@ -325,7 +325,7 @@ def test_csi_bad_input_holds_the_command(tmp_path) -> None:
 
 
 def test_udp_bad_datagrams_drop_only_that_peer() -> None:
-    with Station(IDEAL, "--udp", sets=[f"specimen.stiffness={json.dumps(K)}"]) as st:
+    with InProcessStation(IDEAL, "--udp", sets=[f"specimen.stiffness={json.dumps(K)}"]) as st:
         good = UdpGc(st.port)
         assert good.force([1.0, 2.0]) == matvec(K, [1.0, 2.0])
         cases: list[tuple[list[bytes], str]] = [
@@ -366,7 +366,7 @@ def refused(host: str, port: int) -> bool:
 @pytest.mark.parametrize("protocol", ["genericclient", "csi"])
 def test_ports_bind_to_loopback_unless_told(protocol: str) -> None:
     others = ["127.0.0.2", *other_addresses()]  # 127.0.0.2 is always on lo, never bound
-    with Station(
+    with InProcessStation(
         IDEAL, "--protocol", protocol, "--console", "tcp:0", wait_for=("listening", "console tcp")
     ) as st:
         port, console = st.ports[protocol], st.console_tcp
@@ -377,7 +377,7 @@ def test_ports_bind_to_loopback_unless_told(protocol: str) -> None:
         for host in others:
             assert refused(host, port), host
             assert refused(host, console), host
-    with Station(
+    with InProcessStation(
         IDEAL,
         "--protocol",
         protocol,

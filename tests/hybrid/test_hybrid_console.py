@@ -21,7 +21,15 @@ from collections.abc import Iterator
 
 import pytest
 import serial
-from hybrid_helpers import IDEAL, UNIAXIAL, ConsoleLink, Station, connect, matvec
+from hybrid_helpers import (
+    IDEAL,
+    UNIAXIAL,
+    ConsoleLink,
+    InProcessStation,
+    Station,
+    connect,
+    matvec,
+)
 
 STATUS = re.compile(
     r"time (\S+) s  HSM (off|low|high)  program (run|hold|stop)  interlock (yes|no)$"
@@ -263,8 +271,8 @@ def test_tcp_console_on_the_fast_clock() -> None:
 def test_hostile_values_are_refused_and_the_console_stays_up() -> None:
     """Non-finite values, values beyond full scale and values so large they overflow are
     refused with the reason; the station keeps its command and keeps serving."""
-    with Station(IDEAL, "--no-ports", "--console", "tcp:0", port=None,
-                 wait_for=("console tcp",)) as st:
+    with InProcessStation(IDEAL, "--no-ports", "--console", "tcp:0", port=None,
+                          wait_for=("console tcp",)) as st:
         assert st.console_tcp
         with connect(st.console_tcp) as sock, sock.makefile("rb") as f:  # what a person sees
             greeting = f.readline()
@@ -301,8 +309,8 @@ def test_setpoint_adds_to_the_running_sine_and_the_trip_shows_on_the_console() -
     """docs/console.md: a setpoint is added to the program command, as on the 793.  On the
     uniaxial station's running sine a 20 mm setpoint moves the command by 20 mm, the error
     detector (5 mm, program hold) trips, and the console is told as it happens."""
-    with Station(UNIAXIAL, "--no-ports", "--console", "tcp:0", port=None,
-                 wait_for=("console tcp",)) as st:
+    with InProcessStation(UNIAXIAL, "--no-ports", "--console", "tcp:0", port=None,
+                          wait_for=("console tcp",)) as st:
         assert st.console_tcp
         con = ConsoleLink.tcp(st.console_tcp)
         con.ok("status")

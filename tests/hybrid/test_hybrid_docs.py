@@ -27,6 +27,7 @@ from hybrid_helpers import (
     WATCHDOG,
     ConsoleLink,
     GcClient,
+    InProcessStation,
     Station,
     doubles,
     kill,
@@ -179,7 +180,7 @@ def test_zerolength_matches_genericclient_only_with_do_rayleigh(tmp_path: Path) 
     round-off through the same arithmetic (1e-12 of the peak); without the flag by tens of %.
     Mass-proportional damping acts at the nodes: there the flag changes nothing."""
     common = ("--duration", "10")
-    with Station(IDEAL, sets=["specimen.stiffness=[[1.19]]"]) as st:
+    with InProcessStation(IDEAL, sets=["specimen.stiffness=[[1.19]]"]) as st:
         port = str(st.ports["genericclient"])
         hybrid = {kind: sdof(tmp_path, f"gc-{kind}", "--port", port, "--damping-kind", kind,
                              *common) for kind in ("stiffness", "mass")}
@@ -210,8 +211,8 @@ def test_a_newmark_linear_step_takes_two_ramps(tmp_path: Path) -> None:
 
 
 def test_a_program_hold_makes_the_client_wait_until_run(tmp_path: Path) -> None:
-    with Station(IDEAL, "--console", "tcp:0", sets=["specimen.stiffness=[[2.0]]"],
-                 wait_for=("listening", "console tcp")) as st:
+    with InProcessStation(IDEAL, "--console", "tcp:0", sets=["specimen.stiffness=[[2.0]]"],
+                          wait_for=("listening", "console tcp")) as st:
         assert st.console_tcp
         con = ConsoleLink.tcp(st.console_tcp)
         client = GcClient(st.ports["genericclient"], 1)
@@ -243,7 +244,8 @@ def test_an_error_detector_holds_the_program_and_the_log_says_why(tmp_path: Path
     """uniaxial.toml: a 60 mm trial in 0.05 s leaves the feedback > 5 mm behind: the error
     detector holds the program mid-ramp and the query waits; raising the limit, reset and run
     let the ramp finish and the reply go out."""
-    with Station(UNIAXIAL, "--console", "tcp:0", wait_for=("listening", "console tcp")) as st:
+    with InProcessStation(UNIAXIAL, "--console", "tcp:0",
+                          wait_for=("listening", "console tcp")) as st:
         assert st.console_tcp
         con = ConsoleLink.tcp(st.console_tcp)
         client = GcClient(st.ports["genericclient"], 1)

@@ -1,7 +1,8 @@
 """issue #4 §5: fuzz every protocol against the live station.
 
 For each port protocol (genericClient over TCP and UDP, ShadowSite, GenericTCP, CSI) a real
-station (``vcontroller run stations/ideal.toml --clock fast``) gets a few hundred seeded
+station (stations/ideal.toml on the fast clock, served in the test process by
+``Station.serve``, docs/python-api.md) gets a few hundred seeded
 random streams on many connections, ten at a time with their chunks interleaved: valid
 sessions with random mutations (bit flips, inserted/deleted/replaced bytes, truncation,
 whole slots replaced by odd doubles), random junk behind a plausible prefix, and valid
@@ -25,7 +26,7 @@ from pathlib import Path
 from hybrid_helpers import (
     IDEAL,
     GcClient,
-    Station,
+    InProcessStation,
     UdpGc,
     ids,
     local_peer,
@@ -211,7 +212,9 @@ def chunks(rng: random.Random, data: bytes) -> list[bytes]:
     return out
 
 
-def fuzz_tcp(station: Station, port: int, rng: random.Random, streams: list[bytes]) -> None:
+def fuzz_tcp(
+    station: InProcessStation, port: int, rng: random.Random, streams: list[bytes]
+) -> None:
     """Send every stream on its own connection, BATCH at a time, interleaved; half-close
     (or hang up); drain; then every peer must have a 'closed:' log line."""
     mark = station.mark()
@@ -246,8 +249,8 @@ def fuzz_tcp(station: Station, port: int, rng: random.Random, streams: list[byte
         assert re.search(rf"\): {re.escape(peer)} closed: \S", log), peer
 
 
-def ideal(protocol: str, *args: str) -> Station:
-    return Station(
+def ideal(protocol: str, *args: str) -> InProcessStation:
+    return InProcessStation(
         IDEAL, "--protocol", protocol, *args, sets=[f"specimen.stiffness={json.dumps(K)}"]
     )
 

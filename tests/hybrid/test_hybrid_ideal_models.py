@@ -1,7 +1,10 @@
 """issue #4 §4: unchanged openseespy genericClient models against the real station.
 
-``vcontroller run stations/ideal.toml --clock fast`` (K set with --set) in one process, the
-openseespy model (tests/clients/opensees_models.py) in another.  The ideal station reaches
+The ideal station (K set with --set) on the fast clock, the openseespy model
+(tests/clients/opensees_models.py) in its own process.  The 2-DOF cases (the §2.6 trace) run
+against ``vcontroller run stations/ideal.toml --clock fast``, over TCP and UDP, so the command
+line's path stays covered end to end; the others against the same station served in the test
+process (``Station.serve``, docs/python-api.md).  The ideal station reaches
 every trial exactly and measures force = K·d, so the hybrid run must equal the same model
 with an ordinary elastic element (``--reference``) to 1e-12 relative: Newmark/Newton,
 explicit Newmark and a static analysis; 1, 2 and 6 basic DOFs (6 with a non-symmetric K);
@@ -21,6 +24,8 @@ from hybrid_helpers import (
     K1,
     K2,
     K6,
+    AnyStation,
+    InProcessStation,
     Station,
     max_rel_diff,
     model_args,
@@ -41,15 +46,17 @@ def stiffness_set(k: list[list[float]]) -> str:
 
 
 @pytest.fixture(scope="module")
-def stations() -> Iterator[Callable[..., Station]]:
-    """One station per (K, transport), started on first use, serving client after client."""
-    running: dict[tuple[str, bool], Station] = {}
+def stations() -> Iterator[Callable[..., AnyStation]]:
+    """One station per (K, transport), started on first use, serving client after client:
+    ``vcontroller run`` for the 2-DOF K, in process for the others."""
+    running: dict[tuple[str, bool], AnyStation] = {}
 
-    def get(k: list[list[float]], udp: bool) -> Station:
+    def get(k: list[list[float]], udp: bool) -> AnyStation:
         key = (json.dumps(k), udp)
         st = running.get(key)
         if st is None or not st.alive():
-            st = Station(IDEAL, *(["--udp"] if udp else []), sets=[stiffness_set(k)])
+            kind = Station if k == K2 else InProcessStation
+            st = kind(IDEAL, *(["--udp"] if udp else []), sets=[stiffness_set(k)])
             running[key] = st
         return st
 
@@ -93,7 +100,7 @@ def test_model_against_ideal_station_matches_elastic_reference(
     ndof: int,
     analysis: str,
     transport: str,
-    stations: Callable[..., Station],
+    stations: Callable[..., AnyStation],
     reference: Callable[..., dict],
     tmp_path: Path,
 ) -> None:
@@ -126,7 +133,7 @@ def test_model_against_ideal_station_matches_elastic_reference(
 
 
 def test_transposed_stiffness_at_the_station_is_detected(
-    stations: Callable[..., Station], reference: Callable[..., dict], tmp_path: Path
+    stations: Callable[..., AnyStation], reference: Callable[..., dict], tmp_path: Path
 ) -> None:
     """Negative control: the station with Kᵀ gives a different answer than K's reference."""
     k_t = [list(col) for col in zip(*K6, strict=True)]

@@ -2,7 +2,8 @@
 
 ``vcontroller run stations/ideal.toml --clock fast --protocol shadowsite|generictcp|csi
 --port 0`` in its own process, driven by the byte-exact OpenFresco replay clients
-(tests/clients/openfresco_clients.py) and by the ``vcontroller.csi`` client.  The ideal
+(tests/clients/openfresco_clients.py) and by the ``vcontroller.csi`` client (the two-DOF
+CSI unit test against the same station served in process, docs/python-api.md).  The ideal
 station reaches every target exactly and measures force = K·d, so the values must be exact:
 displacement = target, force = K·d (summed as the station does), the echoed trial velocity
 and acceleration, and a station time that advances by exactly one port ramp per trial.
@@ -17,7 +18,7 @@ import tomllib
 from pathlib import Path
 
 import pytest
-from hybrid_helpers import IDEAL, Station, matvec, mtscs, ramp_to
+from hybrid_helpers import IDEAL, InProcessStation, Station, matvec, mtscs, ramp_to
 from openfresco_clients import generic_tcp_client, shadow_site_client, sine_steps
 
 from vcontroller.csi import CsiControllerState, CsiException, CsiFactory
@@ -32,6 +33,11 @@ IN, KIP = 25.4, 4.4482216152605  # mm, kN
 
 def ideal(protocol: str, k: list[list[float]] = K2N) -> Station:
     return Station(IDEAL, "--protocol", protocol, sets=[f"specimen.stiffness={json.dumps(k)}"])
+
+
+def ideal_in_process(protocol: str, k: list[list[float]] = K2N) -> InProcessStation:
+    return InProcessStation(IDEAL, "--protocol", protocol,
+                            sets=[f"specimen.stiffness={json.dumps(k)}"])
 
 
 def test_shadow_site_replay_through_the_station() -> None:
@@ -135,7 +141,10 @@ def test_csi_client_through_the_station(tmp_path: Path) -> None:
 def test_csi_two_dofs_in_inches_and_kips(tmp_path: Path) -> None:
     """Coupled K through two control points, with DimensionUnitSet conversion both ways."""
     cfg = mtscs(tmp_path / "ideal_2dof_in.mtscs", 2, length="in", force="kip")
-    with ideal("csi") as st, CsiFactory.newController(port=st.ports["csi"], timeout=30.0) as ctl:
+    with (
+        ideal_in_process("csi") as st,
+        CsiFactory.newController(port=st.ports["csi"], timeout=30.0) as ctl,
+    ):
         ctl.loadConfiguration(cfg)
         ctl.startHardware()
         ctl.startTest()

@@ -27,7 +27,7 @@ import json
 from pathlib import Path
 
 import numpy as np
-from hybrid_helpers import IDEAL, UNIAXIAL, Station, model_args, run_model
+from hybrid_helpers import IDEAL, UNIAXIAL, InProcessStation, Station, model_args, run_model
 
 from vcontroller.record.reader import read_recording
 
@@ -129,7 +129,7 @@ def test_model_against_uniaxial_station_shows_delay_and_noise(tmp_path: Path) ->
 def test_same_model_against_ideal_station_shows_neither(tmp_path: Path) -> None:
     """The control: the estimators find no lag and no noise where there is none."""
     args = model_args(1, "newmark-linear", 300, [[K_SPEC]], *MODEL)
-    with Station(IDEAL, sets=[f"specimen.stiffness={json.dumps([[K_SPEC]])}"]) as st:
+    with InProcessStation(IDEAL, sets=[f"specimen.stiffness={json.dumps([[K_SPEC]])}"]) as st:
         res = run_model(st.port, args, tmp_path / "i.json", station=st)
     ref = run_model(None, args, tmp_path / "r.json")
     assert res["status"] == 0 and res["disp"] == ref["disp"]
