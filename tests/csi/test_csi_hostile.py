@@ -1,9 +1,10 @@
 """Hostile CSI requests: each ends in a clear error reply (or a closed connection) with the
 station up and its other clients served.
 
-Two levels: the real station (``vcontroller run stations/ideal.toml --protocol csi``) in its
-own process over real sockets, and the in-process CsiService against the simulated station
-for the paths that need a particular station state.
+Two levels: the real station (stations/ideal.toml on a CSI port, served in the test process
+by ``Station.serve``) over real sockets, and the CsiService against the simulated station
+for the paths that need a particular station state.  The CSI port through ``vcontroller
+run`` is tests/hybrid/test_hybrid_openfresco_csi.py's.
 """
 
 from __future__ import annotations
@@ -11,11 +12,8 @@ from __future__ import annotations
 import json
 import logging
 import math
-import select
 import socket
-import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -24,8 +22,11 @@ from typing import Any
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "ports"))  # hybrid_helpers needs
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "hybrid"))
 
 from csi_sim_station import SimStation
+from hybrid_helpers import InProcessStation
 from test_csi_service import MNEES, TWO_DOF, Rig
 
 from vcontroller.csi import protocol
@@ -34,7 +35,6 @@ from vcontroller.ports.csi import MAX_QUEUED_BYTES, CsiSession, _Controller, _er
 
 REPO = Path(__file__).resolve().parents[2]
 IDEAL = REPO / "stations" / "ideal.toml"
-START_TIMEOUT = 60.0
 MIB = protocol.MAX_LINE_BYTES
 
 # One DOF of stations/ideal.toml, in inches and kips.
@@ -96,62 +96,16 @@ class Client:
         self.sock.close()
 
 
-class StationProcess:
-    """``vcontroller run stations/ideal.toml --protocol csi --port 0`` with its log in a file."""
-
-    def __init__(self, log_path: Path) -> None:
-        self.log_path = log_path
-        self.log_file = log_path.open("w")
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "vcontroller", "run", str(IDEAL), "--clock", "fast",
-             "--protocol", "csi", "--port", "0", "-q"],
-            cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=self.log_file,
-        )
-        self.port = self._wait_port()
-
-    def _wait_port(self) -> int:
-        assert self.proc.stdout is not None
-        deadline = time.monotonic() + START_TIMEOUT
-        text = b""
-        while time.monotonic() < deadline:
-            ready, _, _ = select.select([self.proc.stdout], [], [], 0.5)
-            if ready:
-                chunk = self.proc.stdout.readline()
-                if not chunk:
-                    break
-                text += chunk
-                words = chunk.split()
-                if words[:2] == [b"listening", b"csi"]:
-                    return int(words[2])
-        self.stop()
-        pytest.fail(f"station did not listen: {text!r}\n{self.log()}")
-
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def log(self) -> str:
-        return self.log_path.read_text(errors="replace")
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=20)
-        if self.proc.stdout is not None:
-            self.proc.stdout.close()
-        self.log_file.close()
-
-
 @contextmanager
-def ideal_station(tmp_path: Path) -> Iterator[StationProcess]:
-    st = StationProcess(tmp_path / "station.log")
+def ideal_station(tmp_path: Path) -> Iterator[InProcessStation]:
+    """stations/ideal.toml on a CSI port (port 0), its log as ``vcontroller run`` writes it;
+    the log is kept in the test's folder."""
+    st = InProcessStation(IDEAL, "--protocol", "csi")
     try:
         yield st
     finally:
         st.stop()
+        (tmp_path / "station.log").write_text(st.log() + "\n")
 
 
 # ------------------------------------------------------------------ the real station
