@@ -312,20 +312,6 @@ class _LogLines:
             self.lines.append(line)
             self.cond.notify_all()
 
-
-class _LoggingLines(logging.Handler):
-    """The package's ``logging`` records (the CSI port's warnings) into the log lines: in
-    ``vcontroller run`` nothing configures logging, so Python's last-resort handler writes
-    them to stderr, WARNING and up, message (and traceback) only."""
-
-    def __init__(self, lines: _LogLines) -> None:
-        super().__init__(logging.WARNING)
-        self.sink = lines
-
-    def emit(self, record: logging.LogRecord) -> None:
-        for line in self.format(record).splitlines():
-            self.sink.add(line)
-
     def wait_for(self, pred: Callable[[list[str]], object], timeout: float,
                  running: Callable[[], bool]) -> object:
         """Wait until ``pred(lines)`` is truthy (returns it) or the station stops (None)."""
@@ -339,6 +325,20 @@ class _LoggingLines(logging.Handler):
                 if left <= 0 or not running():
                     return None
                 self.cond.wait(min(left, 0.5))
+
+
+class _LoggingLines(logging.Handler):
+    """The package's ``logging`` records (the CSI port's warnings) into the log lines: in
+    ``vcontroller run`` nothing configures logging, so Python's last-resort handler writes
+    them to stderr, WARNING and up, message (and traceback) only."""
+
+    def __init__(self, lines: _LogLines) -> None:
+        super().__init__(logging.WARNING)
+        self.sink = lines
+
+    def emit(self, record: logging.LogRecord) -> None:
+        for line in self.format(record).splitlines():
+            self.sink.add(line)
 
 
 def _serve_args(args: Sequence[str]) -> dict:
