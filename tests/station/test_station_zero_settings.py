@@ -1,30 +1,38 @@
-"""Zero settings through the station: `vcontroller run stations/uniaxial.toml --set ...` with no
-swivel friction, no sensor noise or no loading-train delay runs to its end without a fault, and
-the recorded friction is the physical limit (calcs/plant scripts, their zero settings)."""
+"""Zero settings through the station: stations/uniaxial.toml with ``--set`` overrides for no
+swivel friction, no sensor noise or no loading-train delay runs its second, recorded, without
+a fault, and the recorded friction is the physical limit (calcs/plant scripts, their zero
+settings).  The station runs in the test process (``vcontroller.Station``, what
+``vcontroller run --clock fast --duration 1 --no-ports --record`` runs)."""
 
 from __future__ import annotations
 
-import subprocess
-
 import numpy as np
 import pytest
-from station_helpers import STATIONS, VC
+from station_helpers import STATIONS
 
+from vcontroller import Station
 from vcontroller.record import read_recording
 
 UNIAXIAL = str(STATIONS / "uniaxial.toml")
 FRICTION = "calculated[3].params"  # "Swivel friction" (friction_lugre.calc)
 
 
+STOPPING = ("interlock", "station power off", "program stop")  # a station fault, docs/running.md
+
+
 def run_uniaxial(tmp_path, *sets: str):
+    """One recorded second; what makes ``vcontroller run`` exit 0 holds: no calculation
+    fault, no interlock, no stopping limit tripped (docs/running.md), and the log (its
+    stderr) says no fault and no INVALID."""
     h5 = tmp_path / "run.h5"
-    cmd = [*VC, "run", UNIAXIAL, "--clock", "fast", "--duration", "1", "-q", "--no-ports",
-           "--record", str(h5)]
-    for s in sets:
-        cmd += ["--set", s]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stderr
-    assert "fault" not in proc.stderr and "INVALID" not in proc.stderr, proc.stderr
+    log: list[str] = []
+    st = Station.from_file(UNIAXIAL, overrides=list(sets), log=log.append)
+    with st.record(h5):
+        st.run(seconds=1.0)
+    text = "\n".join([st.diagnostics, *log])
+    stops = [lim for lim in st.limits() if lim.tripped and lim.action in STOPPING]
+    assert not st.faults and not st.interlocks and not stops, (st.faults, st.interlocks, stops)
+    assert "fault" not in text and "INVALID" not in text, text
     return read_recording(h5)
 
 
