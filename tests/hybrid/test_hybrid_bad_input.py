@@ -1,13 +1,14 @@
 """issue #4 §5: bad input never takes the station down.
 
-The real station (``vcontroller run stations/ideal.toml --clock fast --console tcp:0``) gets
-garbage, short and oversized messages, wrong and negative sizes IDs, unknown command codes,
-non-finite trials, clients that hang up mid-message or never send DIE, a client that stops
-reading its replies, and 100 simultaneous connections.  For each, the affected connection
-(only that one) is closed with a stderr log line naming the peer and the reason; the channels
+The real station (stations/ideal.toml on the fast clock with a ``tcp:0`` console, served in
+the test process by ``Station.serve``, docs/python-api.md) gets garbage, short and oversized
+messages, wrong and negative sizes IDs, unknown command codes, non-finite trials, clients that
+hang up mid-message or never send DIE, a client that stops reading its replies, and 100
+simultaneous connections.  For each, the affected connection (only that one) is closed with a
+log line naming the peer and the reason; the channels
 hold their last command (read back through the console, or a CSI acquireFeedback(-1)); and a
 well-behaved client connected the whole time keeps getting exact answers.  The ports bind
-to 127.0.0.1 unless --bind says otherwise.
+to 127.0.0.1 unless ``bind`` (``--bind``) says otherwise.
 """
 
 from __future__ import annotations

@@ -10,7 +10,9 @@ auto offset, and the replies to bad commands.
 The pty test runs stations/uniaxial.toml on the real-time clock (``--strategy sleep``): a
 setpoint or a hydraulic pressure change then happens over wall-clock ticks, as on a real
 controller, and the test polls for it without any assertion on wall time.  The TCP test runs
-stations/ideal.toml on the fast clock, where values are exact.
+stations/ideal.toml on the fast clock, where values are exact.  The pty and the first TCP test
+go through ``vcontroller run``; the hostile-value and setpoint tests serve the console from the
+test process (``Station.serve(console="tcp:0")``, docs/python-api.md).
 """
 
 from __future__ import annotations
