@@ -89,6 +89,10 @@ class Watchdog:
         with self._lock:
             self.stoppers.append(stop)
 
+    def unregister_stopper(self, stop: Callable[[], object]) -> None:
+        with self._lock, contextlib.suppress(ValueError):
+            self.stoppers.remove(stop)
+
     def arm(self, seconds: float, what: str) -> None:
         self.disarm()
         self._timer = threading.Timer(seconds, self._fire, args=(f"{what} ran past {seconds} s",))
@@ -471,6 +475,7 @@ class InProcessStation:
     def stop(self, timeout: float = 20.0) -> int:
         """Stop the loop and close the ports; 0, or the test fails with what broke the loop."""
         self._stop(timeout)
+        WATCHDOG.unregister_stopper(self.abort)
         if self.error:
             pytest.fail(f"the in-process station's loop failed:\n{self.describe()}")
         return 0
