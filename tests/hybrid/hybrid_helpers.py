@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import logging
 import math
 import re
 import signal
@@ -331,20 +330,6 @@ class _LogLines:
                 self.cond.wait(min(left, 0.5))
 
 
-class _LoggingLines(logging.Handler):
-    """The package's ``logging`` records (the CSI port's warnings) into the log lines: in
-    ``vcontroller run`` nothing configures logging, so Python's last-resort handler writes
-    them to stderr, WARNING and up, message (and traceback) only."""
-
-    def __init__(self, lines: _LogLines) -> None:
-        super().__init__(logging.WARNING)
-        self.sink = lines
-
-    def emit(self, record: logging.LogRecord) -> None:
-        for line in self.format(record).splitlines():
-            self.sink.add(line)
-
-
 def _serve_args(args: Sequence[str]) -> dict:
     """The ``vcontroller run`` options an in-process station takes, as ``serve()`` keywords.
 
@@ -392,19 +377,13 @@ class InProcessStation:
         opts = _serve_args(args)
         self.logs = _LogLines()
         self.error = ""
-        self._handler = _LoggingLines(self.logs)
-        logging.getLogger("vcontroller").addHandler(self._handler)
-        try:
-            self.facade = Facade.from_file(REPO / station, overrides=list(sets),
-                                           seed=opts["seed"], log=self.logs)
-            for line in self.facade.diagnostics.splitlines():  # the CLI prints them first
-                self.logs.add(line)
-            self.server = self.facade.serve(
-                port=port, protocol=opts["protocol"], clock=clock, console=opts["console"],
-                udp=opts["udp"], bind=opts["bind"], ports=opts["ports"])
-        except BaseException:
-            logging.getLogger("vcontroller").removeHandler(self._handler)
-            raise
+        self.facade = Facade.from_file(REPO / station, overrides=list(sets),
+                                       seed=opts["seed"], log=self.logs)
+        for line in self.facade.diagnostics.splitlines():  # the CLI prints them first
+            self.logs.add(line)
+        self.server = self.facade.serve(
+            port=port, protocol=opts["protocol"], clock=clock, console=opts["console"],
+            udp=opts["udp"], bind=opts["bind"], ports=opts["ports"])
         WATCHDOG.register_stopper(self.abort)
         cfgs = self.facade.runtime.cfg.ports if opts["ports"] else []
         self.ports: dict[str, int] = {}
@@ -470,7 +449,6 @@ class InProcessStation:
             self.server.stop(timeout)
         except Exception:  # what ended the loop early; kept for describe()
             self.error = self.error or traceback.format_exc()
-        logging.getLogger("vcontroller").removeHandler(self._handler)
 
     def stop(self, timeout: float = 20.0) -> int:
         """Stop the loop and close the ports; 0, or the test fails with what broke the loop."""
