@@ -386,3 +386,15 @@ def test_deep_but_allowed_nesting_compiles_and_runs():
     assert last('if ("x") ' * 60 + '"o" = 1.0;', inputs={"x": 1.0})["o"] == 1.0
     src = "int i; " + "while (i < 1) " * 12 + 'i += 1; "o" = real(i);'
     assert last(src)["o"] == 1.0
+
+
+def test_a_writable_signal_not_listed_among_the_signals_is_still_one() -> None:
+    """``writable`` names are signals too: a misspelt read beside one is a diagnostic, never a
+    KeyError from the code generator."""
+    from vcontroller.calc import compile_source
+
+    result = compile_source("Out = Forse;", signals={"Force"}, writable={"Out"})
+    assert result.unit is None
+    assert any("Forse" in d.message for d in result.bag.items)
+    ok = compile_source("Out = Force;", signals={"Force"}, writable={"Out"})
+    assert ok.unit is not None

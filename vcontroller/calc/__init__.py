@@ -93,7 +93,8 @@ def compile_source(
     ctx = CalcContext(
         rate=int(rate),
         params=values,
-        signals=frozenset(signals) if signals is not None else None,
+        # a signal the script may write is a signal it may read
+        signals=frozenset(signals) | frozenset(writable or ()) if signals is not None else None,
         writable=frozenset(writable) if writable is not None else None,
         prefix=prefix,
     )
