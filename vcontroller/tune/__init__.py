@@ -1,0 +1,1 @@
+"""Tuning a control channel as the 793 tuning panel does (docs/tuning.md)."""

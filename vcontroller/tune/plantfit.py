@@ -1,0 +1,85 @@
+"""Fit the plant the PIDF sees (valve Output -> feedback) from tests run in closed loop.
+
+In closed loop the H1 estimate Output -> feedback is biased toward -1/C wherever the sensor
+noise the PIDF feeds back outweighs the excitation (the noise reaches the valve through the
+controller), so the FRF is taken through the command: G = S_r,y / S_r,u (the indirect
+estimate; the command is what excites both and the noise is uncorrelated with it), with
+coherence the lesser of command->Output's and command->feedback's.  The feedback is
+differenced first (a valve drives a flow: the plant integrates, and a fitted model must be
+stable, vcontroller/ident/estimate.py), and the fit's integrator put back after:
+G(z) = z^-d num/den / (1 - z^-1).  The fit itself is identify's (Sanathanan-Koerner, then
+Levenberg-Marquardt on delay and coefficients; order by BIC; docs/identification.md).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vcontroller.ident import estimate as est
+from vcontroller.ident.data import IdentError, Run
+from vcontroller.tune.loop import Plant
+
+
+def indirect_frf(runs: list[tuple[np.ndarray, np.ndarray, np.ndarray]], rate: float,
+                 nperseg: int) -> est.FRF:
+    """G = S_ry / S_ru averaged over Hann windows (50 % overlap) of every (r, u, y) run."""
+    win = 0.5 - 0.5 * np.cos(2 * np.pi * np.arange(nperseg) / nperseg)
+    step = nperseg // 2
+    srr = suu = syy = 0.0
+    sru: complex | np.ndarray = 0.0
+    sry: complex | np.ndarray = 0.0
+    count = 0
+    for r, u, y in runs:
+        starts = np.arange(0, len(r) - nperseg + 1, step)
+        if not len(starts):
+            continue
+        idx = starts[:, None] + np.arange(nperseg)[None, :]
+        R, U, Y = (np.fft.rfft(est.detrend_rows(x[idx]) * win, axis=1) for x in (r, u, y))
+        srr = srr + np.sum(np.abs(R) ** 2, axis=0)
+        suu = suu + np.sum(np.abs(U) ** 2, axis=0)
+        syy = syy + np.sum(np.abs(Y) ** 2, axis=0)
+        sru = sru + np.sum(np.conj(R) * U, axis=0)
+        sry = sry + np.sum(np.conj(R) * Y, axis=0)
+        count += len(starts)
+    if not count:
+        raise IdentError(f"no stretch of {nperseg} samples to estimate a response from")
+    f = np.fft.rfftfreq(nperseg, 1.0 / rate)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        H = sry / sru
+        coh = np.minimum(np.abs(sru) ** 2 / (srr * suu), np.abs(sry) ** 2 / (srr * syy))
+    coh = np.nan_to_num(coh, nan=0.0)
+    H = np.nan_to_num(H, nan=0.0)
+    return est.FRF(f[1:], H[1:], coh[1:], count, "welch (through the command)", nperseg)
+
+
+def fit_plant(runs: list[tuple[np.ndarray, np.ndarray, np.ndarray]], rate: float,
+              band: tuple[float, float]) -> tuple[Plant, est.FRF, np.ndarray]:
+    """The plant valve Output -> feedback from closed-loop (command, Output, feedback) runs.
+
+    Returns the plant, the FRF of the differenced plant and the usable bins' mask.
+    """
+    diffed = [(r, u, np.diff(y, prepend=y[0])) for r, u, y in runs]
+    nperseg = 512 if rate <= 2048 else 1024
+    frf = indirect_frf(diffed, rate, nperseg)
+    usable = (frf.coh >= est.COHERENCE_MIN) & (frf.f >= band[0]) & (frf.f <= band[1])
+    if usable.sum() < 6:
+        k = int(np.argmax(frf.coh))
+        raise IdentError(f"the feedback hardly follows the command: coherence >= "
+                         f"{est.COHERENCE_MIN} in {int(usable.sum())} frequency bin(s) (best "
+                         f"{frf.coh[k]:.2f} at {frf.f[k]:.3g} Hz)")
+    sel = est.fit_bins(frf, usable)
+    fit, _ = est.select_order(frf, sel, rate, None, None)
+    d = int(round(fit.delay * rate))
+    # the fractional part of the delay as a first-order Lagrange (linear) interpolation
+    frac = fit.delay * rate - d
+    num = np.asarray(fit.num, float)
+    if abs(frac) > 1e-6:
+        if frac < 0:
+            d -= 1
+            frac += 1.0
+        num = np.convolve(num, [1.0 - frac, frac])
+    den = np.convolve(np.asarray(fit.den, float), [1.0, -1.0])
+    return Plant(num, den, d, rate), frf, usable
+
+
+__all__ = ["Run", "fit_plant", "indirect_frf"]
