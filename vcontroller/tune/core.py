@@ -1,0 +1,439 @@
+"""Tune one control channel: measure on the station, fit the plant, design, verify.
+
+1. Measure (fast clock), as the 793's tuning panel does: a square wave (the step response a
+   technician reads) and a sine sweep through the channel's table command source.  If the loop
+   is unstable with its gains (it trips or diverges), P is halved until it holds.
+2. Fit the plant valve Output -> feedback (vcontroller/tune/plantfit.py).
+3. Design P, I, D and the forward-loop filter on the exact discrete loop
+   (vcontroller/tune/loop.py): the widest bandwidth whose step and 0.05 s ramp overshoot stay
+   at the target and whose margins hold (python-control checks the one chosen).  F stays 0: a
+   feed-forward on the command's rate kicks the valve at every square-wave edge.
+4. Verify on a fresh copy of the station with the new gains (step, ramp, sweep); while its
+   measured overshoot exceeds the target, lower P and verify again.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vcontroller.api import Station
+from vcontroller.ident.characterize import CharacterizeError
+from vcontroller.ident.data import IdentError
+from vcontroller.ident.excitation import make_excitation
+from vcontroller.station.control import StationError
+from vcontroller.tune import loop as lp
+from vcontroller.tune import measure
+from vcontroller.tune.plantfit import fit_plant, indirect_frf
+
+SWEEP_S = 4.0
+SWEEP_BAND = (1.0, 150.0)
+SQUARE_HZ = 2.0
+MIN_GM_DB = 6.0  # the least gain margin a design may have
+MIN_PM_DEG = 30.0  # ... and phase margin, unless --phase-margin asks for more
+VERIFY_ITERS = 6
+FULL_SCALE_SHARE = 0.002  # default test amplitude: 0.2 % of the feedback's full-scale span
+
+
+class TuneError(Exception):
+    """The channel cannot be tuned, or the target cannot be met: the message says why."""
+
+
+@dataclass
+class Target:
+    overshoot_pct: float = 5.0
+    bandwidth_hz: float | None = None
+    phase_margin_deg: float | None = None
+
+    def check(self, integrator: bool) -> None:
+        if not (math.isfinite(self.overshoot_pct) and self.overshoot_pct >= 0):
+            raise TuneError(f"--overshoot must be a percentage >= 0, not {self.overshoot_pct:g}")
+        if self.overshoot_pct == 0 and integrator:
+            raise TuneError("--overshoot 0 with an integrator (I > 0): a loop with an "
+                            "integrator on an integrating plant always overshoots a step; "
+                            "allow some overshoot or set I = 0")
+        if self.bandwidth_hz is not None and not (math.isfinite(self.bandwidth_hz)
+                                                  and self.bandwidth_hz > 0):
+            raise TuneError(f"--bandwidth must be a positive frequency, not "
+                            f"{self.bandwidth_hz:g} Hz")
+        if self.phase_margin_deg is not None and not (0 < self.phase_margin_deg < 90):
+            raise TuneError(f"--phase-margin must be between 0 and 90 degrees, not "
+                            f"{self.phase_margin_deg:g}")
+
+
+@dataclass
+class Figures:
+    """Before/after figures of one loop (measured on the station or predicted by the model)."""
+
+    overshoot_pct: float  # of a step (the square wave's first edge)
+    ramp_overshoot_pct: float  # of the 0.05 s ramp
+    rise_ms: float
+    bandwidth_hz: float | None
+    gain_margin_db: float
+    phase_margin_deg: float
+    delay_ms: float  # lag of the feedback behind the ramp command, at half its height
+    sensitivity_peak: float | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        def clean(v):
+            return None if v is None or not math.isfinite(v) else round(float(v), 4)
+
+        return {k: clean(getattr(self, k)) for k in (
+            "overshoot_pct", "ramp_overshoot_pct", "rise_ms", "bandwidth_hz", "gain_margin_db",
+            "phase_margin_deg", "delay_ms", "sensitivity_peak")}
+
+
+@dataclass
+class TuneResult:
+    channel: str
+    mode: str
+    unit: str
+    before: lp.Gains
+    after: lp.Gains
+    plant: lp.Plant
+    measured_before: Figures
+    predicted: Figures
+    measured_after: Figures
+    amplitude: float
+    iterations: int
+    measured_at_P: float
+    notes: list[str] = field(default_factory=list)
+    square_before: tuple[np.ndarray, np.ndarray] | None = None
+    square_after: tuple[np.ndarray, np.ndarray] | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        m = self.measured_after.as_dict()
+        return {
+            "P": self.after.P, "I": self.after.I, "D": self.after.D, "F": self.after.F,
+            "lowpass_hz": self.after.lowpass,
+            "overshoot_pct": m["overshoot_pct"], "bandwidth_hz": m["bandwidth_hz"],
+            "gain_margin_db": m["gain_margin_db"], "phase_margin_deg": m["phase_margin_deg"],
+            "delay_ms": m["delay_ms"],
+            "channel": self.channel, "control_mode": self.mode, "amplitude": self.amplitude,
+            "unit": self.unit, "iterations": self.iterations,
+            "before": {**self.before.as_dict(), **self.measured_before.as_dict()},
+            "predicted": self.predicted.as_dict(), "measured": m,
+            "plant": {"num": [float(v) for v in self.plant.num],
+                      "den": [float(v) for v in self.plant.den],
+                      "delay_ticks": self.plant.delay_ticks, "rate_hz": self.plant.rate,
+                      "convention": "Output -> feedback: z^-delay num(z^-1)/den(z^-1)"},
+            "notes": self.notes,
+        }
+
+
+def mode_key(channel: str, mode: str, key: str) -> str:
+    """The by-name --set key of a control mode's value (docs/station-file.md)."""
+    return f'channels["{channel}"].modes["{mode}"].{key}'
+
+
+def gain_overrides(channel: str, mode: str, g: lp.Gains) -> list[str]:
+    return [f"{mode_key(channel, mode, k)}={v!r}" for k, v in g.as_dict().items()]
+
+
+class _Rig:
+    """Fresh station copies (a test that trips leaves its copy behind) with given overrides."""
+
+    def __init__(self, path: str | Path, overrides: list[str], channel: str, mode: str | None):
+        self.path, self.overrides, self.channel, self.mode = path, overrides, channel, mode
+        self.events: list[str] = []
+
+    def station(self, extra: list[str] = ()) -> Station:
+        sets = list(self.overrides) + list(extra)
+        if self.mode is not None:
+            sets.append(f'channels["{self.channel}"].mode="{self.mode}"')
+        try:
+            return Station.from_file(self.path, overrides=sets, log=self.events.append)
+        except Exception as exc:  # StationConfigError / StationBuildError: their message
+            raise TuneError(str(exc)) from None
+
+
+def _channel_info(st: Station, channel: str):
+    prog = st.runtime.program
+    ch = next((c for c in prog.channels if c.cfg.name == channel), None)
+    if ch is None:
+        known = ", ".join(f'"{c.cfg.name}"' for c in prog.channels) or "none"
+        raise TuneError(f'no control channel "{channel}" (channels: {known})')
+    mode = st.control_mode(channel)
+    m = next(md for md in ch.cfg.modes if md.name == mode)
+    return ch.cfg, m
+
+
+def _tests(rate: int, amp: float):
+    square = make_excitation("square", rate, amp, 2.0 / SQUARE_HZ, frequency=SQUARE_HZ).values
+    sweep = make_excitation("sweep", rate, amp / 2, SWEEP_S, band=SWEEP_BAND).values
+    ramp = lp.step_input(rate, amp, lp.RAMP_S, 0.5)
+    return square, sweep, ramp
+
+
+def _diverged(cap: measure.Capture, amp: float) -> bool:
+    if not cap.completed or not np.all(np.isfinite(cap.feedback)):
+        return True
+    err = np.abs(cap.command - cap.feedback)
+    h = len(err) // 4  # two cycles: four half periods, each must end settled
+    ends = [err[max(0, h * (i + 1) - h // 8):h * (i + 1)] for i in range(4)]
+    return bool(max(float(np.max(e)) for e in ends if len(e)) > 0.25 * amp)
+
+
+def _measure_station(rig: _Rig, extra: list[str], g: lp.Gains, amp: float,
+                     scale_p: float = 1.0):
+    """Square, ramp and sweep on a fresh copy; (captures) or None when it is unstable."""
+    st = rig.station(extra)
+    square, sweep, ramp = _tests(st.system_rate, amp)
+    try:
+        if scale_p != 1.0:
+            st.set_gains(rig.channel, P=g.P * scale_p)
+        sigs = measure.prepare(st, rig.channel, rig.events)
+        caps = []
+        for x, post in ((square, 0), (ramp, 0), (sweep, 256)):
+            c = measure.play(st, sigs, x, rig.events, post=post)
+            if _diverged(c, amp) if x is square else not c.completed:
+                return None
+            caps.append(c)
+    except CharacterizeError as exc:
+        raise TuneError(str(exc)) from None
+    except StationError as exc:
+        raise TuneError(str(exc)) from None
+    return caps
+
+
+FREQS_HZ = np.geomspace(0.05, 511.0, 700)  # the design's grid (scaled to the rate)
+SMOOTH_TICKS = 9  # centred moving average over the sensor noise before reading a peak
+
+
+def _smooth(y: np.ndarray) -> np.ndarray:
+    k = SMOOTH_TICKS
+    pad = np.pad(np.asarray(y, float), (k // 2, k // 2), mode="edge")
+    return np.convolve(pad, np.ones(k) / k, mode="valid")
+
+
+def _figures_measured(caps, g: lp.Gains, plant: lp.Plant | None, amp: float, rate: float,
+                      polarity: float) -> Figures:
+    sq, rp, sw = caps
+    half = round(rate / SQUARE_HZ / 2)
+    s = lp.step_metrics(sq.command[:half], _smooth(sq.feedback[:half]), rate, amp, sq.center)
+    r = lp.step_metrics(rp.command, _smooth(rp.feedback), rate, amp, rp.center)
+    # the closed loop command -> feedback through the sweep; the loop gain from the measured
+    # plant and the exact controller
+    frf_t = indirect_frf([(sw.command, sw.command, sw.feedback)], rate, 512)
+    ok = (frf_t.coh >= 0.8) & (frf_t.f <= SWEEP_BAND[1])
+    bw = lp.bandwidth(frf_t.f[ok], frf_t.H[ok]) if ok.sum() > 3 else None
+    dy = np.diff(sw.feedback, prepend=sw.feedback[0])
+    frf_g = indirect_frf([(sw.command, sw.output, dy)], rate, 512)
+    okg = (frf_g.coh >= 0.8) & (frf_g.f >= SWEEP_BAND[0]) & (frf_g.f <= SWEEP_BAND[1])
+    f = frf_g.f[okg]
+    z1 = np.exp(-2j * np.pi * f / rate)
+    G = frf_g.H[okg] / (1.0 - z1)
+    ny, dy_ = lp.controller_polys(g, rate, "y")
+    C = np.polyval(ny[::-1], z1) / np.polyval(dy_[::-1], z1)
+    gm, pm, _, _ = lp.margins_from_frf(f, polarity * C * z1 * G) if len(f) > 3 else (
+        math.inf, math.inf, 0, 0)
+    return Figures(s.overshoot_pct, r.overshoot_pct, s.rise_s * 1e3, bw, gm, pm, r.lag_s * 1e3)
+
+
+def predict(plant: lp.Plant, g: lp.Gains, polarity: float, amp: float = 1.0,
+            with_control: bool = False) -> Figures:
+    """The model's figures; ``with_control``: margins, step info and the sensitivity peak
+    from python-control (the design's check)."""
+    loop = lp.Loop(plant, g, polarity)
+    rate = plant.rate
+    if not loop.stable():
+        return Figures(math.inf, math.inf, math.inf, None, -math.inf, -math.inf, math.inf)
+    r = lp.step_input(rate, 1.0, 0.0, 0.5)
+    s = lp.step_metrics(r, loop.response(r), rate, 1.0)
+    rr = lp.step_input(rate, 1.0, lp.RAMP_S, 0.5)
+    m = lp.step_metrics(rr, loop.response(rr), rate, 1.0)
+    f = FREQS_HZ * (rate / 1024.0) if with_control is False else np.geomspace(
+        0.05, rate / 2 * 0.999, 3000)
+    bw = lp.bandwidth(f, loop.closed_frf(f))
+    Lf = loop.loop_frf(f)
+    gm, pm, _, _ = lp.margins_from_frf(f, Lf)
+    ms = float(np.max(np.abs(1.0 / (1.0 + Lf))))
+    if with_control:
+        import control
+
+        L, T = loop.control_tfs()
+        w = 2 * np.pi * f
+        gm_c, pm_c, *_ = control.stability_margins(control.frd(L, w))
+        gm = 20 * math.log10(gm_c) if gm_c and math.isfinite(gm_c) and gm_c > 0 else math.inf
+        pm = float(pm_c) if math.isfinite(pm_c) else math.inf
+        info = control.step_info(T, T=np.arange(round(lp.STEP_S * rate)) / rate)
+        s = lp.StepMetrics(float(info["Overshoot"]), float(info["RiseTime"]), s.lag_s)
+        ms = float(np.max(np.abs(1.0 / (1.0 + L(np.exp(1j * w / rate))))))
+    return Figures(s.overshoot_pct, m.overshoot_pct, s.rise_s * 1e3, bw, gm, pm,
+                   m.lag_s * 1e3, ms)
+
+
+def design(plant: lp.Plant, target: Target, polarity: float, integrator: bool,
+           p_now: float) -> lp.Gains:
+    """The widest-bandwidth PIDF (or, with a bandwidth target, the most robust one reaching
+    it) whose predicted step and ramp overshoot and margins meet the target."""
+    rate = plant.rate
+    pm_min = target.phase_margin_deg if target.phase_margin_deg is not None else MIN_PM_DEG
+    # the largest stable P for a P-only loop bounds the grid
+    f = np.geomspace(0.05, rate / 2 * 0.999, 1500)
+    Lp1 = lp.Loop(plant, lp.Gains(1.0), polarity).loop_frf(f)
+    gm1, _, _, _ = lp.margins_from_frf(f, Lp1)
+    p_max = 10 ** (gm1 / 20) if math.isfinite(gm1) else max(abs(p_now), 1e-6) * 100
+    best: tuple[float, lp.Gains, Figures] | None = None
+
+    def ok(g: lp.Gains) -> Figures | None:
+        fig = predict(plant, g, polarity)
+        good = (fig.overshoot_pct <= target.overshoot_pct
+                and fig.ramp_overshoot_pct <= target.overshoot_pct
+                and fig.gain_margin_db >= MIN_GM_DB and fig.phase_margin_deg >= pm_min
+                and fig.bandwidth_hz is not None)
+        return fig if good else None
+
+    structures = [(td, flp, wi) for td in (0.0, 1e-3, 2e-3)
+                  for flp in ((0.0,) if td == 0 else (0.0, 200.0))
+                  for wi in ((0.5, 2.0, 8.0) if integrator else (0.0,))]
+    for td, flp, wi in structures:
+        def gains(p: float, td=td, flp=flp, wi=wi) -> lp.Gains:
+            return lp.Gains(float(p), float(p * wi), float(p * td), 0.0, flp)
+
+        # overshoot grows and margins shrink with P: the largest P that holds, by bisection
+        # in log P from the least P of the grid
+        lo_p = p_max / 1000
+        if ok(gains(lo_p)) is None:
+            continue
+        hi_p = p_max * 1.5
+        for _ in range(10):
+            mid = math.sqrt(lo_p * hi_p)
+            if ok(gains(mid)) is None:
+                hi_p = mid
+            else:
+                lo_p = mid
+        p_best = lo_p
+        if target.bandwidth_hz is not None:
+            # the least P reaching the bandwidth (the most robust such loop)
+            fig = ok(gains(p_best))
+            if fig is None or fig.bandwidth_hz < target.bandwidth_hz:
+                continue
+            a, b = p_max / 1000, p_best
+            for _ in range(10):
+                mid = math.sqrt(a * b)
+                f_mid = predict(plant, gains(mid), polarity)
+                if f_mid.bandwidth_hz is not None and f_mid.bandwidth_hz >= target.bandwidth_hz:
+                    b = mid
+                else:
+                    a = mid
+            p_best = b
+        fig = ok(gains(p_best))
+        if fig is None:
+            continue
+        score = -p_best if target.bandwidth_hz is not None else fig.bandwidth_hz
+        if best is None or score > best[0]:
+            best = (score, gains(p_best), fig)
+    if best is None:
+        raise TuneError(_unreachable(plant, target, polarity, integrator, p_max, pm_min))
+    return best[1]
+
+
+def _unreachable(plant, target, polarity, integrator, p_max, pm_min) -> str:
+    widest = None
+    for p in np.geomspace(p_max / 300, p_max, 60):
+        g = lp.Gains(float(p), float(p) if integrator else 0.0)
+        fig = predict(plant, g, polarity)
+        if (fig.overshoot_pct <= target.overshoot_pct and fig.gain_margin_db >= MIN_GM_DB
+                and fig.phase_margin_deg >= pm_min and fig.bandwidth_hz):
+            widest = max(widest or 0.0, fig.bandwidth_hz)
+    want = []
+    if target.bandwidth_hz is not None:
+        want.append(f"bandwidth >= {target.bandwidth_hz:g} Hz")
+    want.append(f"overshoot <= {target.overshoot_pct:g} %")
+    want.append(f"phase margin >= {pm_min:g} deg, gain margin >= {MIN_GM_DB:g} dB")
+    tail = (f"; the widest bandwidth meeting the rest here is about {widest:.3g} Hz"
+            if widest else "")
+    return "no PIDF meets " + ", ".join(want) + " on this plant" + tail
+
+
+def tune(path: str | Path, channel: str, *, mode: str | None = None,
+         overrides: list[str] | None = None, target: Target | None = None,
+         amplitude: float | None = None,
+         progress: Callable[[str], None] | None = None) -> TuneResult:
+    """Tune one control channel of a station file (see the module doc)."""
+    target = target or Target()
+    say = progress or (lambda _m: None)
+    rig = _Rig(path, list(overrides or []), channel, mode)
+    st0 = rig.station()
+    cfg, m = _channel_info(st0, channel)
+    if mode is not None and m.name != mode:
+        raise TuneError(f'control channel "{channel}" has no control mode "{mode}"')
+    before = lp.Gains(m.P, m.I, m.D, m.F, m.lowpass)
+    name = m.name
+    if before.P == 0 and before.I == 0 and before.D == 0:
+        raise TuneError(f'control channel "{channel}" in "{name}" has P, I and D all 0: '
+                        "it runs open loop (nothing closes a loop to tune)")
+    target.check(before.I > 0)
+    rate = st0.system_rate
+    sig = st0.runtime.program.signals[m.feedback]
+    unit = sig.unit
+    lo, hi = st0.runtime.full_scale(m.feedback)
+    amp = amplitude if amplitude is not None else FULL_SCALE_SHARE * (hi - lo)
+    if not (math.isfinite(amp) and amp > 0):
+        raise TuneError(f"the test amplitude must be positive, not {amp:g}")
+    polarity = float(cfg.polarity)
+    notes: list[str] = []
+    # 1. measure (halving P while the loop does not hold)
+    scale, caps = 1.0, None
+    for _ in range(8):
+        say(f"measuring at P = {before.P * scale:g}")
+        caps = _measure_station(rig, [], before, amp, scale)
+        if caps is not None:
+            break
+        scale /= 2
+    if caps is None:
+        raise TuneError(f'"{m.feedback}" does not follow the command with any P tried: '
+                        "the loop has no working feedback")
+    if scale != 1.0:
+        notes.append(f"the loop is unstable at P = {before.P:g}: measured at P = "
+                     f"{before.P * scale:g}")
+    sq, rp, sw = caps
+    if np.ptp(sw.feedback) < 0.05 * amp:
+        raise TuneError(f'"{m.feedback}" does not move when the command does: no feedback')
+    # 2. fit
+    try:
+        plant, _, _ = fit_plant([(sw.command, sw.output, sw.feedback)], float(rate),
+                                SWEEP_BAND)
+    except IdentError as exc:
+        raise TuneError(f"the plant cannot be identified: {exc}") from None
+    g_meas = lp.Gains(before.P * scale, before.I, before.D, before.F, before.lowpass)
+    measured_before = _figures_measured(caps, g_meas, plant, amp, rate, polarity)
+    if scale != 1.0:
+        measured_before = predict(plant, before, polarity)
+    # 3. design
+    say("designing")
+    g = design(plant, target, polarity, before.I > 0, before.P)
+    predicted = predict(plant, g, polarity, with_control=True)
+    # 4. verify, lowering P while the station overshoots more than the target
+    after = None
+    for it in range(1, VERIFY_ITERS + 1):
+        say(f"verifying P = {g.P:.4g}")
+        caps_after = _measure_station(rig, gain_overrides(channel, name, g), g, amp)
+        if caps_after is None:
+            g = lp.Gains(g.P * 0.8, g.I * 0.8, g.D * 0.8, g.F, g.lowpass)
+            continue
+        after = _figures_measured(caps_after, g, plant, amp, rate, polarity)
+        if max(after.overshoot_pct, after.ramp_overshoot_pct) <= target.overshoot_pct + 1e-9:
+            break
+        g = lp.Gains(g.P * 0.9, g.I * 0.9, g.D * 0.9, g.F, g.lowpass)
+        predicted = predict(plant, g, polarity, with_control=True)
+    else:
+        it = VERIFY_ITERS
+    if after is None or max(after.overshoot_pct, after.ramp_overshoot_pct) > (
+            target.overshoot_pct + 1e-9):
+        raise TuneError("the station does not meet the target with the designed gains after "
+                        f"{VERIFY_ITERS} tries (last P = {g.P:.4g})")
+    if it > 1:
+        notes.append(f"the station overshot more than the model: P lowered over {it} "
+                     "verifications")
+    half = round(rate / SQUARE_HZ / 2) * 2
+    return TuneResult(channel, name, unit, before, g, plant, measured_before, predicted, after,
+                      amp, it, before.P * scale, notes,
+                      (sq.command[:half], sq.feedback[:half]),
+                      (caps_after[0].command[:half], caps_after[0].feedback[:half]))
