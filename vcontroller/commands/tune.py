@@ -90,7 +90,10 @@ def run(args: argparse.Namespace) -> int:
             from vcontroller.tune.tomledit import set_mode_values
 
             text = Path(args.station).read_text(encoding="utf-8")
-            new = set_mode_values(text, res.channel, res.mode, res.after.as_dict())
+            values = res.after.as_dict()
+            if values["lowpass"] == 0 and res.before.lowpass == 0:
+                del values["lowpass"]  # off before and after: no new line for it
+            new = set_mode_values(text, res.channel, res.mode, values)
             Path(args.write).write_text(new, encoding="utf-8")
         if args.plot:
             write_png(res, args.plot)

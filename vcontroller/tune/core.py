@@ -126,6 +126,14 @@ class TuneResult:
         }
 
 
+def _round(g: lp.Gains) -> lp.Gains:
+    """Gains to 4 significant digits, as a technician types them (the station runs these)."""
+    def r(v: float) -> float:
+        return float(f"{v:.4g}")
+
+    return lp.Gains(r(g.P), r(g.I), r(g.D), r(g.F), r(g.lowpass))
+
+
 def mode_key(channel: str, mode: str, key: str) -> str:
     """The by-name --set key of a control mode's value (docs/station-file.md)."""
     return f'channels["{channel}"].modes["{mode}"].{key}'
@@ -258,12 +266,14 @@ def predict(plant: lp.Plant, g: lp.Gains, polarity: float, amp: float = 1.0,
 
         L, T = loop.control_tfs()
         w = 2 * np.pi * f
-        gm_c, pm_c, *_ = control.stability_margins(control.frd(L, w))
-        gm = 20 * math.log10(gm_c) if gm_c and math.isfinite(gm_c) and gm_c > 0 else math.inf
-        pm = float(pm_c) if math.isfinite(pm_c) else math.inf
+        # python-control's check of the same loop: step overshoot and sensitivity peak
+        # (its margins pick among crossings differently; the first crossings are reported)
         info = control.step_info(T, T=np.arange(round(lp.STEP_S * rate)) / rate)
-        s = lp.StepMetrics(float(info["Overshoot"]), float(info["RiseTime"]), s.lag_s)
+        s = lp.StepMetrics(float(info["Overshoot"]), s.rise_s, s.lag_s)
         ms = float(np.max(np.abs(1.0 / (1.0 + L(np.exp(1j * w / rate))))))
+        gm_c, _, _, _ = control.stability_margins(control.frd(L, w))
+        if math.isfinite(gm) and gm_c > 0 and abs(20 * math.log10(gm_c) - gm) > 0.5:
+            gm = min(gm, 20 * math.log10(gm_c))
     return Figures(s.overshoot_pct, m.overshoot_pct, s.rise_s * 1e3, bw, gm, pm,
                    m.lag_s * 1e3, ms)
 
@@ -408,7 +418,7 @@ def tune(path: str | Path, channel: str, *, mode: str | None = None,
         measured_before = predict(plant, before, polarity)
     # 3. design
     say("designing")
-    g = design(plant, target, polarity, before.I > 0, before.P)
+    g = _round(design(plant, target, polarity, before.I > 0, before.P))
     predicted = predict(plant, g, polarity, with_control=True)
     # 4. verify, lowering P while the station overshoots more than the target
     after = None
@@ -416,12 +426,12 @@ def tune(path: str | Path, channel: str, *, mode: str | None = None,
         say(f"verifying P = {g.P:.4g}")
         caps_after = _measure_station(rig, gain_overrides(channel, name, g), g, amp)
         if caps_after is None:
-            g = lp.Gains(g.P * 0.8, g.I * 0.8, g.D * 0.8, g.F, g.lowpass)
+            g = _round(lp.Gains(g.P * 0.8, g.I * 0.8, g.D * 0.8, g.F, g.lowpass))
             continue
         after = _figures_measured(caps_after, g, plant, amp, rate, polarity)
         if max(after.overshoot_pct, after.ramp_overshoot_pct) <= target.overshoot_pct + 1e-9:
             break
-        g = lp.Gains(g.P * 0.9, g.I * 0.9, g.D * 0.9, g.F, g.lowpass)
+        g = _round(lp.Gains(g.P * 0.9, g.I * 0.9, g.D * 0.9, g.F, g.lowpass))
         predicted = predict(plant, g, polarity, with_control=True)
     else:
         it = VERIFY_ITERS

@@ -81,6 +81,7 @@ def write_png(res: TuneResult, dest: str | Path) -> Path:
     ax_p.axhline(-180.0, color="0.6", lw=0.8)
     ax_m.set_ylabel("|L| (dB)")
     ax_p.set_ylabel("phase (deg)")
+    ax_p.set_ylim(-720, 0)
     ax_p.set_xlabel("frequency (Hz)")
     ax_m.set_ylim(-60, 60)
     ax_m.legend(loc="best", fontsize=8)

@@ -1,0 +1,36 @@
+"""Tune tests: run `vcontroller tune` in a subprocess (through its command module)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+STATIONS = ROOT / "stations"
+HERE = Path(__file__).resolve().parent
+TIMEOUT = 300
+
+# the command module behind `vcontroller tune` (the COMMANDS table entry is the CLI's)
+SHIM = ("import argparse, sys\n"
+        "from vcontroller.commands import tune\n"
+        "p = argparse.ArgumentParser(prog='vcontroller tune')\n"
+        "tune.add_arguments(p)\n"
+        "sys.exit(tune.run(p.parse_args(sys.argv[1:])))\n")
+
+
+def run_tune(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", SHIM, *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=TIMEOUT)
+
+
+@pytest.fixture(scope="session")
+def uniaxial_tune(tmp_path_factory):
+    """The shipped uniaxial station's displacement channel, tuned to the default target."""
+    out = tmp_path_factory.mktemp("tune")
+    proc = run_tune(str(STATIONS / "uniaxial.toml"), "--channel", "Ch 1",
+                    "--json", str(out / "tune.json"), "--write", str(out / "tuned.toml"),
+                    "--plot", str(out / "tune.png"))
+    return proc, out
