@@ -64,7 +64,8 @@ def test_written_copy_keeps_comments(uniaxial_tune):
     assert comments == [line for line in new if line.lstrip().startswith("#")]
     p_line = next(line for line in new if line.strip().startswith("P = ") and "V/mm" in line)
     assert "# V/mm" in p_line
-    Station.from_file(out / "tuned.toml", log=lambda _m: None)  # it builds
+    # it builds (its scripts are relative to the original's folder)
+    Station.from_toml((out / "tuned.toml").read_text(), base_dir=STATIONS, log=lambda _m: None)
     assert (out / "tune.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 

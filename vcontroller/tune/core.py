@@ -271,7 +271,7 @@ def predict(plant: lp.Plant, g: lp.Gains, polarity: float, amp: float = 1.0,
         info = control.step_info(T, T=np.arange(round(lp.STEP_S * rate)) / rate)
         s = lp.StepMetrics(float(info["Overshoot"]), s.rise_s, s.lag_s)
         ms = float(np.max(np.abs(1.0 / (1.0 + L(np.exp(1j * w / rate))))))
-        gm_c, _, _, _ = control.stability_margins(control.frd(L, w))
+        gm_c = float(control.stability_margins(control.frd(L, w))[0])
         if math.isfinite(gm) and gm_c > 0 and abs(20 * math.log10(gm_c) - gm) > 0.5:
             gm = min(gm, 20 * math.log10(gm_c))
     return Figures(s.overshoot_pct, m.overshoot_pct, s.rise_s * 1e3, bw, gm, pm,
