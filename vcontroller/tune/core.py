@@ -219,6 +219,50 @@ def _smooth(y: np.ndarray) -> np.ndarray:
     return np.convolve(pad, np.ones(k) / k, mode="valid")
 
 
+class _Verifier:
+    """The copy of the station the new gains are verified on: built once per forward-loop
+    filter (the tick function has the filter only if a mode had one when it was built), the
+    gains changed in place between iterations as the console changes them; the sweep runs
+    only once the square wave and the ramp meet the target."""
+
+    def __init__(self, rig: _Rig, amp: float):
+        self.rig, self.amp = rig, amp
+        self.st: Station | None = None
+        self.sigs = None
+        self.lowpass: float | None = None
+
+    def run(self, channel: str, mode: str, g: lp.Gains, limit: float):
+        rig = self.rig
+        try:
+            if self.st is None or self.lowpass != g.lowpass:
+                self.st = rig.station(gain_overrides(channel, mode, g))
+                self.sigs = measure.prepare(self.st, channel, rig.events)
+                self.lowpass = g.lowpass
+            else:
+                self.st.set_gains(channel, P=g.P, I=g.I, D=g.D, F=g.F)
+            square, sweep, ramp = _tests(self.st.system_rate, self.amp)
+            sq = measure.play(self.st, self.sigs, square, rig.events)
+            if _diverged(sq, self.amp):
+                self.st = None
+                return None, None
+            rp = measure.play(self.st, self.sigs, ramp, rig.events)
+            rate = self.st.system_rate
+            half = round(rate / SQUARE_HZ / 2)
+            over = max(lp.step_metrics(sq.command[:half], _smooth(sq.feedback[:half]), rate,
+                                       self.amp, sq.center).overshoot_pct,
+                       lp.step_metrics(rp.command, _smooth(rp.feedback), rate, self.amp,
+                                       rp.center).overshoot_pct)
+            if over > limit:
+                return [sq, rp, None], over
+            sw = measure.play(self.st, self.sigs, sweep, rig.events, post=256)
+            if not (rp.completed and sw.completed):
+                self.st = None
+                return None, None
+        except (CharacterizeError, StationError) as exc:
+            raise TuneError(str(exc)) from None
+        return [sq, rp, sw], over
+
+
 def _figures_measured(caps, g: lp.Gains, plant: lp.Plant | None, amp: float, rate: float,
                       polarity: float) -> Figures:
     sq, rp, sw = caps
@@ -403,7 +447,7 @@ def tune(path: str | Path, channel: str, *, mode: str | None = None,
     if scale != 1.0:
         notes.append(f"the loop is unstable at P = {before.P:g}: measured at P = "
                      f"{before.P * scale:g}")
-    sq, rp, sw = caps
+    sq, _rp, sw = caps
     if np.ptp(sw.feedback) < 0.05 * amp:
         raise TuneError(f'"{m.feedback}" does not move when the command does: no feedback')
     # 2. fit
@@ -419,26 +463,25 @@ def tune(path: str | Path, channel: str, *, mode: str | None = None,
     # 3. design
     say("designing")
     g = _round(design(plant, target, polarity, before.I > 0, before.P))
-    predicted = predict(plant, g, polarity, with_control=True)
     # 4. verify, lowering P while the station overshoots more than the target
     after = None
-    for it in range(1, VERIFY_ITERS + 1):
+    ver = _Verifier(rig, amp)
+    limit = target.overshoot_pct + 1e-9
+    caps_after = None
+    for it in range(1, VERIFY_ITERS + 1):  # noqa: B007 (it: the iterations, after)
         say(f"verifying P = {g.P:.4g}")
-        caps_after = _measure_station(rig, gain_overrides(channel, name, g), g, amp)
+        caps_after, over = ver.run(channel, name, g, limit)
         if caps_after is None:
             g = _round(lp.Gains(g.P * 0.8, g.I * 0.8, g.D * 0.8, g.F, g.lowpass))
             continue
-        after = _figures_measured(caps_after, g, plant, amp, rate, polarity)
-        if max(after.overshoot_pct, after.ramp_overshoot_pct) <= target.overshoot_pct + 1e-9:
+        if over <= limit:
+            after = _figures_measured(caps_after, g, plant, amp, rate, polarity)
             break
         g = _round(lp.Gains(g.P * 0.9, g.I * 0.9, g.D * 0.9, g.F, g.lowpass))
-        predicted = predict(plant, g, polarity, with_control=True)
-    else:
-        it = VERIFY_ITERS
-    if after is None or max(after.overshoot_pct, after.ramp_overshoot_pct) > (
-            target.overshoot_pct + 1e-9):
+    if after is None:
         raise TuneError("the station does not meet the target with the designed gains after "
                         f"{VERIFY_ITERS} tries (last P = {g.P:.4g})")
+    predicted = predict(plant, g, polarity, with_control=True)
     if it > 1:
         notes.append(f"the station overshot more than the model: P lowered over {it} "
                      "verifications")

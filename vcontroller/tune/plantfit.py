@@ -69,7 +69,7 @@ def fit_plant(runs: list[tuple[np.ndarray, np.ndarray, np.ndarray]], rate: float
                          f"{frf.coh[k]:.2f} at {frf.f[k]:.3g} Hz)")
     sel = est.fit_bins(frf, usable)
     fit, _ = est.select_order(frf, sel, rate, None, None)
-    d = int(round(fit.delay * rate))
+    d = round(fit.delay * rate)
     # the fractional part of the delay as a first-order Lagrange (linear) interpolation
     frac = fit.delay * rate - d
     num = np.asarray(fit.num, float)
