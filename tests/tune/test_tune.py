@@ -45,7 +45,7 @@ def test_tuned_loop_against_prediction(uniaxial_tune):
     # and 5 um noise: compared in percentage points, four counts
     assert abs(meas["overshoot_pct"] - pred["overshoot_pct"]) <= 3.0
     assert abs(meas["delay_ms"] - pred["delay_ms"]) <= 0.2 * pred["delay_ms"]
-    # the shipped tune overshoots far more (the 44 % step, 19 % ramp)
+    # P = 1.5 alone overshoots far more (the 44 % step, 19 % ramp)
     assert res["before"]["overshoot_pct"] > 30 and res["before"]["ramp_overshoot_pct"] > 15
     assert "before" in proc.stdout and "after" in proc.stdout
     assert "tuned with: vcontroller tune" in proc.stdout
