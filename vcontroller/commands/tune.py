@@ -80,6 +80,9 @@ def run(args: argparse.Namespace) -> int:
     except TuneError as exc:
         sys.stderr.write(f"vcontroller tune: {exc}\n")
         return 1
+    except (ArithmeticError, ValueError) as exc:  # numbers the design cannot work with
+        sys.stderr.write(f"vcontroller tune: cannot tune {args.channel}: {exc}\n")
+        return 1
     from vcontroller.tune.report import table, write_png
 
     print(table(res))
