@@ -46,7 +46,9 @@ ALLOWED: dict[str, set[str]] = {
     "ports": SHARED | {"calc", "csi", "station"},
     "api": SHARED | {"calc", "csi", "station", "loop", "ports", "record"},
     "ident": SHARED | {"calc", "station", "loop", "record", "api"},
-    "commands": SHARED | {"calc", "csi", "station", "loop", "ports", "record", "api", "ident"},
+    "tune": SHARED | {"calc", "station", "loop", "record", "api", "ident"},
+    "commands": SHARED | {"calc", "csi", "station", "loop", "ports", "record", "api", "ident",
+                          "tune"},
     "cli": SHARED | {"commands"},
     "__main__": {"cli"},
 }

@@ -49,6 +49,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "band-limited noise about its current command; record command, Output and feedbacks "
         "to HDF5; print the identify command that fits them.",
     ),
+    "tune": (
+        "tune a control channel's PIDF on the station (square wave, sweep, fit, design, verify)",
+        "Measure the channel's response on the station in the fast clock (square wave, sine "
+        "sweep), fit the plant the PIDF sees (Output -> feedback, delay included), design P, I, "
+        "D and the forward-loop filter for the target on the exact discrete loop "
+        "(python-control checks it), verify on the station and print before/after; "
+        "docs/tuning.md.",
+    ),
     "identify": (
         "fit a filter plus a pure delay to a rig's input/output data (recording or CSV)",
         "Estimate the FRF (Welch H1 with coherence, or sine dwells), fit "

@@ -1,4 +1,4 @@
-"""Tune tests: run `vcontroller tune` in a subprocess (through its command module)."""
+"""Tune tests: run `vcontroller tune` in a subprocess, as a user does."""
 
 from __future__ import annotations
 
@@ -13,17 +13,9 @@ STATIONS = ROOT / "stations"
 HERE = Path(__file__).resolve().parent
 TIMEOUT = 300
 
-# the command module behind `vcontroller tune` (the COMMANDS table entry is the CLI's)
-SHIM = ("import argparse, sys\n"
-        "from vcontroller.commands import tune\n"
-        "p = argparse.ArgumentParser(prog='vcontroller tune')\n"
-        "tune.add_arguments(p)\n"
-        "sys.exit(tune.run(p.parse_args(sys.argv[1:])))\n")
-
-
 def run_tune(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-c", SHIM, *args], cwd=cwd, capture_output=True,
-                          text=True, timeout=TIMEOUT)
+    return subprocess.run([sys.executable, "-m", "vcontroller", "tune", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=TIMEOUT)
 
 
 @pytest.fixture(scope="session")

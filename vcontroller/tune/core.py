@@ -31,6 +31,12 @@ from vcontroller.tune import loop as lp
 from vcontroller.tune import measure
 from vcontroller.tune.plantfit import fit_plant, indirect_frf
 
+__all__ = [
+    "FREQS_HZ", "FULL_SCALE_SHARE", "MIN_GM_DB", "MIN_PM_DEG", "SMOOTH_TICKS", "SQUARE_HZ",
+    "SWEEP_BAND", "SWEEP_S", "VERIFY_ITERS", "Figures", "Target", "TuneError", "TuneResult",
+    "design", "gain_overrides", "mode_key", "predict", "tune",
+]
+
 SWEEP_S = 4.0
 SWEEP_BAND = (1.0, 150.0)
 SQUARE_HZ = 2.0

@@ -19,6 +19,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+__all__ = [
+    "RAMP_S", "STEP_S", "Gains", "Loop", "Plant", "StepMetrics", "bandwidth",
+    "controller_polys", "margins_from_frf", "step_input", "step_metrics",
+]
+
 STEP_S = 1.0  # seconds of a predicted step / ramp response
 RAMP_S = 0.05  # the ramp a hybrid port plays (ports.ramp_time of the shipped stations)
 

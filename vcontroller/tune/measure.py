@@ -16,6 +16,8 @@ from vcontroller.api import Station
 from vcontroller.ident import characterize as chz
 from vcontroller.station.runtime import RecordingBuffer
 
+__all__ = ["BLOCK_ROWS", "Capture", "play", "prepare"]
+
 BLOCK_ROWS = 4096
 
 

@@ -13,6 +13,8 @@ import numpy as np
 from vcontroller.tune import loop as lp
 from vcontroller.tune.core import Figures, TuneResult
 
+__all__ = ["table", "write_png"]
+
 
 def _num(v: float | None, fmt: str) -> str:
     return "-" if v is None or not math.isfinite(v) else format(v, fmt)

@@ -12,6 +12,8 @@ import tomllib
 
 from vcontroller.station.toml_lines import key_lines
 
+__all__ = ["set_mode_values"]
+
 _VALUE = re.compile(r"^(?P<head>\s*(?:\"[^\"]*\"|[A-Za-z0-9_-]+)\s*=\s*)(?P<value>[^#\n]*?)"
                     r"(?P<tail>\s*(?:#.*)?)$")
 
