@@ -7,11 +7,15 @@
 - wall time of `vcontroller check` on every script in calcs/ (a fresh process each time);
 - check time (compile with every diagnostic) of hostile scripts of about 100 KB: runs of empty
   statements with syntax errors, a stray character per line, both inside a block, and a
-  script declaring more state than the cap (``hostile_*`` keys, s).
+  script declaring more state than the cap (``hostile_*`` keys, s);
+- a 120 KB ordinary script (1,800 declarations, 1,800 lines of arithmetic with calls):
+  CPU time of `vcontroller check` on it, and its compile in this process with the direct
+  parser and with lark alone (``parse(fast=False)``, the path before the direct parser), and
+  their ratio (``ordinary_*`` keys).
 
 Targets (issue 2): ≤ 0.5 µs/tick and within 2x of hand-written; compile ≤ 50 ms;
-`vcontroller check` ≤ 0.3 s wall; a 100 KB hostile script checks in about 1 s.  The machine
-is shared: compare the ratios.
+`vcontroller check` ≤ 0.3 s wall; a 100 KB hostile or ordinary script checks in about 1 s.
+The machine is shared: compare the ratios.
 """
 
 from __future__ import annotations
@@ -20,9 +24,11 @@ import argparse
 import json
 import math
 import os
+import resource
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -208,6 +214,64 @@ def bench_hostile(rounds: int) -> dict:
     return out
 
 
+def ordinary_script(n: int = 1800) -> str:
+    """About 120 KB of plain valid code: declarations, then arithmetic with calls."""
+    decl = "".join(f"real v{k};\n" for k in range(n))
+    body = "".join(f"v{k} = sin(0.5 * {k}.0) + cos(t) * 3.25 - v{(k * 7 + 3) % n} / 3.0;\n"
+                   for k in range(n))
+    return "real t;\n" + decl + body
+
+
+def _compile_lark_only(text: str) -> None:
+    """compile_source's work with every piece parsed by lark (the reference path)."""
+    from vcontroller.calc import _default_ident
+    from vcontroller.calc.compiler import CalcContext, compile_program
+    from vcontroller.calc.diagnostics import DiagnosticBag
+    from vcontroller.calc.parser import parse
+
+    bag = DiagnosticBag("ordinary.calc", text)
+    tree = parse(text, bag, fast=False)
+    ctx = CalcContext(rate=RATE, params={}, signals=None, writable=None, prefix="u0_")
+    compile_program(tree, bag, ctx, _default_ident("u0_"))
+    if bag.has_errors():
+        raise SystemExit(bag.render())
+
+
+def bench_ordinary(rounds: int) -> dict:
+    text = ordinary_script()
+    compile_source("x = 1;", "warm.calc")
+    fast, lark = [], []
+    for _ in range(rounds):  # CPU time: the machine is shared
+        t0 = time.process_time()
+        result = compile_source(text, "ordinary.calc")
+        fast.append(time.process_time() - t0)
+        if not result.ok:
+            raise SystemExit(result.bag.render())
+        t0 = time.process_time()
+        _compile_lark_only(text)
+        lark.append(time.process_time() - t0)
+    exe = Path(sys.executable).with_name("vcontroller")
+    cpu = []
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "ordinary.calc"
+        path.write_text(text)
+        for _ in range(rounds):
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            proc = subprocess.run([str(exe), "check", "-q", str(path)], capture_output=True,
+                                  check=False, timeout=120)
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            if proc.returncode != 0:
+                raise SystemExit(proc.stdout.decode() + proc.stderr.decode())
+            cpu.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
+    return {
+        "ordinary_kb": round(len(text) / 1000, 1),
+        "ordinary_check_cpu_s": round(min(cpu), 3),
+        "ordinary_compile_s": round(min(fast), 3),
+        "ordinary_compile_lark_only_s": round(min(lark), 3),
+        "ordinary_lark_only_to_direct_ratio": round(min(lark) / min(fast), 2),
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--rounds", type=int, default=7)
@@ -218,8 +282,10 @@ def main() -> None:
     result.update(bench_compile(args.rounds * 3))
     result.update(bench_check(args.rounds))
     result.update(bench_hostile(max(1, args.rounds // 3)))
+    result.update(bench_ordinary(max(1, args.rounds // 3)))
     result["targets"] = {"us_per_tick": 0.5, "ratio_to_hand": 2.0, "compile_ms": 50,
-                         "check_wall_s": 0.3, "hostile_100kb_s": 1.0}
+                         "check_wall_s": 0.3, "hostile_100kb_s": 1.0,
+                         "ordinary_check_cpu_s": 1.0}
     print(json.dumps(result, indent=2))
 
 

@@ -16,7 +16,7 @@ from importlib import resources
 from lark import Lark, Token, Transformer, v_args
 from lark.exceptions import UnexpectedCharacters, UnexpectedInput, UnexpectedToken, VisitError
 
-from vcontroller.calc import ast
+from vcontroller.calc import ast, fast_parser
 from vcontroller.calc.diagnostics import DiagnosticBag, LineIndex, Span
 
 __all__ = [
@@ -610,23 +610,32 @@ def _parse_piece(text: str, lo: int, hi: int, where: LineIndex):
     return "\n" * (line - 1) + " " * (col - 1) + text[lo:hi]
 
 
-def parse(text: str, bag: DiagnosticBag) -> ast.Program | None:
+def parse(text: str, bag: DiagnosticBag, *, fast: bool = True) -> ast.Program | None:
     """Parse script text; syntax problems go into ``bag``. Returns None if nothing usable.
 
     The cost is linear in the size of the script whatever it holds: stray characters and
     declarations in for headers are blanked in one pass each, runs of empty statements
-    collapse, and a syntax error re-parses only the piece of the script it is in.
+    collapse, and a syntax error re-parses only the piece of the script it is in.  A piece
+    the direct parser (fast_parser) reads needs no lark parse at all; ``fast=False`` sends
+    every piece through lark (the reference the direct parser is tested against).
     """
     where = LineIndex(text)
     clean, bad = _prescan(text, bag, where)
     clean = _drop_stray_statements(clean, bad)
     clean = _reject_for_declarations(clean, bag, where)
     clean, cuts = _segments(clean)
-    trees = []
+    trees: list = []  # per piece: a lark tree, or the items the fast parser built
     attempts = 0
     k = 0
     while k < len(cuts) - 1:
         lo, hi = cuts[k], cuts[k + 1]
+        if fast:
+            try:
+                trees.append(fast_parser.parse_piece(clean, lo, hi, *where.line_col(lo)))
+                k += 1
+                continue
+            except fast_parser.Fallback:
+                pass
         piece = _parse_piece(clean, lo, hi, where)
         last = k + 2 == len(cuts)
         while True:
@@ -656,7 +665,7 @@ def parse(text: str, bag: DiagnosticBag) -> ast.Program | None:
     try:
         to_ast = _ToAst(bag)
         for tree in trees:
-            items.extend(to_ast.transform(tree).body)
+            items.extend(tree if isinstance(tree, list) else to_ast.transform(tree).body)
     except RecursionError:
         bag.error("the script is nested too deeply to compile", Span.at(1, 1))
         return None
