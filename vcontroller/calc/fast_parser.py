@@ -40,10 +40,10 @@ _OPS = {
 }
 # The terminals of grammar.lark in lark's lexer order (priority, then longest first), so a
 # token taken here is the token lark's contextual lexer takes wherever the grammar allows it;
-# each match takes the blanks before its token.  A comment cannot remain (the prescan blanks
-# them); one would mean we are unsure: give up.
+# each match takes the blanks before its token (possessively: no backtracking over a run).
+# A comment cannot remain (the prescan blanks them); one would mean we are unsure: give up.
 _TOKEN = re.compile(
-    r"([ \t\f\r\n]*)(?:"
+    r"([ \t\f\r\n]*+)(?:"
     r"(?P<REAL>([0-9]+\.[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?|[0-9]+[eE][+-]?[0-9]+)"
     r"|(?P<INT>0[xX][0-9a-fA-F]+|[0-9]+)"
     r"|(?P<NAME>[A-Za-z_][A-Za-z0-9_]*)"
@@ -74,10 +74,9 @@ def _tokens(text: str, lo: int, hi: int, line: int, col: int) -> list[tuple]:
     line_start = lo - (col - 1)  # offset where the current line starts
     pos = lo
     keywords, ops = _KEYWORDS, _OPS
-    for m in _TOKEN.finditer(text, lo, hi):
+    match = _TOKEN.match  # not finditer: after the last token it would search the blanks
+    while (m := match(text, pos, hi)) is not None:  # from every position: quadratic
         start, end = m.span()
-        if start != pos:  # something no token matches
-            raise Fallback
         tstart = m.end(1)
         if tstart != start:
             nl = text.rfind("\n", start, tstart)
@@ -95,7 +94,7 @@ def _tokens(text: str, lo: int, hi: int, line: int, col: int) -> list[tuple]:
         c = tstart - line_start + 1
         append((kind, value, line, c, c + end - tstart))
         pos = end
-    if text[pos:hi].strip(" \t\f\r\n"):
+    if text[pos:hi].strip(" \t\f\r\n"):  # something no token matches
         raise Fallback
     append(_END)
     return out
