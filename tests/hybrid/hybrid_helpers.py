@@ -36,7 +36,7 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import pytest
@@ -115,7 +115,19 @@ class Watchdog:
                 stop()
 
 
-WATCHDOG = Watchdog()  # one per test session; conftest arms it around every test
+WATCHDOG = Watchdog()  # one per test session; the fixture below arms it around every test
+
+
+@pytest.fixture(autouse=True)
+def watchdog(request: pytest.FixtureRequest) -> Iterator[None]:
+    """Kill every process the test started if it runs past TEST_BUDGET, and fail it (a
+    conftest or test module imports this to put its tests under the watchdog)."""
+    WATCHDOG.fired = ""
+    WATCHDOG.arm(TEST_BUDGET, request.node.nodeid)
+    yield
+    WATCHDOG.disarm()
+    if WATCHDOG.fired:
+        pytest.fail(f"watchdog: {WATCHDOG.fired}; every process it started was killed")
 
 
 def kill(proc: subprocess.Popen) -> None:
@@ -127,12 +139,43 @@ def kill(proc: subprocess.Popen) -> None:
         proc.wait(timeout=10)
 
 
-class _Drain:
-    """Reads a pipe line by line in a thread into a list (so the writer never blocks)."""
+class _Lines:
+    """Lines arriving from another thread, and a wait for the ones a test looks for."""
 
-    def __init__(self, pipe, on_line: Callable[[str], None] | None = None) -> None:
+    def __init__(self) -> None:
         self.lines: list[str] = []
         self.cond = threading.Condition()
+
+    def add(self, line: str) -> None:
+        with self.cond:
+            self.lines.append(line)
+            self.cond.notify_all()
+
+    def text(self) -> str:
+        with self.cond:
+            return "\n".join(self.lines)
+
+    def wait_for(self, pred: Callable[[list[str]], object], timeout: float,
+                 running: Callable[[], bool]) -> object:
+        """Wait until ``pred(lines)`` is truthy (returns it), or None once ``running()`` is
+        false or the time is up."""
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while True:
+                got = pred(self.lines)
+                if got:
+                    return got
+                left = deadline - time.monotonic()
+                if left <= 0 or not running():
+                    return None
+                self.cond.wait(min(left, 0.5))
+
+
+class _Drain(_Lines):
+    """Reads a pipe line by line in a thread (so the writer never blocks)."""
+
+    def __init__(self, pipe, on_line: Callable[[str], None] | None = None) -> None:
+        super().__init__()
         self.closed = False
         self._on_line = on_line
         self._thread = threading.Thread(target=self._run, args=(pipe,), daemon=True)
@@ -142,9 +185,7 @@ class _Drain:
         try:
             for raw in pipe:
                 line = raw.rstrip("\n")
-                with self.cond:
-                    self.lines.append(line)
-                    self.cond.notify_all()
+                self.add(line)
                 if self._on_line is not None:
                     self._on_line(line)
         except (OSError, ValueError):
@@ -154,22 +195,8 @@ class _Drain:
                 self.closed = True
                 self.cond.notify_all()
 
-    def text(self) -> str:
-        with self.cond:
-            return "\n".join(self.lines)
-
-    def wait_for(self, pred: Callable[[list[str]], object], timeout: float) -> object:
-        """Wait until ``pred(lines)`` is truthy (returns it) or the pipe closes (None)."""
-        deadline = time.monotonic() + timeout
-        with self.cond:
-            while True:
-                got = pred(self.lines)
-                if got:
-                    return got
-                left = deadline - time.monotonic()
-                if self.closed or left <= 0:
-                    return None
-                self.cond.wait(min(left, 0.5))
+    def open(self) -> bool:
+        return not self.closed
 
     def join(self, timeout: float = 10.0) -> None:
         self._thread.join(timeout)
@@ -178,7 +205,42 @@ class _Drain:
 # ----------------------------------------------------------------------------- the station
 
 
-class Station:
+class _StationLog:
+    """The log queries both station helpers answer, over ``_log`` (its lines) while
+    ``_running()``."""
+
+    _log: _Lines  # and each helper defines _running() and describe()
+
+    def log(self) -> str:
+        return self._log.text()
+
+    def log_lines(self) -> list[str]:
+        with self._log.cond:
+            return list(self._log.lines)
+
+    def mark(self) -> int:
+        """A position in the log, for ``wait_log(..., since=mark)``."""
+        with self._log.cond:
+            return len(self._log.lines)
+
+    def wait_log(
+        self, pattern: str, timeout: float = 30.0, count: int = 1, since: int = 0
+    ) -> list[str]:
+        """Wait for ``count`` log lines matching the regex (among the lines from ``since``
+        on); returns them, or fails the test with the station's output."""
+        rx = re.compile(pattern)
+
+        def pred(lines: list[str]) -> list[str]:
+            hits = [ln for ln in lines[since:] if rx.search(ln)]
+            return hits if len(hits) >= count else []
+
+        got = self._log.wait_for(pred, timeout, self._running)
+        if not got:
+            pytest.fail(f"no {count} station log line(s) matching {pattern!r}:\n{self.describe()}")
+        return got  # type: ignore[return-value]
+
+
+class Station(_StationLog):
     """``vcontroller run`` in its own process; ports and console parsed from stdout."""
 
     def __init__(
@@ -209,11 +271,13 @@ class Station:
         WATCHDOG.register(self.proc)
         self.out = _Drain(self.proc.stdout)
         self.err = _Drain(self.proc.stderr)
+        self._log = self.err
         self.ports: dict[str, int] = {}
         self.console_pty = ""
         self.console_tcp: int | None = None
         for key in wait_for:
-            got = self.out.wait_for(lambda lines, k=key: self._parse(lines, k), START_TIMEOUT)
+            got = self.out.wait_for(lambda lines, k=key: self._parse(lines, k), START_TIMEOUT,
+                                    self.out.open)
             if not got:
                 self.stop()
                 pytest.fail(f"station did not print {key!r}:\n{self.describe()}")
@@ -243,33 +307,8 @@ class Station:
         """Kill the station at once (a hung client's watchdog)."""
         kill(self.proc)
 
-    def log(self) -> str:
-        return self.err.text()
-
-    def log_lines(self) -> list[str]:
-        with self.err.cond:
-            return list(self.err.lines)
-
-    def mark(self) -> int:
-        """A position in the log, for ``wait_log(..., since=mark)``."""
-        with self.err.cond:
-            return len(self.err.lines)
-
-    def wait_log(
-        self, pattern: str, timeout: float = 30.0, count: int = 1, since: int = 0
-    ) -> list[str]:
-        """Wait for ``count`` stderr lines matching the regex (among the lines from ``since``
-        on); returns them, or fails the test with the station's output."""
-        rx = re.compile(pattern)
-
-        def pred(lines: list[str]) -> list[str]:
-            hits = [ln for ln in lines[since:] if rx.search(ln)]
-            return hits if len(hits) >= count else []
-
-        got = self.err.wait_for(pred, timeout)
-        if not got:
-            pytest.fail(f"no {count} station log line(s) matching {pattern!r}:\n{self.describe()}")
-        return got  # type: ignore[return-value]
+    def _running(self) -> bool:
+        return self.err.open()
 
     def describe(self, tail: int = 60) -> str:
         rc = self.proc.poll()
@@ -299,35 +338,12 @@ class Station:
         self.stop()
 
 
-class _LogLines:
+class _LogLines(_Lines):
     """The station's log lines as ``vcontroller run`` writes them to stderr, collected from
     the facade's ``log=`` callable (called from the loop's thread)."""
 
-    def __init__(self) -> None:
-        self.lines: list[str] = []
-        self.cond = threading.Condition()
-
     def __call__(self, message: str) -> None:
         self.add(f"vcontroller: {message}")  # station/runtime.py's stderr format
-
-    def add(self, line: str) -> None:
-        with self.cond:
-            self.lines.append(line)
-            self.cond.notify_all()
-
-    def wait_for(self, pred: Callable[[list[str]], object], timeout: float,
-                 running: Callable[[], bool]) -> object:
-        """Wait until ``pred(lines)`` is truthy (returns it) or the station stops (None)."""
-        deadline = time.monotonic() + timeout
-        with self.cond:
-            while True:
-                got = pred(self.lines)
-                if got:
-                    return got
-                left = deadline - time.monotonic()
-                if left <= 0 or not running():
-                    return None
-                self.cond.wait(min(left, 0.5))
 
 
 def _serve_args(args: Sequence[str]) -> dict:
@@ -352,7 +368,7 @@ def _serve_args(args: Sequence[str]) -> dict:
     return vars(ns)
 
 
-class InProcessStation:
+class InProcessStation(_StationLog):
     """``Station.serve`` in this process, with ``Station``'s interface (ports, console,
     ``wait_log``, ``alive``, ``stop``, ``describe``).
 
@@ -375,7 +391,7 @@ class InProcessStation:
         self.cmd = ["Station.serve", str(station), "--clock", clock, *args,
                     *(f"--set {s}" for s in sets)]
         opts = _serve_args(args)
-        self.logs = _LogLines()
+        self.logs = self._log = _LogLines()
         self.error = ""
         self.facade = Facade.from_file(REPO / station, overrides=list(sets),
                                        seed=opts["seed"], log=self.logs)
@@ -406,34 +422,8 @@ class InProcessStation:
         """Stop the loop and close every socket (a hung client's watchdog)."""
         self._stop(5.0)
 
-    def log(self) -> str:
-        with self.logs.cond:
-            return "\n".join(self.logs.lines)
-
-    def log_lines(self) -> list[str]:
-        with self.logs.cond:
-            return list(self.logs.lines)
-
-    def mark(self) -> int:
-        """A position in the log, for ``wait_log(..., since=mark)``."""
-        with self.logs.cond:
-            return len(self.logs.lines)
-
-    def wait_log(
-        self, pattern: str, timeout: float = 30.0, count: int = 1, since: int = 0
-    ) -> list[str]:
-        """Wait for ``count`` log lines matching the regex (among the lines from ``since``
-        on); returns them, or fails the test with the station's log."""
-        rx = re.compile(pattern)
-
-        def pred(lines: list[str]) -> list[str]:
-            hits = [ln for ln in lines[since:] if rx.search(ln)]
-            return hits if len(hits) >= count else []
-
-        got = self.logs.wait_for(pred, timeout, lambda: self.server.running)
-        if not got:
-            pytest.fail(f"no {count} station log line(s) matching {pattern!r}:\n{self.describe()}")
-        return got  # type: ignore[return-value]
+    def _running(self) -> bool:
+        return self.server.running
 
     def describe(self, tail: int = 60) -> str:
         lines = self.log_lines()

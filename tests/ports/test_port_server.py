@@ -20,7 +20,6 @@ import json
 import re
 import socket
 import subprocess
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -29,7 +28,6 @@ from hybrid_helpers import (
     MODELS,
     PY,
     REPO,
-    TEST_BUDGET,
     UNIAXIAL,
     WATCHDOG,
     ConsoleLink,
@@ -45,6 +43,7 @@ from hybrid_helpers import (
     model_args,
     recv_exact,
     vector,
+    watchdog,  # noqa: F401  (the autouse watchdog fixture)
 )
 
 from vcontroller.ports.generictcp import INIT_LINE_BYTES, INIT_LINES_LOGGED
@@ -54,16 +53,6 @@ K = [[3.0, -1.5], [0.5, 2.0]]
 # the unbounded stores grew by 30 (trials), 32 (init lines) and 20 MB (UDP peers) under the
 # traffic below; a bounded station's resident set moves by allocator noise, a few MB
 RSS_GROWTH_MB = 8.0
-
-
-@pytest.fixture(autouse=True)
-def watchdog(request: pytest.FixtureRequest) -> Iterator[None]:
-    WATCHDOG.fired = ""
-    WATCHDOG.arm(TEST_BUDGET, request.node.nodeid)
-    yield
-    WATCHDOG.disarm()
-    if WATCHDOG.fired:
-        pytest.fail(f"watchdog: {WATCHDOG.fired}; every process it started was killed")
 
 
 def rss_mb(st: Station) -> float:

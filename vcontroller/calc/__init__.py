@@ -14,7 +14,6 @@ from pathlib import Path
 from vcontroller.calc.builtins import BUILTIN_FUNCTIONS
 from vcontroller.calc.compiler import BUILTIN_SIGNALS, CalcContext, CalcUnit, compile_program
 from vcontroller.calc.diagnostics import CalcCompileError, Diagnostic, DiagnosticBag, Span
-from vcontroller.calc.parser import decode_source, parse
 from vcontroller.calc.pragmas import Pragmas, scan_pragmas
 
 __all__ = [
@@ -100,6 +99,8 @@ def compile_source(
     )
     if budget is not None:
         ctx.budget = int(budget)
+    from vcontroller.calc.parser import parse  # lark: only when a script is compiled
+
     tree = parse(text, bag)
     unit = None
     if tree is not None:
@@ -118,6 +119,8 @@ def read_script(path: str | Path) -> tuple[str | None, DiagnosticBag]:
     except OSError as exc:
         bag.error(f"cannot read file: {exc.strerror or exc}", Span.at(1, 1))
         return None, bag
+    from vcontroller.calc.parser import decode_source
+
     text = decode_source(data, bag)
     if text is not None:
         bag.source = text
