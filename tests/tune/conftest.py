@@ -1,21 +1,9 @@
-"""Tune tests: run `vcontroller tune` in a subprocess, as a user does."""
+"""Tune tests: the shared tuning of the uniaxial station (helpers in tune_helpers.py)."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
-from pathlib import Path
-
 import pytest
-
-ROOT = Path(__file__).resolve().parents[2]
-STATIONS = ROOT / "stations"
-HERE = Path(__file__).resolve().parent
-TIMEOUT = 300
-
-def run_tune(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "vcontroller", "tune", *args], cwd=cwd,
-                          capture_output=True, text=True, timeout=TIMEOUT)
+from tune_helpers import STATIONS, run_tune
 
 
 @pytest.fixture(scope="session")

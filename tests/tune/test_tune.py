@@ -7,7 +7,7 @@ import tomllib
 
 import numpy as np
 import pytest
-from conftest import HERE, STATIONS, run_tune
+from tune_helpers import HERE, STATIONS, run_tune
 
 from vcontroller import Station
 from vcontroller.tune import loop as lp

@@ -7,7 +7,7 @@ import re
 import shlex
 
 import pytest
-from conftest import ROOT, run_tune
+from tune_helpers import ROOT, run_tune
 
 
 def _doc_commands() -> list[str]:

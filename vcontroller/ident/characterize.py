@@ -138,11 +138,10 @@ def channel_signals(station: Station, channel: str) -> ChannelSignals:
     CharacterizeError
         No such channel (the message lists the channels).
     """
-    prog = station.runtime.program
-    ch = next((c for c in prog.channels if c.cfg.name == channel), None)
-    if ch is None:
-        known = ", ".join(f'"{c.cfg.name}"' for c in prog.channels) or "none"
-        raise CharacterizeError(f'no control channel "{channel}" (channels: {known})')
+    try:
+        ch = station.runtime.channel(channel)
+    except StationError as exc:
+        raise CharacterizeError(str(exc)) from None
     active = station.control_mode(channel)
     modes = ch.cfg.modes
     first = next(m.feedback for m in modes if m.name == active)

@@ -317,6 +317,11 @@ class StationRuntime:
             out.append(ChannelInfo(c.cfg.name, modes, active))
         return out
 
+    def channel(self, channel: str):
+        """The built control channel named ``channel`` (its ``cfg``, prefix and index); a
+        StationError names the station's channels when there is none of that name."""
+        return self._ch(channel)
+
     def _ch(self, channel: str):
         c = self._channel.get(channel)
         if c is None:

@@ -167,11 +167,10 @@ class _Rig:
 
 
 def _channel_info(st: Station, channel: str):
-    prog = st.runtime.program
-    ch = next((c for c in prog.channels if c.cfg.name == channel), None)
-    if ch is None:
-        known = ", ".join(f'"{c.cfg.name}"' for c in prog.channels) or "none"
-        raise TuneError(f'no control channel "{channel}" (channels: {known})')
+    try:
+        ch = st.runtime.channel(channel)
+    except StationError as exc:
+        raise TuneError(str(exc)) from None
     mode = st.control_mode(channel)
     m = next(md for md in ch.cfg.modes if md.name == mode)
     return ch.cfg, m
