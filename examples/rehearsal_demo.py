@@ -4,9 +4,12 @@
 1. `vcontroller check` every calculation script in calcs/ and every station in stations/.
 2. Run the 793 manual's example calculations with `vcontroller calc` and show their results.
 3. Run stations/uniaxial.toml for 10 s in the fast clock, record it, and plot it.
-4. Rehearse a hybrid simulation: the same OpenSees one-storey model (examples/hybrid_sdof.py,
-   El Centro x 0.4) against an ideal virtual test system and against the uniaxial station,
-   each compared with the elastic reference, so the station's delay, friction and noise show.
+4. Tune its displacement channel from its first, overshooting gains (vcontroller tune): the
+   tune the station ships with.
+5. Rehearse a hybrid simulation: the same OpenSees one-storey model (examples/hybrid_sdof.py,
+   El Centro x 0.4) against an ideal virtual test system and against the uniaxial station
+   before and after the tune, each compared with the elastic reference, so the station's
+   delay, friction and noise show.
 
 Everything goes to out/ (recording, plots, hybrid histories), or to the folder named by the
 environment variable VCONTROLLER_OUT.  Exit status 0 when every step worked.
@@ -161,6 +164,27 @@ def hybrid(station: str, sets: list[str], name: str) -> dict:
             server.kill()
 
 
+# The displacement mode's first shipped gains (P alone): a 1 mm ramp overshoots 19 %.
+UNTUNED = ['channels["Ch 1"].modes["Displacement"].P=1.5',
+           'channels["Ch 1"].modes["Displacement"].D=0.0']
+# The tuned station with its swivel friction taken out (LuGre Coulomb and static levels 0).
+NO_FRICTION = ['calculated["Swivel friction"].params.fc=0',
+               'calculated["Swivel friction"].params.fs=0']
+
+
+def tune() -> None:
+    step("tune the uniaxial station's displacement channel from its first gains "
+         "(vcontroller tune)")
+    sets = [arg for s in UNTUNED for arg in ("--set", s)]
+    proc = sh([*VC, "tune", "stations/uniaxial.toml", "--channel", "Ch 1", *sets,
+               "--json", str(OUT / "tune.json"), "--plot", str(OUT / "tune.png")],
+              capture_output=True, timeout=600)
+    print(proc.stdout.strip())
+    if proc.returncode:
+        raise SystemExit(f"vcontroller tune failed:\n{proc.stderr}")
+    print("stations/uniaxial.toml ships with this tune (its comment says how it was obtained).")
+
+
 def rehearsal() -> None:
     step("hybrid rehearsal: OpenSees one-storey model, El Centro x 0.4")
     ref_file = OUT / "hybrid-reference.json"
@@ -171,20 +195,27 @@ def rehearsal() -> None:
     ref = json.loads(ref_file.read_text())
     runs = {
         "ideal": hybrid("stations/ideal.toml", ["specimen.stiffness=[[1.19]]"], "ideal"),
-        "uniaxial": hybrid("stations/uniaxial.toml", [], "uniaxial"),
+        "untuned": hybrid("stations/uniaxial.toml", UNTUNED, "uniaxial-untuned"),
+        "tuned": hybrid("stations/uniaxial.toml", [], "uniaxial"),
+        "frictionless": hybrid("stations/uniaxial.toml", NO_FRICTION, "uniaxial-frictionless"),
     }
     peak_ref = max(abs(v) for v in ref["disp"])
-    print(f"{'':10s} {'peak disp mm':>13s} {'peak force kN':>14s} {'max |d - d_ref|':>16s} "
-          f"{'wall s':>7s}")
-    print(f"{'reference':10s} {peak_ref:13.3f} {max(abs(v) for v in ref['force']):14.3f} "
-          f"{0.0:16.3e} {'':>7s}")
+    print("uniaxial station: 'untuned' = its first gains (P 1.5 V/mm), 'tuned' = as shipped, "
+          "'frictionless' = tuned, no swivel friction")
+    print(f"{'':12s} {'peak disp mm':>11s} {'vs reference':>13s} {'peak force kN':>14s} "
+          f"{'max |d - d_ref|':>16s} {'wall s':>7s}")
+    print(f"{'reference':12s} {peak_ref:11.3f} {'':>13s} "
+          f"{max(abs(v) for v in ref['force']):14.3f} {0.0:16.3e} {'':>7s}")
+    change: dict[str, float] = {}
     for name, run in runs.items():
         if "trip" in run:
-            print(f"{name:10s} the station stopped the test: {run['trip']}")
+            print(f"{name:12s} the station stopped the test: {run['trip']}")
             continue
         n = len(run["disp"])
         err = max(abs(a - b) for a, b in zip(run["disp"], ref["disp"][:n], strict=True))
-        print(f"{name:10s} {max(abs(v) for v in run['disp']):13.3f} "
+        peak = max(abs(v) for v in run["disp"])
+        change[name] = (peak / peak_ref - 1) * 100
+        print(f"{name:12s} {peak:11.3f} {change[name]:+12.1f}% "
               f"{max(abs(v) for v in run['force']):14.3f} {err:16.3e} {run['wall_s']:7.2f}")
     if "trip" in runs["ideal"]:
         raise SystemExit("the ideal station should never trip")
@@ -193,16 +224,17 @@ def rehearsal() -> None:
         raise SystemExit(f"the ideal station should reproduce the reference (error {ideal_err})")
     print("\nThe ideal station reproduces the elastic model exactly: the model and its "
           "communication are right.")
-    uni = runs["uniaxial"]
-    if "trip" in uni:
-        print("Against the uniaxial station the same test goes unstable: the servo loop's lag "
-              "acts as negative damping\n(zeta_eff ~ zeta - w*tau/2 < 0 when the specimen "
-              "carries all the stiffness), the response grows\nuntil the error detector holds "
-              "the test -- found in a rehearsal, before the specimen is on the rig.")
-    else:
-        amp = max(abs(v) for v in uni["disp"]) / peak_ref
-        print(f"The uniaxial station's delay, swivel friction and noise change the peak response "
-              f"by {(amp - 1) * 100:+.1f} %.")
+    if "untuned" in change:
+        print(f"Untuned, each step's overshoot reverses the swivel friction before the force "
+              f"is read: the friction feeds\nenergy into the model and the peak changes by "
+              f"{change['untuned']:+.1f} %.")
+    if "tuned" in change:
+        print(f"Tuned, the friction opposes the motion as on the rig and damps it: the peak "
+              f"changes by {change['tuned']:+.1f} %.")
+    if "frictionless" in change:
+        print(f"Without the friction the tuned station changes it by "
+              f"{change['frictionless']:+.1f} % (its lag and noise): the rest is the swivel "
+              "friction's share,\nthe number to take to the real test (or to compensate).")
 
 
 def main() -> int:
@@ -212,6 +244,7 @@ def main() -> int:
     check_all()
     calc_examples()
     station_run()
+    tune()
     rehearsal()
     print(f"\nAll done in {time.perf_counter() - t0:.1f} s; results in {OUT}/")
     return 0

@@ -15,6 +15,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
 
@@ -45,6 +47,28 @@ def test_the_main_job_runs_and_reports_the_rehearsal(tmp_path: Path) -> None:
     assert "The ideal station reproduces the elastic model exactly" in proc.stdout
     assert (tmp_path / "uniaxial.h5").exists()
     assert (tmp_path / "hybrid-uniaxial.json").exists()
+    assert "tuned with: vcontroller tune stations/uniaxial.toml" in proc.stdout
+    assert (tmp_path / "tune.json").exists() and (tmp_path / "tune.png").exists()
+    # the README's table of the rehearsal is this run's: same rows, same figures.  The
+    # uniaxial rows go through a nonlinear friction model and openseespy's arithmetic, so
+    # another machine's rounding may move them a little: 0.5 % of the peak, 0.5 points
+    rows = {}
+    for m in re.finditer(r"(?m)^(reference|ideal|untuned|tuned|frictionless) +([\d.]+) "
+                         r"+(?:([+-][\d.]+)%)?", proc.stdout):
+        rows[m[1]] = (float(m[2]), float(m[3]) if m[3] else 0.0)
+    table = {}
+    names = {"reference (elastic element)": "reference", "ideal": "ideal",
+             "uniaxial, untuned": "untuned", "uniaxial, tuned (as shipped)": "tuned",
+             "uniaxial, tuned, no swivel friction": "frictionless"}
+    readme = (ROOT / "README.md").read_text()
+    for m in re.finditer(r"(?m)^\| ([^|]+?) \| ([\d.]+) \|\s*([^|]*?)\s*\| [\d.]+ \|$", readme):
+        if m[1] in names:
+            change = m[3].replace("\u2212", "-").rstrip(" %")
+            table[names[m[1]]] = (float(m[2]), float(change) if change else 0.0)
+    assert set(table) == set(names.values()) == set(rows), (table, rows)
+    for name, (peak, change) in rows.items():
+        assert peak == pytest.approx(table[name][0], rel=5e-3), name
+        assert abs(change - table[name][1]) <= 0.5, name
 
 
 def test_the_first_try_with_the_ideal_station_ends_by_itself() -> None:

@@ -276,7 +276,9 @@ def test_an_error_detector_holds_the_program_and_the_log_says_why(tmp_path: Path
 
 def test_the_commands_in_the_sdof_example_docstring_run(tmp_path: Path) -> None:
     """examples/hybrid_sdof.py shows a uniaxial-station run and a reference: both end, all 500
-    steps.  The servo loop's lag acts as negative damping, so the hybrid peak is the larger."""
+    steps.  The station's lag, swivel friction and noise act between the model's command and
+    its force, so the hybrid peak is not the reference's (with the shipped tune the friction
+    damps it; with the first, overshooting tune it grew: examples/rehearsal_demo.py)."""
     import ast
 
     doc = ast.get_docstring(ast.parse(EXAMPLE.read_text()))
@@ -288,4 +290,7 @@ def test_the_commands_in_the_sdof_example_docstring_run(tmp_path: Path) -> None:
     assert station and reference, printed
     assert station.group(1) == "station port 8090" and reference.group(1) == "reference"
     assert station.group(2) == reference.group(2) == "500"
-    assert float(reference.group(3)) < float(station.group(3)) < 2 * float(reference.group(3))
+    ref_peak, station_peak = float(reference.group(3)), float(station.group(3))
+    assert 0.0 < station_peak < 2 * ref_peak
+    # the realistic station is not the ideal one: more than its noise (5 um) apart
+    assert abs(station_peak - ref_peak) > 0.1

@@ -83,7 +83,8 @@ def test_keys_are_by_name_with_units_and_the_scripts_param_text():
     assert value == "2.5"
     assert rest.split(None, 1) == ["kN", "Coulomb friction force"]  # its @param line
     value, rest = by_key['channels["Ch 1"].modes["Displacement"].P']
-    assert value == "1.5" and rest.startswith("V/mm ")
+    mode = tomllib.loads((STATIONS / "uniaxial.toml").read_text())["channels"][0]["modes"][0]
+    assert value == repr(mode["P"]) and rest.startswith("V/mm ")
     assert by_key['channels["Ch 1"].modes["Force"].P'][1].startswith("V/kN ")
     value, rest = by_key['sensors["Ch 1 Force"].noise']
     assert value == "0.05" and rest.startswith("kN ")
