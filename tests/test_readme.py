@@ -50,8 +50,9 @@ def test_the_main_job_runs_and_reports_the_rehearsal(tmp_path: Path) -> None:
     assert "tuned with: vcontroller tune stations/uniaxial.toml" in proc.stdout
     assert (tmp_path / "tune.json").exists() and (tmp_path / "tune.png").exists()
     # the README's table of the rehearsal is this run's: same rows, same figures.  The
-    # uniaxial rows go through a nonlinear friction model and openseespy's arithmetic, so
-    # another machine's rounding may move them a little: 0.5 % of the peak, 0.5 points
+    # uniaxial rows go through the swivel friction's stick-slip, which magnifies small
+    # differences (a 0.5 % change of P moved the tuned peak by 5 %), and openseespy's
+    # arithmetic, so another machine's rounding may move them: 3 % of the peak, 3 points
     rows = {}
     for m in re.finditer(r"(?m)^(reference|ideal|untuned|tuned|frictionless) +([\d.]+) "
                          r"+(?:([+-][\d.]+)%)?", proc.stdout):
@@ -67,8 +68,8 @@ def test_the_main_job_runs_and_reports_the_rehearsal(tmp_path: Path) -> None:
             table[names[m[1]]] = (float(m[2]), float(change) if change else 0.0)
     assert set(table) == set(names.values()) == set(rows), (table, rows)
     for name, (peak, change) in rows.items():
-        assert peak == pytest.approx(table[name][0], rel=5e-3), name
-        assert abs(change - table[name][1]) <= 0.5, name
+        assert peak == pytest.approx(table[name][0], rel=0.03), name
+        assert abs(change - table[name][1]) <= 3.0, name
 
 
 def test_the_first_try_with_the_ideal_station_ends_by_itself() -> None:

@@ -345,22 +345,28 @@ def design(plant: lp.Plant, target: Target, polarity: float, integrator: bool,
         good = (fig.overshoot_pct <= target.overshoot_pct
                 and fig.ramp_overshoot_pct <= target.overshoot_pct
                 and fig.gain_margin_db >= MIN_GM_DB and fig.phase_margin_deg >= pm_min
-                and fig.bandwidth_hz is not None)
+                and fig.bandwidth_hz is not None
+                # the step is followed (reaches 90 %) within the test: a plant with a loop
+                # of its own holds a steady error under a too slow integrator
+                and math.isfinite(fig.rise_ms))
         return fig if good else None
 
     structures = [(td, flp, wi) for td in (0.0, 1e-3, 2e-3)
                   for flp in ((0.0,) if td == 0 else (0.0, 200.0))
-                  for wi in ((0.5, 2.0, 8.0) if integrator else (0.0,))]
+                  for wi in ((0.5, 2.0, 8.0, 32.0, 128.0) if integrator else (0.0,))]
     for td, flp, wi in structures:
         def gains(p: float, td=td, flp=flp, wi=wi) -> lp.Gains:
             return lp.Gains(float(p), float(p * wi), float(p * td), 0.0, flp)
 
-        # overshoot grows and margins shrink with P: the largest P that holds, by bisection
-        # in log P from the least P of the grid
-        lo_p = p_max / 1000
-        if ok(gains(lo_p)) is None:
+        # overshoot grows and margins shrink with P, and too small a P (with its integrator)
+        # does not follow the step: the largest P of a coarse log grid that holds, then
+        # bisection in log P up to the next
+        grid = np.geomspace(p_max / 1000, p_max * 1.5, 9)
+        held = [k for k, p in enumerate(grid) if ok(gains(p)) is not None]
+        if not held:
             continue
-        hi_p = p_max * 1.5
+        lo_p = float(grid[held[-1]])
+        hi_p = float(grid[min(held[-1] + 1, len(grid) - 1)])
         for _ in range(10):
             mid = math.sqrt(lo_p * hi_p)
             if ok(gains(mid)) is None:
@@ -438,12 +444,21 @@ def tune(path: str | Path, channel: str, *, mode: str | None = None,
         raise TuneError(f"the test amplitude must be positive, not {amp:g}")
     polarity = float(cfg.polarity)
     notes: list[str] = []
-    # 1. measure (halving P while the loop does not hold)
+    # 1. measure (halving P while the loop does not hold; a default amplitude the station
+    # cannot follow, e.g. one its actuator's force capacity saturates, made smaller first)
+    amps = [amp] if amplitude is not None else [amp, amp / 4]
     scale, caps = 1.0, None
     for _ in range(8):
-        say(f"measuring at P = {before.P * scale:g}")
-        caps = _measure_station(rig, [], before, amp, scale)
+        for a in amps:
+            say(f"measuring at P = {before.P * scale:g}, amplitude {a:g} {unit}")
+            caps = _measure_station(rig, [], before, a, scale)
+            if caps is not None:
+                break
         if caps is not None:
+            if a != amp:
+                notes.append(f"the station does not follow a {amp:g} {unit} test: "
+                             f"measured at {a:g} {unit}")
+            amp = a
             break
         scale /= 2
     if caps is None:

@@ -5,10 +5,12 @@ noise the PIDF feeds back outweighs the excitation (the noise reaches the valve 
 controller), so the FRF is taken through the command: G = S_r,y / S_r,u (the indirect
 estimate; the command is what excites both and the noise is uncorrelated with it), with
 coherence the lesser of command->Output's and command->feedback's.  The feedback is
-differenced first (a valve drives a flow: the plant integrates, and a fitted model must be
-stable, vcontroller/ident/estimate.py), and the fit's integrator put back after:
-G(z) = z^-d num/den / (1 - z^-1).  The fit itself is identify's (Sanathanan-Koerner, then
-Levenberg-Marquardt on delay and coefficients; order by BIC; docs/identification.md).
+differenced first for a plant that integrates (a valve drives a flow, and a fitted model must
+be stable, vcontroller/ident/estimate.py), and the fit's integrator put back after:
+G(z) = z^-d num/den / (1 - z^-1); a plant with a loop of its own inside (the RTHS
+benchmark's), flat at low frequency, is fitted as it is.  The fit itself is identify's
+(Sanathanan-Koerner, then Levenberg-Marquardt on delay and coefficients; order by BIC;
+docs/identification.md).
 """
 
 from __future__ import annotations
@@ -52,15 +54,8 @@ def indirect_frf(runs: list[tuple[np.ndarray, np.ndarray, np.ndarray]], rate: fl
     return est.FRF(f[1:], H[1:], coh[1:], count, "welch (through the command)", nperseg)
 
 
-def fit_plant(runs: list[tuple[np.ndarray, np.ndarray, np.ndarray]], rate: float,
-              band: tuple[float, float]) -> tuple[Plant, est.FRF, np.ndarray]:
-    """The plant valve Output -> feedback from closed-loop (command, Output, feedback) runs.
-
-    Returns the plant, the FRF of the differenced plant and the usable bins' mask.
-    """
-    diffed = [(r, u, np.diff(y, prepend=y[0])) for r, u, y in runs]
-    nperseg = 512 if rate <= 2048 else 1024
-    frf = indirect_frf(diffed, rate, nperseg)
+def _fit(frf: est.FRF, band: tuple[float, float], rate: float,
+         integrating: bool) -> tuple[Plant, np.ndarray]:
     usable = (frf.coh >= est.COHERENCE_MIN) & (frf.f >= band[0]) & (frf.f <= band[1])
     if usable.sum() < 6:
         k = int(np.argmax(frf.coh))
@@ -78,8 +73,44 @@ def fit_plant(runs: list[tuple[np.ndarray, np.ndarray, np.ndarray]], rate: float
             d -= 1
             frac += 1.0
         num = np.convolve(num, [1.0 - frac, frac])
-    den = np.convolve(np.asarray(fit.den, float), [1.0, -1.0])
-    return Plant(num, den, d, rate), frf, usable
+    den = np.asarray(fit.den, float)
+    if integrating:
+        den = np.convolve(den, [1.0, -1.0])
+    return Plant(num, den, d, rate), usable
+
+
+def integrates(frf: est.FRF, usable: np.ndarray) -> bool:
+    """Whether the plant integrates: |H| falls as 1/f over the lowest usable octaves (a flow
+    into a volume), where a plant with a loop of its own is flat there."""
+    idx = np.flatnonzero(usable)
+    if len(idx) < 3:
+        return True
+    f = frf.f[idx]
+    low = idx[f <= f[0] * 4.0]
+    if len(low) < 3:
+        low = idx[:3]
+    slope = np.polyfit(np.log(frf.f[low]), np.log(np.abs(frf.H[low]) + 1e-300), 1)[0]
+    return bool(slope < -0.5)
+
+
+def fit_plant(runs: list[tuple[np.ndarray, np.ndarray, np.ndarray]], rate: float,
+              band: tuple[float, float]) -> tuple[Plant, est.FRF, np.ndarray]:
+    """The plant valve Output -> feedback from closed-loop (command, Output, feedback) runs.
+
+    The plant either integrates (a valve driving an actuator's flow: the feedback differenced,
+    the integrator put back) or not (a drive with a loop of its own inside, as the RTHS
+    benchmark plant), told apart by the measured FRF's
+    slope at its lowest frequencies.  Returns the plant, the measured FRF and its usable bins.
+    """
+    nperseg = 512 if rate <= 2048 else 1024
+    direct = indirect_frf(runs, rate, nperseg)
+    diffed = indirect_frf([(r, u, np.diff(y, prepend=y[0])) for r, u, y in runs], rate,
+                          nperseg)
+    usable = ((direct.coh >= est.COHERENCE_MIN) & (direct.f >= band[0])
+              & (direct.f <= band[1]))
+    integrating = integrates(direct, usable)
+    plant, _ = _fit(diffed if integrating else direct, band, rate, integrating)
+    return plant, direct, usable
 
 
 __all__ = ["Run", "fit_plant", "indirect_frf"]
