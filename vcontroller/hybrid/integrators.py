@@ -1,0 +1,377 @@
+"""Hybrid-simulation integrators: one model step per call, the experimental force by callback.
+
+Equation of motion of the numerical substructure (docs/model-file.md, "Integrators"):
+``M a + C v + K d + r(d) = f(t)``, where ``r`` is the experimental substructure's restoring
+force, known only by imposing a displacement and measuring (``measure``).  Each scheme is
+written once, plainly, as a linear map of its state; ``make_integrator`` turns that map into
+a few precomputed matrices (found by applying the plain step to unit vectors), so a step
+costs one trial, two matrix-vector products and a few vector additions.
+
+Schemes (plant-models.md §5.1): central difference (explicit Newmark, beta = 0, gamma = 1/2),
+Chen-Ricles (CR), alpha-OS as OpenSees's ``AlphaOS`` (alpha in [2/3, 1], beta = (2 - alpha)^2/4,
+gamma = 3/2 - alpha, the element evaluated at the predictor displacement at t + alpha dt, the
+initial-stiffness correction of the previous step), KR-alpha (Kolay-Ricles, rho_inf) and the
+implicit Newmark average-acceleration rule with a fixed number of trial/measure passes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from vcontroller.hybrid.model import INTEGRATOR_NAMES, HybridModel
+
+__all__ = ["INTEGRATOR_TYPES", "Integrator", "Measure", "amplification", "make_integrator"]
+
+Measure = Callable[[np.ndarray], np.ndarray]
+INTEGRATOR_TYPES: tuple[str, ...] = INTEGRATOR_NAMES
+
+
+class Integrator:
+    """The state of one scheme on one model; ``start`` once, then ``step`` per model step.
+
+    ``d``, ``v``, ``a`` are the current displacement, velocity and acceleration (views of
+    the state: copy them to keep them), ``t`` the model time, ``trial`` the displacement
+    last imposed through ``measure`` and ``force`` the restoring force it returned.
+    """
+
+    def __init__(self, kind: str, mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray,
+                 k_experimental: np.ndarray, dt: float, forces: np.ndarray | None,
+                 d0: np.ndarray, v0: np.ndarray, alpha: float = 1.0, rho_inf: float = 1.0,
+                 iterations: int = 1) -> None:
+        self.type = kind
+        self.n = n = mass.shape[0]
+        self.dt = dt
+        self.iterations = iterations if kind == "newmark" else 1
+        self._d0 = np.array(d0, dtype=float)
+        self._v0 = np.array(v0, dtype=float)
+        self._forces = forces  # (nsteps + 1, n) or None (no external force)
+        self._mass, self._damping, self._stiffness = mass, damping, stiffness
+        self._minv = np.linalg.inv(mass)
+        plain = _PLAIN[kind](mass, damping, stiffness, k_experimental, dt, alpha, rho_inf)
+        self._plain = plain
+        self.size = size = plain.size
+        eye = np.eye(size)
+        zeros_n = np.zeros(n)
+        # the trial: u = P s  (and, for newmark, each further trial from the one before)
+        self._p = np.column_stack([plain.trial(eye[:, j]) for j in range(size)])
+        # s' = T s + Br r + Bf0 f_n + Bf1 f_{n+1}
+        def upd(s: np.ndarray, r: np.ndarray, f0: np.ndarray, f1: np.ndarray) -> np.ndarray:
+            return plain.update(s, plain.trial(s) if kind != "newmark" else None, r, f0, f1)
+        self._t = np.column_stack([upd(eye[:, j], zeros_n, zeros_n, zeros_n)
+                                   for j in range(size)])
+        eye_n = np.eye(n)
+        self._br = np.column_stack([upd(np.zeros(size), eye_n[:, j], zeros_n, zeros_n)
+                                    for j in range(n)])
+        self._bf0 = np.column_stack([upd(np.zeros(size), zeros_n, eye_n[:, j], zeros_n)
+                                     for j in range(n)])
+        self._bf1 = np.column_stack([upd(np.zeros(size), zeros_n, zeros_n, eye_n[:, j])
+                                     for j in range(n)])
+        self._h: np.ndarray | None = None
+        if forces is not None and np.any(forces):
+            self._h = forces[:-1] @ self._bf0.T + forces[1:] @ self._bf1.T
+        if kind == "newmark":
+            # later trials: x_{i+1} = X s + Xx x_i + Xr r_i + Xf f_{n+1}
+            self._xs = np.column_stack([plain.next_trial(eye[:, j], zeros_n, zeros_n, zeros_n)
+                                        for j in range(size)])
+            self._xx = np.column_stack([plain.next_trial(np.zeros(size), eye_n[:, j], zeros_n,
+                                                         zeros_n) for j in range(n)])
+            self._xr = np.column_stack([plain.next_trial(np.zeros(size), zeros_n, eye_n[:, j],
+                                                         zeros_n) for j in range(n)])
+            self._xf = np.column_stack([plain.next_trial(np.zeros(size), zeros_n, zeros_n,
+                                                         eye_n[:, j]) for j in range(n)])
+            # the final state uses the last trial too: s' = T s + Tx x + Br r + Bf f
+            self._tx = np.column_stack([plain.update(np.zeros(size), eye_n[:, j], zeros_n,
+                                                     zeros_n, zeros_n) for j in range(n)])
+        self.s = np.zeros(size)
+        self.t = 0.0
+        self.step_count = 0
+        self.trial = np.zeros(n)
+        self.force = np.zeros(n)
+
+    # -- the state, as the interface names it
+    @property
+    def d(self) -> np.ndarray:
+        return self.s[: self.n]
+
+    @property
+    def v(self) -> np.ndarray:
+        return self.s[self.n : 2 * self.n]
+
+    @property
+    def a(self) -> np.ndarray:
+        return self.s[2 * self.n : 3 * self.n]
+
+    def _f(self, k: int) -> np.ndarray:
+        return self._forces[k] if self._forces is not None else np.zeros(self.n)
+
+    def start(self, measure: Measure) -> None:
+        """Impose the initial displacement and find the initial acceleration from equilibrium."""
+        d0, v0 = self._d0, self._v0
+        r0 = np.asarray(measure(d0.copy()), dtype=float)
+        a0 = self._minv @ (self._f(0) - self._damping @ v0 - self._stiffness @ d0 - r0)
+        self.s = self._plain.initial(d0, v0, a0, r0)
+        self.trial, self.force = d0.copy(), r0
+        self.t = 0.0
+        self.step_count = 0
+
+    def step(self, measure: Measure) -> None:
+        """One model step of dt: one trial (``iterations`` for newmark), then the new state."""
+        s = self.s
+        k = self.step_count
+        u = self._p @ s
+        r = measure(u)
+        if self.type == "newmark":
+            f1 = self._f(k + 1)
+            xfix = self._xs @ s + self._xf @ f1
+            for _ in range(self.iterations - 1):
+                u = xfix + self._xx @ u + self._xr @ r
+                r = measure(u)
+            s = self._t @ s + self._tx @ u + self._br @ r
+        else:
+            s = self._t @ s + self._br @ r
+        if self._h is not None:
+            s = s + self._h[k]
+        self.s = s
+        self.trial, self.force = u, r
+        self.step_count = k + 1
+        self.t = self.step_count * self.dt
+
+
+# ------------------------------------------------------------------ the schemes, plainly
+class _Scheme:
+    """One scheme as linear maps of its state s = [d, v, a, extra...]."""
+
+    size: int
+
+    def __init__(self, m: np.ndarray, c: np.ndarray, k: np.ndarray, ke: np.ndarray,
+                 dt: float, alpha: float, rho_inf: float) -> None:
+        self.n = m.shape[0]
+        self.m, self.c, self.k, self.ke, self.dt = m, c, k, ke, dt
+        self.alpha, self.rho = alpha, rho_inf
+        self.size = 3 * self.n
+        self.setup()
+
+    def setup(self) -> None:
+        pass
+
+    def split(self, s: np.ndarray) -> tuple[np.ndarray, ...]:
+        n = self.n
+        return tuple(s[i * n : (i + 1) * n] for i in range(self.size // n))
+
+    def initial(self, d0: np.ndarray, v0: np.ndarray, a0: np.ndarray,
+                r0: np.ndarray) -> np.ndarray:
+        return np.concatenate([d0, v0, a0])
+
+    def trial(self, s: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def update(self, s: np.ndarray, u: np.ndarray | None, r: np.ndarray, f0: np.ndarray,
+               f1: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
+class _CentralDifference(_Scheme):
+    """Explicit Newmark (beta = 0, gamma = 1/2): d' = d + dt v + dt^2/2 a, then equilibrium."""
+
+    def setup(self) -> None:
+        self.lhs = np.linalg.inv(self.m + 0.5 * self.dt * self.c)
+
+    def trial(self, s: np.ndarray) -> np.ndarray:
+        d, v, a = self.split(s)
+        return d + self.dt * v + 0.5 * self.dt**2 * a
+
+    def update(self, s, u, r, f0, f1):
+        _d, v, a = self.split(s)
+        dt = self.dt
+        a1 = self.lhs @ (f1 - self.k @ u - r - self.c @ (v + 0.5 * dt * a))
+        return np.concatenate([u, v + 0.5 * dt * (a + a1), a1])
+
+
+class _ChenRicles(_Scheme):
+    """CR: v' = v + dt a1 a, d' = d + dt v + dt^2 a2 a, a1 = a2 = 4 (4M + 2 dt C + dt^2 K0)^-1 M."""
+
+    def setup(self) -> None:
+        dt = self.dt
+        k0 = self.k + self.ke
+        self.a1 = 4.0 * np.linalg.solve(4 * self.m + 2 * dt * self.c + dt**2 * k0, self.m)
+        self.minv = np.linalg.inv(self.m)
+
+    def trial(self, s):
+        d, v, a = self.split(s)
+        return d + self.dt * v + self.dt**2 * (self.a1 @ a)
+
+    def update(self, s, u, r, f0, f1):
+        _d, v, a = self.split(s)
+        v1 = v + self.dt * (self.a1 @ a)
+        a1 = self.minv @ (f1 - self.c @ v1 - self.k @ u - r)
+        return np.concatenate([u, v1, a1])
+
+
+class _AlphaOS(_Scheme):
+    """OpenSees AlphaOS: predictor at t + dt, element at the predictor at t + alpha dt,
+    linear correction with the initial stiffness K_I = K + K_e (also for the step before)."""
+
+    def setup(self) -> None:
+        al, dt = self.alpha, self.dt
+        self.beta = (2.0 - al) ** 2 / 4.0
+        self.gamma = 1.5 - al
+        self.ki = self.k + self.ke
+        self.lhs = np.linalg.inv(self.m + al * self.gamma * dt * self.c
+                                 + al * self.beta * dt**2 * self.ki)
+        self.size = 4 * self.n  # extra: the predictor displacement of the step before
+
+    def initial(self, d0, v0, a0, r0):
+        return np.concatenate([d0, v0, a0, d0])
+
+    def predict(self, s):
+        d, v, a, _ = self.split(s)
+        dt = self.dt
+        return (d + dt * v + (0.5 - self.beta) * dt**2 * a, v + (1.0 - self.gamma) * dt * a)
+
+    def trial(self, s):
+        dp = self.split(s)[3]
+        return (1.0 - self.alpha) * dp + self.alpha * self.predict(s)[0]
+
+    def update(self, s, u, r, f0, f1):
+        d, v, _a, dp = self.split(s)
+        al, dt = self.alpha, self.dt
+        dt_p, vt_p = self.predict(s)
+        v_al = (1.0 - al) * v + al * vt_p
+        rhs = ((1.0 - al) * f0 + al * f1 - self.k @ u - r - self.c @ v_al
+               - (1.0 - al) * (self.ki @ (d - dp)))
+        a1 = self.lhs @ rhs
+        return np.concatenate([dt_p + self.beta * dt**2 * a1, vt_p + self.gamma * dt * a1,
+                               a1, dt_p])
+
+
+class _KRAlpha(_Scheme):
+    """KR-alpha (Kolay-Ricles): explicit d and v, then M[(I - a3) a' + a3 a] + C v_{1-af}
+    + K d_{1-af} + r_{1-af} = f_{1-af} with the model-based a1, a2, a3 (plant-models.md §5.1)."""
+
+    def setup(self) -> None:
+        rho, dt, m = self.rho, self.dt, self.m
+        self.af = rho / (rho + 1.0)
+        self.am = (2 * rho**3 + rho**2 - 1.0) / (rho**3 + rho**2 + rho + 1.0)
+        self.gamma = 0.5 - self.am + self.af
+        self.beta = 0.25 * (1.0 - self.am + self.af) ** 2
+        k0 = self.k + self.ke
+        big = m + self.gamma * dt * self.c + self.beta * dt**2 * k0
+        self.a1 = np.linalg.solve(big, m)
+        self.a2 = (0.5 + self.gamma) * self.a1
+        self.a3 = np.linalg.solve(big, self.am * m + self.af * self.gamma * dt * self.c
+                                  + self.af * self.beta * dt**2 * k0)
+        self.lhs = np.linalg.inv(m @ (np.eye(self.n) - self.a3))
+        self.size = 4 * self.n  # extra: the restoring force of the step before
+
+    def initial(self, d0, v0, a0, r0):
+        return np.concatenate([d0, v0, a0, r0])
+
+    def trial(self, s):
+        d, v, a, _ = self.split(s)
+        return d + self.dt * v + self.dt**2 * (self.a2 @ a)
+
+    def update(self, s, u, r, f0, f1):
+        d, v, a, r0 = self.split(s)
+        af = self.af
+        v1 = v + self.dt * (self.a1 @ a)
+        rhs = ((1 - af) * f1 + af * f0 - self.m @ (self.a3 @ a)
+               - self.c @ ((1 - af) * v1 + af * v) - self.k @ ((1 - af) * u + af * d)
+               - (1 - af) * r - af * r0)
+        return np.concatenate([u, v1, self.lhs @ rhs, r])
+
+
+class _Newmark(_Scheme):
+    """Implicit average acceleration (beta = 1/4, gamma = 1/2), fixed trial/measure passes.
+
+    Each pass linearises the experimental force about the last trial with K_e:
+    r(d) ~ r_i + K_e (d - x_i), solves for a' and gives the next trial x_{i+1} = d~ + dt^2/4 a'.
+    The last pass's linearised solution is the step's state (one pass is the Newmark
+    operator-splitting method, alpha-OS with alpha = 1).
+    """
+
+    def setup(self) -> None:
+        dt = self.dt
+        self.lhs = np.linalg.inv(self.m + 0.5 * dt * self.c + 0.25 * dt**2 * (self.k + self.ke))
+
+    def predict(self, s):
+        d, v, a = self.split(s)
+        dt = self.dt
+        return d + dt * v + 0.25 * dt**2 * a, v + 0.5 * dt * a
+
+    def trial(self, s):
+        return self.predict(s)[0]
+
+    def solve(self, s, x, r, f1):
+        dp, vp = self.predict(s)
+        a1 = self.lhs @ (f1 - self.c @ vp - self.k @ dp - r - self.ke @ (dp - x))
+        return dp, vp, a1
+
+    def next_trial(self, s, x, r, f1):
+        dp, _, a1 = self.solve(s, x, r, f1)
+        return dp + 0.25 * self.dt**2 * a1
+
+    def update(self, s, u, r, f0, f1):
+        x = u if u is not None else np.zeros(self.n)
+        dp, vp, a1 = self.solve(s, x, r, f1)
+        return np.concatenate([dp + 0.25 * self.dt**2 * a1, vp + 0.5 * self.dt * a1, a1])
+
+
+_PLAIN: dict[str, type[_Scheme]] = {
+    "central-difference": _CentralDifference,
+    "chen-ricles": _ChenRicles,
+    "alpha-os": _AlphaOS,
+    "kr-alpha": _KRAlpha,
+    "newmark": _Newmark,
+}
+
+
+def make_integrator(model: HybridModel, k_experimental: np.ndarray | None = None) -> Integrator:
+    """The model's integrator; ``k_experimental`` (n x n) is the experimental part's initial
+    stiffness estimate the model-based schemes use (zeros when unknown)."""
+    n = model.n
+    ke = np.zeros((n, n)) if k_experimental is None else np.asarray(k_experimental, float)
+    if ke.shape != (n, n):
+        raise ValueError(f"k_experimental must be {n} x {n}, got {ke.shape}")
+    spec = model.integrator
+    forces = model.external_forces() if model.excitation.accel is not None else None
+    return Integrator(spec.type, model.mass, model.damping, model.stiffness, ke, spec.dt,
+                      forces, model.excitation.initial_displacement,
+                      model.excitation.initial_velocity, alpha=spec.alpha,
+                      rho_inf=spec.rho_inf, iterations=spec.iterations)
+
+
+def amplification(type: str, omega_dt: float, zeta: float = 0.0, **params: float) -> np.ndarray:
+    """The one-step amplification matrix of a scheme on a free SDOF, for tests and docs.
+
+    The oscillator has m = 1, dt = 1, k = omega_dt^2, c = 2 zeta omega_dt.  ``params``:
+    ``alpha``, ``rho_inf``, ``iterations`` as in ``[integrator]``; ``experimental`` (the
+    fraction of k carried by the measured spring, default 1) and ``estimate`` (k_e used by
+    the model-based schemes, as a fraction of the true k_e, default 1: exact).  The matrix
+    acts on the scheme's state (d, v, a and its extra entries); the spectral radius is its
+    largest |eigenvalue|, and the period follows from the angle of the complex pair.
+    """
+    if type not in _PLAIN:
+        raise ValueError(f"unknown integrator {type!r}; one of {', '.join(INTEGRATOR_TYPES)}")
+    frac = float(params.get("experimental", 1.0))
+    k = omega_dt**2
+    ke_true = frac * k
+    m = np.eye(1)
+    integ = Integrator(type, m, np.array([[2.0 * zeta * omega_dt]]),
+                       np.array([[k - ke_true]]),
+                       np.array([[ke_true * float(params.get("estimate", 1.0))]]), 1.0, None,
+                       np.zeros(1), np.zeros(1), alpha=float(params.get("alpha", 1.0)),
+                       rho_inf=float(params.get("rho_inf", 1.0)),
+                       iterations=int(params.get("iterations", 1)))
+
+    def measure(u: np.ndarray) -> np.ndarray:
+        return ke_true * u
+
+    cols = []
+    for j in range(integ.size):
+        integ.s = np.eye(integ.size)[:, j].copy()
+        integ.step_count = 0
+        integ.step(measure)
+        cols.append(integ.s.copy())
+    return np.column_stack(cols)
