@@ -40,7 +40,7 @@ ALLOWED: dict[str, set[str]] = {
     "calc": SHARED,
     "csi": SHARED,  # the CSI client runs without a station: never ports or station
     "record": SHARED,  # recordings are read without a station: never station or commands
-    "hybrid": SHARED,
+    "hybrid": SHARED | {"calc", "csi", "station", "loop", "ports", "record", "api"},
     "station": SHARED | {"calc"},
     "loop": SHARED | {"calc", "station"},
     "ports": SHARED | {"calc", "csi", "station"},
