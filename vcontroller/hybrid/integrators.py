@@ -4,8 +4,10 @@ Equation of motion of the numerical substructure (docs/model-file.md, "Integrato
 ``M a + C v + K d + r(d) = f(t)``, where ``r`` is the experimental substructure's restoring
 force, known only by imposing a displacement and measuring (``measure``).  Each scheme is
 written once, plainly, as a linear map of its state; ``make_integrator`` turns that map into
-a few precomputed matrices (found by applying the plain step to unit vectors), so a step
-costs one trial, two matrix-vector products and a few vector additions.
+two precomputed matrices (found by applying the plain step to unit vectors) acting on one
+buffer [state, measured force, ground acceleration now and next], so an explicit step costs
+one trial, two matrix-vector products and two small copies (a 164k-step run must take about
+a second).
 
 Schemes (plant-models.md §5.1): central difference (explicit Newmark, beta = 0, gamma = 1/2),
 Chen-Ricles (CR), alpha-OS as OpenSees's ``AlphaOS`` (alpha in [2/3, 1], beta = (2 - alpha)^2/4,
@@ -31,60 +33,59 @@ INTEGRATOR_TYPES: tuple[str, ...] = INTEGRATOR_NAMES
 class Integrator:
     """The state of one scheme on one model; ``start`` once, then ``step`` per model step.
 
-    ``d``, ``v``, ``a`` are the current displacement, velocity and acceleration (views of
-    the state: copy them to keep them), ``t`` the model time, ``trial`` the displacement
-    last imposed through ``measure`` and ``force`` the restoring force it returned.
+    ``d``, ``v``, ``a`` are the current displacement, velocity and acceleration: views of a
+    buffer the next steps overwrite, so copy them to keep them.  ``t`` is the model time,
+    ``trial`` the displacement last imposed through ``measure`` and ``force`` what it returned.
     """
 
     def __init__(self, kind: str, mass: np.ndarray, damping: np.ndarray, stiffness: np.ndarray,
-                 k_experimental: np.ndarray, dt: float, forces: np.ndarray | None,
-                 d0: np.ndarray, v0: np.ndarray, alpha: float = 1.0, rho_inf: float = 1.0,
-                 iterations: int = 1) -> None:
+                 k_experimental: np.ndarray, dt: float, accel: np.ndarray | None,
+                 influence: np.ndarray, d0: np.ndarray, v0: np.ndarray, alpha: float = 1.0,
+                 rho_inf: float = 1.0, iterations: int = 1) -> None:
         self.type = kind
         self.n = n = mass.shape[0]
         self.dt = dt
         self.iterations = iterations if kind == "newmark" else 1
         self._d0 = np.array(d0, dtype=float)
         self._v0 = np.array(v0, dtype=float)
-        self._forces = forces  # (nsteps + 1, n) or None (no external force)
         self._mass, self._damping, self._stiffness = mass, damping, stiffness
         self._minv = np.linalg.inv(mass)
+        self._mi = mass @ np.asarray(influence, dtype=float)  # f = -M i ag
+        self._accel = accel if accel is not None and np.any(accel) else None
         plain = _PLAIN[kind](mass, damping, stiffness, k_experimental, dt, alpha, rho_inf)
         self._plain = plain
         self.size = size = plain.size
-        eye = np.eye(size)
-        zeros_n = np.zeros(n)
-        # the trial: u = P s  (and, for newmark, each further trial from the one before)
-        self._p = np.column_stack([plain.trial(eye[:, j]) for j in range(size)])
-        # s' = T s + Br r + Bf0 f_n + Bf1 f_{n+1}
-        def upd(s: np.ndarray, r: np.ndarray, f0: np.ndarray, f1: np.ndarray) -> np.ndarray:
-            return plain.update(s, plain.trial(s) if kind != "newmark" else None, r, f0, f1)
-        self._t = np.column_stack([upd(eye[:, j], zeros_n, zeros_n, zeros_n)
-                                   for j in range(size)])
-        eye_n = np.eye(n)
-        self._br = np.column_stack([upd(np.zeros(size), eye_n[:, j], zeros_n, zeros_n)
-                                    for j in range(n)])
-        self._bf0 = np.column_stack([upd(np.zeros(size), zeros_n, eye_n[:, j], zeros_n)
-                                     for j in range(n)])
-        self._bf1 = np.column_stack([upd(np.zeros(size), zeros_n, zeros_n, eye_n[:, j])
-                                     for j in range(n)])
-        self._h: np.ndarray | None = None
-        if forces is not None and np.any(forces):
-            self._h = forces[:-1] @ self._bf0.T + forces[1:] @ self._bf1.T
-        if kind == "newmark":
-            # later trials: x_{i+1} = X s + Xx x_i + Xr r_i + Xf f_{n+1}
-            self._xs = np.column_stack([plain.next_trial(eye[:, j], zeros_n, zeros_n, zeros_n)
-                                        for j in range(size)])
-            self._xx = np.column_stack([plain.next_trial(np.zeros(size), eye_n[:, j], zeros_n,
-                                                         zeros_n) for j in range(n)])
-            self._xr = np.column_stack([plain.next_trial(np.zeros(size), zeros_n, eye_n[:, j],
-                                                         zeros_n) for j in range(n)])
-            self._xf = np.column_stack([plain.next_trial(np.zeros(size), zeros_n, zeros_n,
-                                                         eye_n[:, j]) for j in range(n)])
-            # the final state uses the last trial too: s' = T s + Tx x + Br r + Bf f
-            self._tx = np.column_stack([plain.update(np.zeros(size), eye_n[:, j], zeros_n,
-                                                     zeros_n, zeros_n) for j in range(n)])
-        self.s = np.zeros(size)
+        # The buffer z = [s, r, ag_k, ag_k+1]: the trial is u = P z and the next state G z.
+        width = size + n + 2
+        self._rs = slice(size, size + n)
+        self._fs = slice(size + n, width)
+        self._p = np.zeros((n, width))
+        self._g = np.zeros((size, width))
+        eye = np.eye(width)
+        self._newmark = newmark = kind == "newmark"
+        for j in range(width):
+            s, r = eye[j, :size], eye[j, self._rs]
+            f0, f1 = -self._mi * eye[j, size + n], -self._mi * eye[j, size + n + 1]
+            u = plain.trial(s) if j < size else np.zeros(n)
+            self._p[:, j] = u
+            self._g[:, j] = plain.update(s, None if newmark else u, r, f0, f1)
+        if newmark:
+            # later trials x_(i+1) = X z + Xx x_i (z holds the last r), the state G z + Gx x
+            self._x = np.zeros((n, width))
+            self._xx = np.zeros((n, n))
+            self._gx = np.zeros((size, n))
+            zn = np.zeros(n)
+            for j in range(width):
+                s, r = eye[j, :size], eye[j, self._rs]
+                self._x[:, j] = plain.next_trial(s, zn, r, -self._mi * eye[j, size + n + 1])
+            for j in range(n):
+                e = np.eye(n)[:, j]
+                self._xx[:, j] = plain.next_trial(np.zeros(size), e, zn, zn)
+                self._gx[:, j] = plain.update(np.zeros(size), e, zn, zn, zn)
+        self._z = np.zeros(width)
+        self._z_next = np.zeros(width)
+        self._pairs = (None if self._accel is None
+                       else np.column_stack([self._accel[:-1], self._accel[1:]]))
         self.t = 0.0
         self.step_count = 0
         self.trial = np.zeros(n)
@@ -92,48 +93,58 @@ class Integrator:
 
     # -- the state, as the interface names it
     @property
+    def s(self) -> np.ndarray:
+        """The scheme's whole state [d, v, a, extra...] (a view)."""
+        return self._z[: self.size]
+
+    @s.setter
+    def s(self, value: np.ndarray) -> None:
+        self._z[: self.size] = value
+
+    @property
     def d(self) -> np.ndarray:
-        return self.s[: self.n]
+        return self._z[: self.n]
 
     @property
     def v(self) -> np.ndarray:
-        return self.s[self.n : 2 * self.n]
+        return self._z[self.n : 2 * self.n]
 
     @property
     def a(self) -> np.ndarray:
-        return self.s[2 * self.n : 3 * self.n]
-
-    def _f(self, k: int) -> np.ndarray:
-        return self._forces[k] if self._forces is not None else np.zeros(self.n)
+        return self._z[2 * self.n : 3 * self.n]
 
     def start(self, measure: Measure) -> None:
         """Impose the initial displacement and find the initial acceleration from equilibrium."""
         d0, v0 = self._d0, self._v0
-        r0 = np.asarray(measure(d0.copy()), dtype=float)
-        a0 = self._minv @ (self._f(0) - self._damping @ v0 - self._stiffness @ d0 - r0)
-        self.s = self._plain.initial(d0, v0, a0, r0)
+        r0 = np.array(measure(d0.copy()), dtype=float)
+        f0 = -self._mi * self._accel[0] if self._accel is not None else 0.0
+        a0 = self._minv @ (f0 - self._damping @ v0 - self._stiffness @ d0 - r0)
+        self._z[:] = 0.0
+        self._z[: self.size] = self._plain.initial(d0, v0, a0, r0)
         self.trial, self.force = d0.copy(), r0
         self.t = 0.0
         self.step_count = 0
 
     def step(self, measure: Measure) -> None:
         """One model step of dt: one trial (``iterations`` for newmark), then the new state."""
-        s = self.s
+        z = self._z
         k = self.step_count
-        u = self._p @ s
+        u = self._p.dot(z)
         r = measure(u)
-        if self.type == "newmark":
-            f1 = self._f(k + 1)
-            xfix = self._xs @ s + self._xf @ f1
+        z[self._rs] = r
+        if self._pairs is not None:
+            z[self._fs] = self._pairs[k] if k < len(self._pairs) else 0.0
+        nxt = self._z_next
+        if self._newmark:
             for _ in range(self.iterations - 1):
-                u = xfix + self._xx @ u + self._xr @ r
+                u = self._x.dot(z) + self._xx.dot(u)
                 r = measure(u)
-            s = self._t @ s + self._tx @ u + self._br @ r
+                z[self._rs] = r
+            np.dot(self._g, z, out=nxt[: self.size])
+            nxt[: self.size] += self._gx.dot(u)
         else:
-            s = self._t @ s + self._br @ r
-        if self._h is not None:
-            s = s + self._h[k]
-        self.s = s
+            np.dot(self._g, z, out=nxt[: self.size])
+        self._z, self._z_next = nxt, z
         self.trial, self.force = u, r
         self.step_count = k + 1
         self.t = self.step_count * self.dt
@@ -335,9 +346,9 @@ def make_integrator(model: HybridModel, k_experimental: np.ndarray | None = None
     if ke.shape != (n, n):
         raise ValueError(f"k_experimental must be {n} x {n}, got {ke.shape}")
     spec = model.integrator
-    forces = model.external_forces() if model.excitation.accel is not None else None
     return Integrator(spec.type, model.mass, model.damping, model.stiffness, ke, spec.dt,
-                      forces, model.excitation.initial_displacement,
+                      model.excitation.accel, model.excitation.influence,
+                      model.excitation.initial_displacement,
                       model.excitation.initial_velocity, alpha=spec.alpha,
                       rho_inf=spec.rho_inf, iterations=spec.iterations)
 
@@ -361,7 +372,7 @@ def amplification(type: str, omega_dt: float, zeta: float = 0.0, **params: float
     integ = Integrator(type, m, np.array([[2.0 * zeta * omega_dt]]),
                        np.array([[k - ke_true]]),
                        np.array([[ke_true * float(params.get("estimate", 1.0))]]), 1.0, None,
-                       np.zeros(1), np.zeros(1), alpha=float(params.get("alpha", 1.0)),
+                       np.ones(1), np.zeros(1), np.zeros(1), alpha=float(params.get("alpha", 1.0)),
                        rho_inf=float(params.get("rho_inf", 1.0)),
                        iterations=int(params.get("iterations", 1)))
 
@@ -370,7 +381,7 @@ def amplification(type: str, omega_dt: float, zeta: float = 0.0, **params: float
 
     cols = []
     for j in range(integ.size):
-        integ.s = np.eye(integ.size)[:, j].copy()
+        integ.s = np.eye(integ.size)[:, j]
         integ.step_count = 0
         integ.step(measure)
         cols.append(integ.s.copy())
