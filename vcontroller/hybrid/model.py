@@ -233,6 +233,8 @@ def _dotted(path: str, key: str) -> str:
 
 
 def _describe(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
     if isinstance(value, str):
         return show(value)
     if isinstance(value, dict):
