@@ -227,7 +227,7 @@ def test_missing_tables_and_keys_are_named(folder: Path) -> None:
     assert str(err.value).startswith(f"m.toml:{line_of(BASE, '[integrator]')}: key "
                                      "'integrator.dt': required key missing")
     free = BASE.replace('motion = "quake.csv"\n', "").replace("duration = 1.0\n", "")
-    with pytest.raises(ModelError, match="key 'excitation.duration': required without a "
+    with pytest.raises(ModelError, match=r"key 'excitation\.duration': required without a "
                                          "motion"):
         load(free, folder)
     with pytest.raises(ModelError, match="invalid TOML"):
