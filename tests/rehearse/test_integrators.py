@@ -14,7 +14,13 @@ import math
 import numpy as np
 import pytest
 
-from vcontroller.hybrid.integrators import INTEGRATOR_TYPES, Integrator, amplification
+from vcontroller.hybrid.integrators import (
+    INTEGRATOR_TYPES,
+    Integrator,
+    amplification,
+    make_integrator,
+)
+from vcontroller.hybrid.model import load_model_text
 
 
 def principal(amp: np.ndarray) -> tuple[float, float]:
@@ -288,3 +294,34 @@ def test_ground_motion_matches_the_exact_solution_to_second_order() -> None:
 def no_force(u: np.ndarray) -> np.ndarray:
     """A measure callback for a purely numerical model: no experimental force."""
     return np.zeros_like(u)
+
+
+SINGULAR = """\
+[model]
+mass = 1.0
+stiffness = 1.0
+damping = -2.0
+[integrator]
+type = "central-difference"
+dt = 1.0
+[excitation]
+duration = 1.0
+[[experimental]]
+dof = 0
+port_dof = 0
+"""
+
+
+def test_make_integrator_refuses_what_it_cannot_step() -> None:
+    """A singular step matrix (M + dt/2 C = 0 here) or a wrong stiffness estimate is a
+    ValueError naming it, not a numpy error from deep inside."""
+    model = load_model_text(SINGULAR)
+    with pytest.raises(ValueError, match="central-difference: its step matrix is singular"):
+        make_integrator(model)
+    good = load_model_text(SINGULAR.replace("damping = -2.0", "damping = 0.1"))
+    with pytest.raises(ValueError, match=r"k_experimental must be 1 x 1, got \(2, 2\)"):
+        make_integrator(good, np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="k_experimental must be finite"):
+        make_integrator(good, np.array([[np.nan]]))
+    with pytest.raises(ValueError, match="unknown integrator 'leapfrog'"):
+        amplification("leapfrog", 1.0)

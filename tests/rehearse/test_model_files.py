@@ -146,6 +146,8 @@ BAD = [
      "freqs = [1.0, 2.0] } }", "model.damping.rayleigh", "exactly one of", "damping ="),
     ("{ modal = [0.02, 0.02, 0.02] }", "{ rayleigh = { zeta = 0.05, modes = [1, 4] } }",
      "model.damping.rayleigh.modes", "mode 4 out of range 1..3", "damping ="),
+    ("{ modal = [0.02, 0.02, 0.02] }", "[[1.0, 0.5, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]",
+     "model.damping", "not symmetric", "damping ="),
     ('type = "central-difference"', 'type = "central-diference"', "integrator.type",
      "did you mean 'central-difference'?", "type ="),
     ('type = "central-difference"', "type = 3", "integrator.type", "unknown integrator 3",

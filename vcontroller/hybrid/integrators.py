@@ -346,11 +346,17 @@ def make_integrator(model: HybridModel, k_experimental: np.ndarray | None = None
     if ke.shape != (n, n):
         raise ValueError(f"k_experimental must be {n} x {n}, got {ke.shape}")
     spec = model.integrator
-    return Integrator(spec.type, model.mass, model.damping, model.stiffness, ke, spec.dt,
-                      model.excitation.accel, model.excitation.influence,
-                      model.excitation.initial_displacement,
-                      model.excitation.initial_velocity, alpha=spec.alpha,
-                      rho_inf=spec.rho_inf, iterations=spec.iterations)
+    if not np.all(np.isfinite(ke)):
+        raise ValueError("k_experimental must be finite")
+    try:
+        return Integrator(spec.type, model.mass, model.damping, model.stiffness, ke, spec.dt,
+                          model.excitation.accel, model.excitation.influence,
+                          model.excitation.initial_displacement,
+                          model.excitation.initial_velocity, alpha=spec.alpha,
+                          rho_inf=spec.rho_inf, iterations=spec.iterations)
+    except np.linalg.LinAlgError:
+        raise ValueError(f"{spec.type}: its step matrix is singular for this model (mass, "
+                         f"damping, dt and the experimental stiffness estimate)") from None
 
 
 def amplification(type: str, omega_dt: float, zeta: float = 0.0, **params: float) -> np.ndarray:

@@ -404,7 +404,9 @@ class _Builder:
         if value is None:
             return np.zeros((n, n))
         if not isinstance(value, dict):
-            return self.matrix(value, key, n)
+            damping = self.matrix(value, key, n)
+            self.symmetric(damping, key, definite=False)
+            return damping
         tab = self.table(value, key)
         if len(tab) != 1:
             raise self.fail(key, "give one of rayleigh = {...} or modal = [...]"
