@@ -4,10 +4,10 @@ Equation of motion of the numerical substructure (docs/model-file.md, "Integrato
 ``M a + C v + K d + r(d) = f(t)``, where ``r`` is the experimental substructure's restoring
 force, known only by imposing a displacement and measuring (``measure``).  Each scheme is
 written once, plainly, as a linear map of its state; ``make_integrator`` turns that map into
-two precomputed matrices (found by applying the plain step to unit vectors) acting on one
-buffer [state, measured force, ground acceleration now and next], so an explicit step costs
-one trial, two matrix-vector products and two small copies (a 164k-step run must take about
-a second).
+precomputed matrices (found by applying the plain step to unit vectors) acting on one buffer
+[state, trial, measured force, ground acceleration now and next]: an explicit step is one
+trial, two small copies and one matrix-vector product giving the next state and the next
+trial at once (a 164k-step run must take about a second).
 
 Schemes (plant-models.md §5.1): central difference (explicit Newmark, beta = 0, gamma = 1/2),
 Chen-Ricles (CR), alpha-OS as OpenSees's ``AlphaOS`` (alpha in [2/3, 1], beta = (2 - alpha)^2/4,
@@ -55,29 +55,39 @@ class Integrator:
         plain = _PLAIN[kind](mass, damping, stiffness, k_experimental, dt, alpha, rho_inf)
         self._plain = plain
         self.size = size = plain.size
-        # The buffer z = [s, r, ag_k, ag_k+1]: the trial is u = P z and the next state G z.
-        width = size + n + 2
-        self._rs = slice(size, size + n)
-        self._fs = slice(size + n, width)
-        self._p = np.zeros((n, width))
-        self._g = np.zeros((size, width))
+        # The buffer z = [s, u, r, ag_k, ag_k+1]: u = P s is the step's trial, and one product
+        # G z gives the next state and, below it, the next step's trial P G z.
+        width = size + 2 * n + 2
+        self._us = slice(size, size + n)
+        self._rs = slice(size + n, size + 2 * n)
+        self._fs = slice(size + 2 * n, width)
+        self._ps = np.zeros((n, size))
+        g = np.zeros((size, width))
         eye = np.eye(width)
         self._newmark = newmark = kind == "newmark"
+        zn = np.zeros(n)
+        for j in range(size):
+            self._ps[:, j] = plain.trial(eye[j, :size])
         for j in range(width):
             s, r = eye[j, :size], eye[j, self._rs]
-            f0, f1 = -self._mi * eye[j, size + n], -self._mi * eye[j, size + n + 1]
-            u = plain.trial(s) if j < size else np.zeros(n)
-            self._p[:, j] = u
-            self._g[:, j] = plain.update(s, None if newmark else u, r, f0, f1)
+            f0, f1 = -self._mi * eye[j, size + 2 * n], -self._mi * eye[j, size + 2 * n + 1]
+            if newmark:  # the last trial enters through Gx below
+                g[:, j] = plain.update(s, zn, r, f0, f1) if j < size or j >= size + n else 0.0
+            else:  # the trial is P s, already in the s columns
+                g[:, j] = plain.update(s, self._ps @ s, r, f0, f1) if (
+                    j < size or j >= size + n) else 0.0
+        self._g = g
+        self._g_ext = np.vstack([g, self._ps @ g])
         if newmark:
             # later trials x_(i+1) = X z + Xx x_i (z holds the last r), the state G z + Gx x
             self._x = np.zeros((n, width))
             self._xx = np.zeros((n, n))
             self._gx = np.zeros((size, n))
-            zn = np.zeros(n)
             for j in range(width):
+                if self._us.start <= j < self._us.stop:
+                    continue
                 s, r = eye[j, :size], eye[j, self._rs]
-                self._x[:, j] = plain.next_trial(s, zn, r, -self._mi * eye[j, size + n + 1])
+                self._x[:, j] = plain.next_trial(s, zn, r, -self._mi * eye[j, size + 2 * n + 1])
             for j in range(n):
                 e = np.eye(n)[:, j]
                 self._xx[:, j] = plain.next_trial(np.zeros(size), e, zn, zn)
@@ -100,6 +110,7 @@ class Integrator:
     @s.setter
     def s(self, value: np.ndarray) -> None:
         self._z[: self.size] = value
+        self._z[self._us] = self._ps @ self._z[: self.size]
 
     @property
     def d(self) -> np.ndarray:
@@ -120,16 +131,19 @@ class Integrator:
         f0 = -self._mi * self._accel[0] if self._accel is not None else 0.0
         a0 = self._minv @ (f0 - self._damping @ v0 - self._stiffness @ d0 - r0)
         self._z[:] = 0.0
-        self._z[: self.size] = self._plain.initial(d0, v0, a0, r0)
+        self.s = self._plain.initial(d0, v0, a0, r0)
         self.trial, self.force = d0.copy(), r0
         self.t = 0.0
         self.step_count = 0
 
     def step(self, measure: Measure) -> None:
-        """One model step of dt: one trial (``iterations`` for newmark), then the new state."""
+        """One model step of dt: one trial (``iterations`` for newmark), then the new state.
+
+        ``measure`` gets a view of the integrator's buffer: it must copy the trial to keep it.
+        """
         z = self._z
         k = self.step_count
-        u = self._p.dot(z)
+        u = z[self._us]
         r = measure(u)
         z[self._rs] = r
         if self._pairs is not None:
@@ -140,10 +154,12 @@ class Integrator:
                 u = self._x.dot(z) + self._xx.dot(u)
                 r = measure(u)
                 z[self._rs] = r
-            np.dot(self._g, z, out=nxt[: self.size])
-            nxt[: self.size] += self._gx.dot(u)
+            top = nxt[: self.size]
+            np.dot(self._g, z, out=top)
+            top += self._gx.dot(u)
+            nxt[self._us] = self._ps.dot(top)
         else:
-            np.dot(self._g, z, out=nxt[: self.size])
+            np.dot(self._g_ext, z, out=nxt[: self.size + self.n])
         self._z, self._z_next = nxt, z
         self.trial, self.force = u, r
         self.step_count = k + 1
