@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from vcontroller.hybrid.integrators import make_integrator
 from vcontroller.hybrid.model import ModelError, load_model, load_model_text
 from vcontroller.station.config import load_station
 
@@ -133,7 +134,7 @@ BAD = [
      "not positive definite", "mass ="),
     ("[0.0, 0.0, 1.0]]\n", "[0.0, 1.0]]\n", "model.mass", "not square", "mass ="),
     ("mass = [[2.0, 0.0, 0.0]", "mass = [[2.0, true, 0.0]", "model.mass",
-     "expected finite numbers, got true", "mass ="),
+     "expected finite numbers (|x| <= 1e+100), got true", "mass ="),
     ("stiffness = [[300.0, -100.0, 0.0], [-100.0, 200.0, -100.0], [0.0, -100.0, 100.0]]",
      "stiffness = [[300.0, -100.0], [-100.0, 200.0]]", "model.stiffness", "expected 3 x 3",
      "stiffness ="),
@@ -328,3 +329,36 @@ def test_the_two_storey_example_against_the_ideal_station() -> None:
     assert m.reference.stiffness[0, 0] == pytest.approx(
         k_station * e.length_factor / e.force_factor, rel=1e-12)
     assert m.excitation.initial_displacement.tolist() == [0.005, 0.010]
+
+
+VALUES = ["0", "-1", "1e400", "nan", '"x"', "true", "[]", "[[]]", "[1.0]", "[[1.0, 2.0]]",
+          "{}", "{ modal = 1 }", '{ rayleigh = { zeta = "a" } }', "[[1e308, 0], [0, 1e308]]",
+          "[0.0, 0.0, 0.0]", "[[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]",
+          '"../../../etc/passwd"', '"\\u0000"', "1.5", "3", "100000000000"]
+
+
+def test_any_value_at_any_key_is_a_model_error_or_loads(folder: Path) -> None:
+    """Every key of the base file set to each value of a hostile pool: a ModelError naming
+    the key, or a model whose integrator builds (or a ValueError saying why) and steps;
+    never another exception (bad input never crashes the caller)."""
+    keys = [line.split("=")[0].strip() for line in BASE.splitlines()
+            if "=" in line and not line.startswith("[")]
+    lines = BASE.splitlines()
+    for i, line in enumerate(lines):
+        if "=" not in line or line.startswith("["):
+            continue
+        key = line.split("=")[0].strip()
+        for value in VALUES:
+            text = "\n".join([*lines[:i], f"{key} = {value}", *lines[i + 1:]]) + "\n"
+            try:
+                model = load(text, folder)
+            except ModelError as exc:
+                assert str(exc).startswith("m.toml"), exc
+                continue
+            try:  # what loads also builds, or says why not
+                integ = make_integrator(model)
+            except ValueError:
+                continue
+            integ.start(np.zeros_like)
+            integ.step(np.zeros_like)
+    assert len(keys) > 15

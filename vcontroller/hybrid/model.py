@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from vcontroller.station.overrides import Name, parse_override
+from vcontroller.station.schema import shown_key
 from vcontroller.station.toml_lines import key_lines, line_of
 from vcontroller.text import did_you_mean, show
 
@@ -54,6 +55,7 @@ _KEYS: dict[str, tuple[str, ...]] = {
     "reference": ("mass", "damping", "stiffness"),
 }
 MAX_DOFS = 1000  # a numerical substructure for a rehearsal: dense matrices, solved per step
+MAX_VALUE = 1e100  # no physical entry is larger; beyond, dt^2 K and friends overflow
 MAX_STEPS = 50_000_000  # steps of one run (a 40 s record at 4096 Hz is 164k)
 G_IN = {"m": 9.80665, "mm": 9806.65, "cm": 980.665, "in": 386.08858, "ft": 32.174049}
 
@@ -195,11 +197,12 @@ def load_model_text(text: str, base_dir: str | Path = ".", name: str = "<model>"
 def _apply_overrides(raw: dict, overrides: Sequence[str]) -> dict[str, str]:
     """Set each ``KEY=VALUE`` in the parsed file; returns dotted key -> ``--set`` text."""
     origins: dict[str, str] = {}
-    for given in overrides:
+    for raw_text in overrides:
+        given = shown_key(raw_text, 400)  # as messages show it
         try:
-            parts, value = parse_override(given)
+            parts, value = parse_override(raw_text)
         except ValueError as exc:
-            raise ModelError(str(exc)) from None
+            raise ModelError(shown_key(str(exc), 600)) from None
         node: Any = raw
         shown: list[str] = []
         for depth, part in enumerate(parts):
@@ -263,11 +266,12 @@ class _Builder:
         origin = next((o for p, o in self.origins.items()
                        if key == p or key.startswith(p + ".") or key.startswith(p + "[")
                        or p.startswith(key + ".") or p.startswith(key + "[")), None)
+        shown = shown_key(key)
         if origin is not None:
-            return ModelError(f"{origin}: key '{key}': {why}")
+            return ModelError(f"{origin}: key '{shown}': {why}")
         line = line_of(self.lines, key)
         where = f"{self.name}:{line}" if line else self.name
-        return ModelError(f"{where}: key '{key}': {why}")
+        return ModelError(f"{where}: key '{shown}': {why}")
 
     def table(self, value: Any, path: str, kind: str | None = None,
               required: tuple[str, ...] = ()) -> dict:
@@ -313,8 +317,8 @@ class _Builder:
         if len(value) != n:
             raise self.fail(key, f"expected {n} values (one per model DOF), got {len(value)}")
         arr = np.array(value, dtype=float)
-        if not np.all(np.isfinite(arr)):
-            raise self.fail(key, "values must be finite")
+        if not np.all(np.isfinite(arr)) or np.any(np.abs(arr) > MAX_VALUE):
+            raise self.fail(key, f"values must be finite (|x| <= {MAX_VALUE:g})")
         return arr
 
     def matrix(self, value: Any, key: str, n: int | None = None) -> np.ndarray:
@@ -332,24 +336,25 @@ class _Builder:
                 raise self.fail(key, f"not square: row {i} has {len(row)} values, "
                                      f"there are {size} rows")
             for x in row:
-                if not _is_num(x) or not math.isfinite(x):
-                    raise self.fail(key, f"row {i}: expected finite numbers, got "
-                                         f"{_describe(x)}")
+                if not _is_num(x) or not math.isfinite(x) or abs(x) > MAX_VALUE:
+                    raise self.fail(key, f"row {i}: expected finite numbers (|x| <= "
+                                         f"{MAX_VALUE:g}), got {_describe(x)}")
         if n is not None and size != n:
             raise self.fail(key, f"is {size} x {size}; expected {n} x {n}")
         return np.array(value, dtype=float)
 
     def symmetric(self, m: np.ndarray, key: str, *, definite: bool) -> None:
         scale = float(np.max(np.abs(m))) or 1.0
-        if np.max(np.abs(m - m.T)) > 1e-9 * scale:
-            i, j = np.unravel_index(np.argmax(np.abs(m - m.T)), m.shape)
+        unit = m / scale  # compared at unit scale (no overflow near the float limit)
+        if np.max(np.abs(unit - unit.T)) > 1e-9:
+            i, j = np.unravel_index(np.argmax(np.abs(unit - unit.T)), m.shape)
             raise self.fail(key, f"not symmetric: [{i}][{j}] = {m[i, j]:g} but "
                                  f"[{j}][{i}] = {m[j, i]:g}")
         if definite:
             try:
-                np.linalg.cholesky(0.5 * (m + m.T))
+                np.linalg.cholesky(0.5 * (unit + unit.T))
             except np.linalg.LinAlgError:
-                low = float(np.min(np.linalg.eigvalsh(0.5 * (m + m.T))))
+                low = scale * float(np.min(np.linalg.eigvalsh(0.5 * (unit + unit.T))))
                 raise self.fail(key, f"not positive definite (smallest eigenvalue "
                                      f"{low:g})") from None
 
