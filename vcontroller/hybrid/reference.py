@@ -58,10 +58,10 @@ def state_space_response(mass: np.ndarray, damping: np.ndarray, stiffness: np.nd
         q = np.empty((steps, 2 * n), dtype=complex)
         q0 = inv @ x0
         for i in range(2 * n):
-            # q_{k+1} = lam q_k + h_k, with q_0 from the initial state
-            forced = lfilter([1.0], [1.0, -lam[i]], q_drive[:, i])
+            # q_{k+1} = lam q_k + h_k from q_0: the filter's state before h_0 is lam q_0
             q[0, i] = q0[i]
-            q[1:, i] = forced + q0[i] * lam[i] ** np.arange(1, steps)
+            q[1:, i] = lfilter([1.0], [1.0, -lam[i]], q_drive[:, i],
+                               zi=[lam[i] * q0[i]])[0]
         x = (q @ vec.T).real
     else:  # a defective (e.g. critically damped) phi: step it directly
         x = np.empty((steps, 2 * n))
