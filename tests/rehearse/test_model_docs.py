@@ -93,3 +93,15 @@ def test_the_example_error_is_second_order() -> None:
         assert ref is not None
         errors.append(float(np.max(np.abs(np.array(out) - ref["displacement"]))))
     assert errors[0] / errors[1] == pytest.approx(100, rel=0.05)
+
+
+@pytest.mark.parametrize("estimate", [1.0, 1.5, 3.0])
+@pytest.mark.parametrize("passes", [1, 2, 3, 5])
+def test_newmark_with_an_overestimated_stiffness_is_unconditionally_stable(
+        estimate: float, passes: int) -> None:
+    """The page: unconditional when K_e >= the true stiffness (radius <= 1 over Om)."""
+    for om in np.geomspace(1e-2, 1e4, 40):
+        lam = np.linalg.eigvals(amplification("newmark", float(om), estimate=estimate,
+                                              iterations=passes))
+        # entries up to Om^2 = 1e8: eigenvalue rounding ~1e-8 relative
+        assert np.max(np.abs(lam)) <= 1 + 1e-6

@@ -576,7 +576,7 @@ def _modes(mass: np.ndarray, stiffness: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 
 def _read_csv(text: str) -> tuple[np.ndarray, np.ndarray]:
-    """Two columns time, accel; '#' comments and one header line are skipped."""
+    """Two columns time, accel; "#" comments and header lines before the numbers skipped."""
     times, values = [], []
     for lineno, raw in enumerate(text.splitlines(), start=1):
         line = raw.split("#", 1)[0].strip()
