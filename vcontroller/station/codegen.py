@@ -34,6 +34,7 @@ from vcontroller.calc.compiler import CalcUnit
 from vcontroller.calc.diagnostics import DiagnosticBag, Span
 from vcontroller.calc.runtime import NoiseSource, helper_namespace
 from vcontroller.calc.values import py_literal
+from vcontroller.station.compensator import CompensatorCode
 from vcontroller.station.config import StationConfig
 from vcontroller.station.layout import (
     CHANNEL_FIELDS,
@@ -173,6 +174,8 @@ class TickGenerator:
         self.notes: dict[int, str] = {}  # line index -> comment
         self.spans: dict[int, tuple[int, Span]] = {}
         self.h = Names(HSM_PREFIX, HSM_FIELDS)
+        self.comp = (CompensatorCode(self, self.cfg.compensator)
+                     if any(ch.compensator for ch in self.channels) else None)
 
     def state_var(self, ident: str, value: Any, note: str = "") -> str:
         return self.state.add(ident, value, note)
@@ -428,6 +431,11 @@ class TickGenerator:
         sv(n.ti, 0, "table segment")
         sv(n.trep, bool(cmd.repeat), "table repeats")
         sv(n.eg, cmd.gain, "external command gain")
+        if any(md.open_loop for md in c.modes):
+            sv(n.ol, m.open_loop, "the active mode is open loop")
+            sv(n.olg, m.gain, "open-loop gain (V per unit of command)")
+        if ch.compensator and self.comp is not None:
+            self.comp.state(ch)
 
     def feedback_expr(self, ch: ChannelInfo, sg: dict[str, str]) -> str:
         n = Names(ch.prefix, CHANNEL_FIELDS)
@@ -507,20 +515,38 @@ class TickGenerator:
         out = sg[c.output]
         e(t, "# PIDF on the active control mode's feedback -> valve Output")
         e(t, f"{n.fb} = {fb}")
-        e(t, f"{n.e} = {cmd} - {n.fb}")
+        loop_cmd = cmd  # what the loop closes on: the command, or the compensated command
+        if ch.compensated:
+            cc = sg[ch.compensated]
+            if ch.compensator and self.comp is not None:
+                self.comp.emit(t, ch, cmd, n.fb, cc, sg.get(ch.force or ""),
+                               [sg[x] for x in ch.comp_signals])
+                loop_cmd = cc
+            else:
+                e(t, f"{cc} = {cmd}")
+        e(t, f"{n.e} = {loop_cmd} - {n.fb}")
         e(t, f"{sg[c.error_signal]} = {n.e}")
-        e(t, f"if {n.fb} != {n.fb}:")  # INVALID feedback: valve at null, loop frozen
+        if any(md.open_loop for md in c.modes):
+            e(t, f"if {n.ol}:")  # open loop: Output = gain x command, no feedback, no PIDF
+            e(t + 1, f"{out} = {n.pol} * ({n.olg} * {loop_cmd}) + {n.bal}")
+            e(t + 1, f"if {out} > {VALVE_LIMIT!r}:")
+            e(t + 2, f"{out} = {VALVE_LIMIT!r}")
+            e(t + 1, f"elif {out} < {-VALVE_LIMIT!r}:")
+            e(t + 2, f"{out} = {-VALVE_LIMIT!r}")
+            e(t, f"elif {n.fb} != {n.fb}:")
+        else:
+            e(t, f"if {n.fb} != {n.fb}:")  # INVALID feedback: valve at null, loop frozen
         e(t + 1, f"{out} = {n.bal}")
         e(t, "else:")
         t2 = t + 1
         e(t2, f"if {n.first}:")
         e(t2 + 1, f"{n.fbp} = {n.fb}")
-        e(t2 + 1, f"{n.cmdp} = {cmd}")
+        e(t2 + 1, f"{n.cmdp} = {loop_cmd}")
         e(t2 + 1, f"{n.first} = False")
         e(t2, f"{n.u} = {n.P} * {n.e} + {n.i} - {n.D} * (({n.fb} - {n.fbp}) * {rate!r}) + "
-              f"{n.F} * (({cmd} - {n.cmdp}) * {rate!r})")
+              f"{n.F} * (({loop_cmd} - {n.cmdp}) * {rate!r})")
         e(t2, f"{n.fbp} = {n.fb}")
-        e(t2, f"{n.cmdp} = {cmd}")
+        e(t2, f"{n.cmdp} = {loop_cmd}")
         e(t2, f"if {n.I} and {h.p} > 0.0:")  # integrate only with hydraulic pressure
         e(t2 + 1, f"_it = {n.i} + {n.I} * {n.e} * {dt!r}")
         e(t2 + 1, f"_ut = {n.u} + (_it - {n.i})")

@@ -347,6 +347,11 @@ class StationRuntime:
         self.set(p + L.CH_MODE, j)
         for k in ("P", "I", "D", "F"):
             self.set(p + k, getattr(m, k))
+        if p + L.CH_OPEN_LOOP in self.ix:
+            self.set(p + L.CH_OPEN_LOOP, m.open_loop)
+            self.set(p + L.CH_OPEN_GAIN, m.gain)
+        if p + "kf" in self.ix:  # a compensator starts again from the new command
+            self.set(p + "kf", True)
         self.set(p + L.CH_FILTERED, m.lowpass > 0)
         self.set(p + L.CH_ALPHA, 1.0 - math.exp(-2.0 * math.pi * m.lowpass / self.system_rate)
                  if m.lowpass > 0 else 1.0)

@@ -22,10 +22,12 @@ from vcontroller.text import did_you_mean, show
 __all__ = [
     "ACTIONS",
     "COMMAND_TYPES",
+    "COMPENSATOR_TYPES",
     "HSM_STATES",
     "IDENTITY",
     "MAX_NAME",
     "MAX_PATH",
+    "MODE_TYPES",
     "NO_DEFAULT",
     "PROTOCOLS",
     "SCHEMA",
@@ -106,6 +108,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "record": Key("table:record"),
         "ports": Key("tables:port"),
         "console": Key("table:console"),
+        "compensator": Key("table:compensator"),
+        "actuator": Key("table:actuator"),
     },
     "station": {
         "name": Key("str", True, doc="the station's name"),
@@ -141,6 +145,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "mode": {
         "name": Key("str", True, doc="the control mode's name"),
         "feedback": Key("str", True, doc="the feedback signal of this mode"),
+        "type": Key("str", default="closed loop",
+                    doc='"closed loop" (PIDF on the feedback) or "open loop" (Output = '
+                    "gain x command, no feedback control)"),
+        "gain": Key("num", unit="V/{feedback}",
+                    doc="open loop: valve Output per unit of command"),
         "P": Key("num", default=0.0, unit="V/{feedback}", doc="proportional gain, on the error"),
         "I": Key("num", default=0.0, unit="V/({feedback} s)",
                  doc=f"integral gain, on the error (anti-windup at +-{VALVE_LIMIT:g} V)"),
@@ -238,6 +247,49 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "bind": Key("str", doc="address the console listens on"),
     },
 }
+
+# The [compensator] table (docs/compensation.md): one law for every control channel a hybrid
+# port drives, between the port's ramp output and the PIDF.
+SCHEMA["compensator"] = {
+    "type": Key("str", default="none",
+                doc="none | polynomial | inverse | ats | feedforward | benchmark | force-rate"),
+    "delay": Key("num", default=0.0, unit="s",
+                 doc="the delay to compensate (polynomial: extrapolation time; inverse: "
+                 "alpha = 1 + delay x rate; ats: a1 = delay at start)"),
+    "order": Key("int", default=3, doc="polynomial: order of the Lagrange extrapolation, 1-3"),
+    "alpha": Key("num", unit="ticks",
+                 doc="inverse: the first-order model's alpha >= 1 (default 1 + delay x rate)"),
+    "adaptive": Key("bool", default=False,
+                    doc="inverse: adapt alpha from the tracking indicator (PI law)"),
+    "kp": Key("num", default=0.0, unit="1/{command}^2",
+              doc="adaptive inverse: alpha per unit of tracking indicator"),
+    "ki": Key("num", default=0.0, unit="1/({command}^2 s)",
+              doc="adaptive inverse: alpha per unit of tracking indicator integral"),
+    "alpha_min": Key("num", default=1.0, unit="ticks", doc="adaptive inverse: lowest alpha"),
+    "alpha_max": Key("num", unit="ticks",
+                     doc="adaptive inverse: highest alpha (default 1 + 0.1 s x rate)"),
+    "a0": Key("num", default=1.0, doc="feedforward: coefficient of the command"),
+    "a1": Key("num", default=0.0, unit="s", doc="feedforward: coefficient of its rate"),
+    "a2": Key("num", default=0.0, unit="s^2", doc="feedforward: coefficient of its 2nd rate"),
+    "a3": Key("num", default=0.0, unit="s^3", doc="feedforward: coefficient of its 3rd rate"),
+    "window": Key("num", default=1.0, unit="s", doc="ats: least-squares window"),
+    "update": Key("int", default=16, unit="ticks", doc="ats: ticks between updates"),
+    "threshold": Key("num", default=0.254, unit="{command}",
+                     doc="ats: adapt only while |feedback| exceeds it (0.01 in)"),
+    "gain": Key("num", default=0.0, unit="{command} s/{force}",
+                doc="force-rate: command added per unit of force rate"),
+    "cutoff": Key("num", default=20.0, unit="Hz",
+                  doc="force-rate: low-pass of the force rate; ats: Butterworth of the "
+                  "derivatives (0: off)"),
+}
+SCHEMA["actuator"] = {
+    "delay": Key("num", default=0.0, unit="s",
+                 doc='pure delay between command and achieved displacement (plant scripts '
+                 'read it as "@actuator.delay")'),
+}
+COMPENSATOR_TYPES = ("none", "polynomial", "inverse", "ats", "feedforward", "benchmark",
+                     "force-rate")
+MODE_TYPES = ("closed loop", "open loop")
 
 # The key that names an entry of an array of tables, so ``--set`` can address it by name.
 IDENTITY: dict[str, str] = {

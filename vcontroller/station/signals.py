@@ -10,7 +10,7 @@ is reported at once with its ``file:line: key``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from vcontroller.calc import CalcResult, compile_source, read_script
@@ -81,6 +81,10 @@ class ChannelInfo:
     cfg: ChannelCfg
     prefix: str
     mode_feedback: list[str]  # signal name per mode
+    compensated: str = ""  # "<ch> Compensated Command" when the channel has one
+    compensator: bool = False  # the station's [compensator] acts on it (a port drives it)
+    force: str | None = None  # the port DOF's force signal (force-rate reads it)
+    comp_signals: list[str] = field(default_factory=list)  # the law's inner values
 
 
 
@@ -196,6 +200,7 @@ class SignalCollector:
                         setattr(sig, k, val)
             self.channels.append(ChannelInfo(i, ch, channel_prefix(i),
                                              [m.feedback for m in ch.modes]))
+        self.compensator_signals()
         for s in cfg.sensors:
             existed = s.signal in self.signals
             sig = self.add_signal(s.signal, f"sensor {s.key}", f"{s.key}.signal")
@@ -241,6 +246,39 @@ class SignalCollector:
             raise StationBuildError(self.problems, self.render_bags(), self.bags)
         self.order = self.dependency_order()
         return self
+
+    def compensator_signals(self) -> None:
+        """"<ch> Compensated Command" (and the law's inner values) of each channel a port
+        drives when a compensator runs; also of a channel whose compensated command the
+        station reads (stations/ideal.toml's actuators do), then equal to its command."""
+        from vcontroller.station.compensator import compensated_signal, extra_signals
+
+        cfg = self.cfg
+        comp = cfg.compensator
+        driven = set(cfg.compensated_channels()) if comp.active else set()
+        read = {x for c in cfg.calculated for x in c.bind.values() if isinstance(x, str)}
+        read |= {s.input for s in cfg.sensors} | {lim.signal for lim in cfg.limits}
+        read |= set(cfg.record.signals or ())
+        forces = {d.channel: d.force for p in cfg.ports for d in p.dofs}
+        for info in self.channels:
+            name = compensated_signal(info.cfg.name)
+            if info.cfg.name not in driven and name not in read:
+                continue
+            cmd = self.signals[info.cfg.command_signal]
+            sig = self.add_signal(name, f'control channel "{info.cfg.name}"',
+                                  f"channels[{info.index}].name")
+            sig.dimension, sig.unit = cmd.dimension, cmd.unit
+            info.compensated = name
+            if info.cfg.name not in driven:
+                continue
+            info.compensator = True
+            info.force = forces.get(info.cfg.name)
+            fsig = self.signals.get(info.force or "")
+            for extra, dim, unit in extra_signals(info.cfg.name, comp, cmd.unit,
+                                                  fsig.unit if fsig else ""):
+                xs = self.add_signal(extra, f'control channel "{info.cfg.name}"', "compensator")
+                xs.dimension, xs.unit = dim, unit
+                info.comp_signals.append(extra)
 
     def where(self, key: str) -> str:
         """``file:line: key`` for a dotted key of the station file."""

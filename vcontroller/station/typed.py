@@ -20,17 +20,25 @@ from vcontroller.station.layout import DEFAULT_OPERATION_BUDGET
 from vcontroller.station.schema import (
     ACTIONS,
     COMMAND_TYPES,
+    COMPENSATOR_TYPES,
     HSM_STATES,
+    MODE_TYPES,
     PROTOCOLS,
     WAVEFORMS,
     Validator,
     is_num,
 )
+from vcontroller.text import did_you_mean
+
+MAX_DELAY = 60.0  # s: the longest delay a compensator or actuator.delay takes
+MAX_WINDOW = 1 << 20  # ticks in the ats window
 
 __all__ = [
+    "ActuatorCfg",
     "CalcCfg",
     "ChannelCfg",
     "CommandCfg",
+    "CompensatorCfg",
     "ConsoleCfg",
     "DofCfg",
     "HydraulicsCfg",
@@ -67,6 +75,12 @@ class ModeCfg:
     D: float = 0.0
     F: float = 0.0
     lowpass: float = 0.0  # forward-loop filter corner, Hz; 0 = off
+    type: str = "closed loop"  # or "open loop": Output = gain x command, no PIDF
+    gain: float = 0.0  # open loop: V per unit of command
+
+    @property
+    def open_loop(self) -> bool:
+        return self.type == "open loop"
 
 
 @dataclass(slots=True)
@@ -193,6 +207,36 @@ class ConsoleCfg:
 
 
 @dataclass(slots=True)
+class CompensatorCfg:
+    """The [compensator] table (docs/compensation.md); ``alpha``/``alpha_max`` resolved."""
+
+    type: str = "none"
+    delay: float = 0.0
+    order: int = 3
+    alpha: float = 1.0
+    adaptive: bool = False
+    kp: float = 0.0
+    ki: float = 0.0
+    alpha_min: float = 1.0
+    alpha_max: float = 1.0
+    a: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
+    window: float = 1.0
+    update: int = 16
+    threshold: float = 0.254
+    gain: float = 0.0
+    cutoff: float = 20.0
+
+    @property
+    def active(self) -> bool:
+        return self.type != "none"
+
+
+@dataclass(slots=True)
+class ActuatorCfg:
+    delay: float = 0.0  # s, read by plant scripts as "@actuator.delay"
+
+
+@dataclass(slots=True)
 class StationConfig:
     path: Path
     text: str
@@ -211,7 +255,13 @@ class StationConfig:
     record: RecordCfg = field(default_factory=RecordCfg)
     ports: list[PortCfg] = field(default_factory=list)
     console: ConsoleCfg = field(default_factory=ConsoleCfg)
+    compensator: CompensatorCfg = field(default_factory=CompensatorCfg)
+    actuator: ActuatorCfg = field(default_factory=ActuatorCfg)
     raw: dict = field(default_factory=dict)
+
+    def compensated_channels(self) -> list[str]:
+        """The control channels a hybrid port drives, in port order (each once)."""
+        return list(dict.fromkeys(d.channel for p in self.ports for d in p.dofs))
 
 
 def _get(d: dict, key: str, default: Any) -> Any:
@@ -260,8 +310,11 @@ def build_config(raw: dict, path: Path, text: str, v: Validator) -> StationConfi
             left_out.add(c["name"])
             continue
         modes = [ModeCfg(m["name"], m["feedback"], _get(m, "P", 0.0), _get(m, "I", 0.0),
-                         _get(m, "D", 0.0), _get(m, "F", 0.0), _get(m, "lowpass", 0.0))
+                         _get(m, "D", 0.0), _get(m, "F", 0.0), _get(m, "lowpass", 0.0),
+                         m.get("type", "closed loop"), _get(m, "gain", 0.0))
                  for m in c["modes"]]
+        for j, (m, given) in enumerate(zip(modes, c["modes"], strict=True)):
+            _check_mode(m, given, f"{key}.modes[{j}]", v)
         if not modes:
             v.error(f"{key}.modes", "a control channel needs at least one control mode")
             continue
@@ -394,7 +447,95 @@ def build_config(raw: dict, path: Path, text: str, v: Validator) -> StationConfi
 
     con = raw.get("console", {})
     cfg.console = ConsoleCfg(con.get("tcp"), con.get("serial"), con.get("bind", "127.0.0.1"))
+    cfg.compensator = _compensator(raw.get("compensator", {}), rate, v)
+    cfg.actuator = _actuator(raw, rate, v)
     return cfg
+
+
+def _check_mode(m: ModeCfg, given: dict, key: str, v: Validator) -> None:
+    """An open-loop mode has a gain and no PIDF; a closed-loop mode no open-loop gain."""
+    if m.type not in MODE_TYPES:
+        hint = did_you_mean(m.type, MODE_TYPES, quote='"')
+        v.error(f"{key}.type", f'unknown control mode type "{m.type}"'
+                + (f" ({hint})" if hint else "") + '; types: "closed loop", "open loop"')
+        return
+    if m.open_loop:
+        if "gain" not in given:
+            v.error(key, 'an "open loop" mode needs a gain (V per unit of command)')
+        for k in ("P", "I", "D", "F", "lowpass"):
+            if k in given:
+                v.error(f"{key}.{k}", 'an "open loop" mode has no PIDF: give only its gain')
+    elif "gain" in given:
+        v.error(f"{key}.gain", 'only an "open loop" mode has a gain (set type = "open loop")')
+
+
+def _compensator(c: dict, rate: int, v: Validator) -> CompensatorCfg:
+    """The typed [compensator]; every value out of its range is reported with its key."""
+    k = "compensator"
+    comp = CompensatorCfg(type=c.get("type", "none"))
+    if comp.type not in COMPENSATOR_TYPES:
+        hint = did_you_mean(comp.type, COMPENSATOR_TYPES, quote='"')
+        v.error(f"{k}.type", f'unknown compensator type "{comp.type}"'
+                + (f" ({hint})" if hint else "") + f"; types: {', '.join(COMPENSATOR_TYPES)}")
+    comp.delay = _get(c, "delay", 0.0)
+    if comp.delay < 0:
+        v.error(f"{k}.delay", f"must not be negative, got {comp.delay:g} s")
+    elif comp.delay > MAX_DELAY:
+        v.error(f"{k}.delay", f"at most {MAX_DELAY:g} s, got {comp.delay:g} s")
+    comp.order = c.get("order", 3)
+    if not 1 <= comp.order <= 3:
+        v.error(f"{k}.order", f"the polynomial order is 1, 2 or 3, got {comp.order}")
+    ticks = max(comp.delay, 0.0) * rate if rate > 0 else 0.0
+    comp.alpha = _get(c, "alpha", 1.0 + ticks)
+    if not comp.alpha >= 1.0:
+        v.error(f"{k}.alpha", f"must be at least 1 (1: no compensation), got {comp.alpha:g}")
+    comp.adaptive = c.get("adaptive", False)
+    comp.kp, comp.ki = _get(c, "kp", 0.0), _get(c, "ki", 0.0)
+    comp.alpha_min = _get(c, "alpha_min", 1.0)
+    comp.alpha_max = _get(c, "alpha_max", 1.0 + 0.1 * rate)
+    if comp.alpha_min < 1.0:
+        v.error(f"{k}.alpha_min", f"must be at least 1, got {comp.alpha_min:g}")
+    if comp.alpha_max < comp.alpha_min:
+        v.error(f"{k}.alpha_max", f"must be at least alpha_min ({comp.alpha_min:g}), got "
+                f"{comp.alpha_max:g}")
+    elif comp.adaptive and not comp.alpha_min <= comp.alpha <= comp.alpha_max:
+        v.error(f"{k}.alpha", f"{comp.alpha:g} is outside [alpha_min, alpha_max] = "
+                f"[{comp.alpha_min:g}, {comp.alpha_max:g}]")
+    comp.a = tuple(_get(c, f"a{j}", 1.0 if j == 0 else 0.0) for j in range(4))
+    comp.window = _get(c, "window", 1.0)
+    comp.update = c.get("update", 16)
+    if rate > 0 and not 8 <= comp.window * rate <= MAX_WINDOW:
+        v.error(f"{k}.window", f"must span 8 to {MAX_WINDOW} ticks, got {comp.window:g} s")
+    if comp.update < 1:
+        v.error(f"{k}.update", f"must be at least 1 tick, got {comp.update}")
+    comp.threshold = _get(c, "threshold", 0.254)
+    if comp.threshold < 0:
+        v.error(f"{k}.threshold", "must not be negative")
+    comp.gain = _get(c, "gain", 0.0)
+    comp.cutoff = _get(c, "cutoff", 20.0)
+    if comp.cutoff < 0:
+        v.error(f"{k}.cutoff", "must not be negative (0: no filter)")
+    elif rate > 0 and comp.cutoff >= rate / 2:
+        v.error(f"{k}.cutoff", f"must be below the Nyquist frequency ({rate / 2:g} Hz)")
+    return comp
+
+
+def _actuator(raw: dict, rate: int, v: Validator) -> ActuatorCfg:
+    """[actuator] delay: checked, and refused where no plant script reads it."""
+    a = raw.get("actuator", {})
+    act = ActuatorCfg(_get(a, "delay", 0.0))
+    if act.delay < 0:
+        v.error("actuator.delay", f"must not be negative, got {act.delay:g} s")
+    elif act.delay > MAX_DELAY:
+        v.error("actuator.delay", f"at most {MAX_DELAY:g} s, got {act.delay:g} s")
+    if "delay" in a:
+        read = any(isinstance(x, str) and x.split(":")[0] == "@actuator.delay"
+                   for c in raw.get("calculated", []) for x in c.get("params", {}).values())
+        if not read:
+            v.error("actuator.delay", 'no calculation of this station reads it (a plant '
+                    'script takes it as a parameter = "@actuator.delay", as stations/'
+                    "ideal.toml does)")
+    return act
 
 
 _MODEL_DIMENSIONS = {"length": ("Length", "Angle"), "force": ("Force", "Torque")}
