@@ -108,7 +108,7 @@ def tustin_lead(rate: float) -> tuple[float, float, float]:
 
 def _solve3(m: list[list[float]], r: list[float]) -> list[float] | None:
     """Gaussian elimination with partial pivoting; None when singular or not finite."""
-    a = [row[:] + [r[i]] for i, row in enumerate(m)]
+    a = [[*row, r[i]] for i, row in enumerate(m)]
     for col in range(3):
         piv = max(range(col, 3), key=lambda i: abs(a[i][col]))
         if not abs(a[piv][col]) > 0.0:

@@ -142,7 +142,8 @@ class _Lister:
                               None)
             self.table("channel", ch, parts, skip=("name",), command=command_fb)
             for m, mparts in self.entries("mode", modes, [*parts, "modes"]):
-                self.table("mode", m, mparts, skip=("name",), feedback=m.get("feedback"))
+                pidf = ("P", "I", "D", "F", "lowpass") if m.get("type") == "open loop" else ()
+                self.table("mode", m, mparts, skip=("name", *pidf), feedback=m.get("feedback"))
             if isinstance(ch.get("command"), dict):
                 self.table("command", ch["command"], [*parts, "command"], defaults=False,
                            command=command_fb)
@@ -155,6 +156,20 @@ class _Lister:
             self.table("port", p, parts)
             for d, dparts in self.entries("dof", p.get("dofs"), [*parts, "dofs"]):
                 self.table("dof", d, dparts, skip=("channel",))
+        first = next(iter(self.cfg.compensated_channels()), None)
+        ch = next((c for c in self.cfg.channels if c.name == first), None)
+        fb = next((m.feedback for m in ch.modes if m.name == ch.mode), None) if ch else None
+        force = next((d.force for p in self.cfg.ports for d in p.dofs), None)
+        if first is not None:  # a compensator acts on the channels a port drives
+            node = raw.get("compensator", {})
+            self.table("compensator", node, ["compensator"], command=fb, force=force)
+            comp = self.cfg.compensator
+            for key, value in (("alpha", comp.alpha), ("alpha_max", comp.alpha_max)):
+                if key not in node:  # defaults that follow other keys, as resolved
+                    spec = SCHEMA["compensator"][key]
+                    self.add(["compensator", key], value, spec.unit, spec.doc, default=True)
+        if isinstance(raw.get("actuator"), dict):  # only where a plant script reads it
+            self.table("actuator", raw["actuator"], ["actuator"])
         self.table("record", raw.get("record", {}), ["record"])
         self.table("console", raw.get("console", {}), ["console"])
         return self.out

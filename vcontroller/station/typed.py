@@ -448,6 +448,9 @@ def build_config(raw: dict, path: Path, text: str, v: Validator) -> StationConfi
     con = raw.get("console", {})
     cfg.console = ConsoleCfg(con.get("tcp"), con.get("serial"), con.get("bind", "127.0.0.1"))
     cfg.compensator = _compensator(raw.get("compensator", {}), rate, v)
+    if cfg.compensator.active and not cfg.compensated_channels():
+        v.error("compensator.type", "a compensator acts on the control channels a hybrid "
+                "port drives, and no [[ports.dofs]] names one")
     cfg.actuator = _actuator(raw, rate, v)
     return cfg
 

@@ -425,6 +425,10 @@ def tune(path: str | Path, channel: str, *, mode: str | None = None,
         raise TuneError(f'control channel "{channel}" has no control mode "{mode}"')
     before = lp.Gains(m.P, m.I, m.D, m.F, m.lowpass)
     name = m.name
+    if m.open_loop:
+        raise TuneError(f'control channel "{channel}" in "{name}" is an open-loop mode '
+                        "(Output = gain x command): it runs open loop (nothing closes a loop "
+                        "to tune)")
     if before.P == 0 and before.I == 0 and before.D == 0:
         raise TuneError(f'control channel "{channel}" in "{name}" has P, I and D all 0: '
                         "it runs open loop (nothing closes a loop to tune)")
