@@ -289,7 +289,9 @@ class CompensatorCode:
         """Chen & Ricles (2010): alpha = alpha0 + kp TI + ki integral(TI), bounded.
 
         TI (Mercan & Ricles 2007, plant-models.md §3.2) compares the command one tick back
-        with the feedback read now (its response), so a loop without lag gives TI = 0.
+        with the feedback read now (its response), so a loop without lag gives TI = 0.  Its
+        sign is taken so that a lagging actuator gives TI > 0 (the area the synchronisation
+        subspace plot encloses, x_t dx_m - x_m dx_t summed), and alpha then grows.
         """
         e, comp = self.gen.emit, self.comp
         dt = 1.0 / self.rate
@@ -298,8 +300,8 @@ class CompensatorCode:
         e(t + 1, f"{k.kfb} = {fb}")
         e(t + 1, f"{k.kf} = False")
         e(t, f"if {fb} == {fb} and {k.kfb} == {k.kfb}:")  # INVALID feedback: no adaptation
-        e(t + 1, f"{k.kti} += 0.5 * ({fb} + {k.kfb}) * ({k.kx1} - {k.kx2}) - 0.5 * ({k.kx1} + "
-                 f"{k.kx2}) * ({fb} - {k.kfb})")
+        e(t + 1, f"{k.kti} += 0.5 * ({k.kx1} + {k.kx2}) * ({fb} - {k.kfb}) - 0.5 * ({fb} + "
+                 f"{k.kfb}) * ({k.kx1} - {k.kx2})")
         e(t + 1, f"_cin = {k.kin} + {k.kti} * {_lit(dt)}")
         e(t + 1, f"_cal = {_lit(comp.alpha)} + {_lit(comp.kp)} * {k.kti} + {_lit(comp.ki)} * _cin")
         e(t + 1, f"if _cal > {_lit(comp.alpha_max)}:")
