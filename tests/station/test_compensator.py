@@ -14,7 +14,7 @@ import shlex
 
 import numpy as np
 import pytest
-from station_helpers import ROOT, STATIONS, Log, record, run_cli
+from station_helpers import ROOT, STATIONS, Log, make_runtime, record, run_cli, sine_phasor
 
 from vcontroller.station.build import build_station
 from vcontroller.station.compensator import (
@@ -234,6 +234,29 @@ def test_benchmark_lead_frequency_response_is_tustins_of_the_continuous_lead(tmp
     assert abs(h - g) <= abs(g_warped - g) + 1e-6 * abs(g)  # within the warping error
     b0, b1, a1 = tustin_lead(rate)
     assert (b0 + b1) / (1 + a1) == pytest.approx(1.0, rel=1e-12)  # DC gain 1
+
+
+def test_the_benchmark_lead_before_the_pi_takes_its_phase_lead_off_the_loop_delay():
+    """The benchmark station at 2 Hz: the PI alone tracks with about 10 ms of delay
+    (plant-models.md §1.5: 10.4 ms), and the lead before it removes exactly the lead's own
+    phase (5.8 ms at 2 Hz), leaving about 4.4 ms; the amplitude stays within 1 %."""
+    f, rate = 2.0, 4096
+    delays = []
+    for sets in ([], ["compensator.type=benchmark"]):
+        rt = make_runtime(STATIONS / "rths-benchmark-2020.toml", [
+            *sets, 'channels[0].command={type="cyclic", amplitude=2.0, frequency=2.0}'])
+        rt.start()
+        rec = record(rt, 3 * rate)
+        t = rec["Time"][rate:]
+        h = (sine_phasor(rec["True Displacement"][rate:], t, f)
+             / sine_phasor(rec["Actuator Command"][rate:], t, f))
+        assert abs(h) == pytest.approx(1.0, abs=0.01)
+        delays.append(-math.atan2(h.imag, h.real) / (2 * math.pi * f))
+    b, c = BENCHMARK_LEAD
+    w = 2 * math.pi * f
+    lead = math.atan2(b * w, c) - math.atan2(w, c)  # the phase G_T adds at 2 Hz
+    assert delays[0] == pytest.approx(10.2e-3, abs=0.5e-3)
+    assert delays[0] - delays[1] == pytest.approx(lead / w, abs=0.05e-3)
 
 
 # ----------------------------------------------------------------- force-rate

@@ -107,6 +107,7 @@ def test_the_benchmark_in_direct_mode_has_the_benchmark_plants_dc_gain():
     quantisation does not change the drive; the sensor noise (0.016 mm) averages out."""
     step = 524 * 1000.0 * 2.0 ** -18  # 1.9989 mm
     rt = make_runtime(BENCH, ['channels[0].mode="Direct"'])
+    rt.start()
     rt.set_setpoint("Actuator", step)
     rec = record(rt, 3 * 4096)
     late = slice(2 * 4096, None)
