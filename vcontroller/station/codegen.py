@@ -431,9 +431,8 @@ class TickGenerator:
         sv(n.ti, 0, "table segment")
         sv(n.trep, bool(cmd.repeat), "table repeats")
         sv(n.eg, cmd.gain, "external command gain")
-        if any(md.open_loop for md in c.modes):
-            sv(n.ol, m.open_loop, "the active mode is open loop")
-            sv(n.olg, m.gain, "open-loop gain (V per unit of command)")
+        sv(n.ol, m.open_loop, "the active mode is open loop")
+        sv(n.olg, m.gain, "open-loop gain (V per unit of command)")
         if ch.compensator and self.comp is not None:
             self.comp.state(ch)
 

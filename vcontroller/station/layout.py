@@ -139,7 +139,7 @@ CH_TABLE_VALUES = "tv"
 CH_TABLE_INDEX = "ti"
 CH_TABLE_REPEAT = "trep"
 CH_EXTERNAL_GAIN = "eg"
-CH_OPEN_LOOP = "ol"  # the active mode is open loop (only a channel with an open-loop mode)
+CH_OPEN_LOOP = "ol"  # the active mode is open loop (read only where a mode is)
 CH_OPEN_GAIN = "olg"  # its gain, V per unit of command
 
 # a channel's ramp slots as the runtime keeps their indices (ramp() is on every trial's path);

@@ -347,9 +347,8 @@ class StationRuntime:
         self.set(p + L.CH_MODE, j)
         for k in ("P", "I", "D", "F"):
             self.set(p + k, getattr(m, k))
-        if p + L.CH_OPEN_LOOP in self.ix:
-            self.set(p + L.CH_OPEN_LOOP, m.open_loop)
-            self.set(p + L.CH_OPEN_GAIN, m.gain)
+        self.set(p + L.CH_OPEN_LOOP, m.open_loop)
+        self.set(p + L.CH_OPEN_GAIN, m.gain)
         if p + "kf" in self.ix:  # a compensator starts again from the new command
             self.set(p + "kf", True)
         self.set(p + L.CH_FILTERED, m.lowpass > 0)
