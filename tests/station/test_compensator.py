@@ -143,6 +143,41 @@ def test_zero_delay_compensators_pass_the_command_through_exactly(tmp_path):
         assert np.all(np.isfinite(rec["DOF 1 Displacement"]))
 
 
+def test_the_compensator_acts_on_the_ramps_a_hybrid_port_makes():
+    """runtime.ramp is what a port's trial calls: its ramp output is the compensator's input,
+    and once the ramp holds, the compensated command is the command again."""
+    delay = 4 / RATE
+    rt = StationRuntime(build_station(load_station(IDEAL, [
+        "compensator.type=polynomial", "compensator.order=1", f"compensator.delay={delay!r}",
+        f"actuator.delay={delay!r}"])), log=Log())
+    rt.start()
+    rt.ramp({"DOF 1": 8.0}, 16 / RATE)
+    rec = record(rt, 64)
+    cmd, comp, disp = (rec[f"DOF 1 {s}"] for s in ("Command", "Compensated Command",
+                                                    "Displacement"))
+    assert np.allclose(comp[2:15], cmd[2:15] + 4 * 0.5, rtol=0, atol=1e-12)  # 0.5 mm a tick
+    assert np.allclose(disp[6:16], cmd[6:16], rtol=0, atol=1e-12)  # on the ramp: no lag
+    assert np.all(comp[24:] == 8.0) and np.all(disp[32:] == 8.0)
+
+
+def test_a_control_mode_change_restarts_the_compensator_without_a_jump():
+    """The benchmark station moving under its PI with a polynomial compensator, switched to
+    its open-loop "Direct" mode: the command restarts at the feedback (bumpless) and the
+    compensator from that command, so the first compensated command is the command itself."""
+    rt = make_runtime(STATIONS / "rths-benchmark-2020.toml", [
+        'channels[0].command={type="cyclic", amplitude=2.0, frequency=2.0}',
+        "compensator.type=polynomial", "compensator.delay=0.01"])
+    rt.start()
+    rt.run(4096 // 3)
+    assert rt.get("c0_kf") is False
+    rt.set_control_mode("Actuator", "Direct")
+    assert rt.get("c0_kf") is True
+    rec = record(rt, 3)
+    assert rec["Actuator Compensated Command"][0] == rec["Actuator Command"][0]
+    assert rec["Actuator Output"][0] == pytest.approx(0.1 * rec["Actuator Command"][0],
+                                                      abs=1e-12)
+
+
 # ----------------------------------------------------------------- inverse (Chen & Ricles)
 def test_inverse_compensation_inverts_the_first_order_actuator_model(tmp_path):
     fc = 10.0
