@@ -29,6 +29,7 @@ __all__ = [
     "ATS_RATES",
     "BENCHMARK_LEAD",
     "COMP_FIELDS",
+    "COMP_FIRST",
     "CompensatorCode",
     "ats_update",
     "compensated_signal",
@@ -46,6 +47,7 @@ ATS_RATES = (2.0, 0.05, 0.001)
 ATS_RIDGE = 1e-6  # relative pull toward the current estimate: a direction the window does not
 # excite (a sine makes x and its 2nd rate collinear) keeps its value instead of drifting
 BUTTER_ORDER = 6
+COMP_FIRST = "kf"  # the field a control-mode change sets to start the law again
 
 COMP_FIELDS = frozenset({
     "kf",  # first tick of the compensator: histories start at the command

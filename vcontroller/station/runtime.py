@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from vcontroller.log import log_stderr
 from vcontroller.station import layout as L
 from vcontroller.station.codegen import StationProgram
+from vcontroller.station.compensator import COMP_FIRST
 from vcontroller.station.control import (
     ChannelInfo,
     LimitInfo,
@@ -349,8 +350,8 @@ class StationRuntime:
             self.set(p + k, getattr(m, k))
         self.set(p + L.CH_OPEN_LOOP, m.open_loop)
         self.set(p + L.CH_OPEN_GAIN, m.gain)
-        if p + "kf" in self.ix:  # a compensator starts again from the new command
-            self.set(p + "kf", True)
+        if p + COMP_FIRST in self.ix:  # a compensator starts again from the new command
+            self.set(p + COMP_FIRST, True)
         self.set(p + L.CH_FILTERED, m.lowpass > 0)
         self.set(p + L.CH_ALPHA, 1.0 - math.exp(-2.0 * math.pi * m.lowpass / self.system_rate)
                  if m.lowpass > 0 else 1.0)
