@@ -45,6 +45,7 @@ from vcontroller.ports.base import (
 )
 from vcontroller.ports.transport import (
     Hub,
+    InProcessConnection,
     TcpConnection,
     TcpListener,
     peer_text,
@@ -338,7 +339,9 @@ class _Client:
 class HybridPort:
     """A genericClient, ShadowSite or GenericTCP port of the station (TCP, or UDP)."""
 
-    def __init__(self, hub: Hub, station, cfg: PortCfg, log: Callable[[str], None]):
+    def __init__(self, hub: Hub, station, cfg: PortCfg, log: Callable[[str], None], *,
+                 listen: bool = True):
+        """``listen=False``: no socket; clients come through ``connect_in_process``."""
         self.hub = hub
         self.station = station
         self.cfg = cfg
@@ -357,7 +360,10 @@ class HybridPort:
         self._hsm = station.reader(["HSM High", "Interlock"]) if self.gated else None
         kind = "udp" if cfg.udp else "tcp"
         make_session(cfg.protocol, cfg.udp)  # an unknown protocol or transport: ValueError
-        if cfg.udp:
+        if not listen:
+            self.port = 0
+            kind = "in-process"
+        elif cfg.udp:
             self.sock = udp_socket(cfg.bind, cfg.port)
             self.port = self.sock.getsockname()[1]
             hub.register(self.sock, selectors.EVENT_READ, self._datagram)
@@ -365,12 +371,14 @@ class HybridPort:
         else:
             self.listener = TcpListener(hub, cfg.bind, cfg.port, cfg.protocol, self._accept)
             self.port = self.listener.port
-        self.label = f"port {self.port} ({cfg.protocol}/{kind})"
+        self.label = (f"port {self.port} ({cfg.protocol}/{kind})" if listen
+                      else f"in-process port ({cfg.protocol})")
         hub.pollers.append(self.poll)
         for d in cfg.dofs:  # the port commands these channels from now on, not their programs
             if hasattr(station, "take_command"):
                 station.take_command(d.channel)
-        log(f"{self.label}: listening on {cfg.bind}:{self.port}, {len(cfg.dofs)} DOF map: "
+        where = f"listening on {cfg.bind}:{self.port}" if listen else "in process"
+        log(f"{self.label}: {where}, {len(cfg.dofs)} DOF map: "
             + ", ".join(f'"{d.channel}"' for d in cfg.dofs))
 
     def ready(self, client: _Client) -> bool:
@@ -410,6 +418,16 @@ class HybridPort:
             self.log(f"{self.label}: {peer_text(addr)} refused: {MAX_CONNECTIONS} connections "
                      "are open already")
             return
+        self._connect(lambda on_data, on_close: TcpConnection(
+            self.hub, sock, addr, self.label, on_data, on_close))
+
+    def connect_in_process(self, peer: str = "in-process") -> InProcessConnection:
+        """A client in this process (a rehearsal's model): the same session as a TCP
+        client's, on a null-modem connection (transport.InProcessConnection)."""
+        return self._connect(lambda on_data, on_close: InProcessConnection(
+            peer, on_data, on_close))
+
+    def _connect(self, make: Callable) -> TcpConnection | InProcessConnection:
         self.connections += 1
         session = make_session(self.cfg.protocol)
         holder: dict[str, _Client] = {}
@@ -433,12 +451,13 @@ class HybridPort:
             self.log(f"{self.label}: {conn.peer} closed: {reason}; channels hold their last "
                      "command")
 
-        conn = TcpConnection(self.hub, sock, addr, self.label, on_data, on_close)
+        conn = make(on_data, on_close)
         client = _Client(self, conn.peer, session, conn.send, conn.close)
         holder["c"] = client
         self.clients[conn] = client
         self.log(f"{self.label}: {conn.peer} connected")
         self.station.notify(f"{self.label}: {conn.peer} connected")
+        return conn
 
     # ----- UDP
     def _datagram(self, mask: int) -> None:

@@ -21,6 +21,7 @@ from vcontroller.log import log_stderr
 __all__ = [
     "MAX_PENDING_OUT",
     "Hub",
+    "InProcessConnection",
     "PortInUseError",
     "TcpConnection",
     "TcpListener",
@@ -301,6 +302,43 @@ class TcpConnection:
         self.hub.unregister(self.sock)
         with contextlib.suppress(OSError):
             self.sock.close()
+        self.on_close(self, reason)
+
+
+class InProcessConnection:
+    """A null-modem connection: the client is code in this process (a rehearsal's model,
+    docs/rehearsal.md), not a socket.
+
+    It has ``TcpConnection``'s interface towards the port (``peer``, ``send``, ``close``,
+    the ``on_data``/``on_close`` callbacks), so the port's session sees exactly the bytes a
+    TCP client would send.  The client side writes with ``write`` (delivered at once, in
+    this thread) and finds the port's replies in ``out``, which it empties itself.
+    """
+
+    def __init__(self, peer: str, on_data: Callable[[InProcessConnection, bytes], None],
+                 on_close: Callable[[InProcessConnection, str], None]):
+        self.peer = peer
+        self.on_data = on_data
+        self.on_close = on_close
+        self.out = bytearray()  # replies not yet taken by the client
+        self.closed = False
+        self.reason = ""  # why the port closed the connection
+
+    def write(self, data: bytes | bytearray) -> None:
+        """The client sends ``data`` (the port handles it before this returns)."""
+        if not self.closed:
+            self.on_data(self, data)
+
+    def send(self, data: bytes) -> None:
+        """The port replies."""
+        if not self.closed:
+            self.out += data
+
+    def close(self, reason: str) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        self.reason = reason
         self.on_close(self, reason)
 
 

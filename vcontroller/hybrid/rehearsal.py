@@ -1,0 +1,437 @@
+"""A rehearsal: a numerical model coupled to the station in this process (docs/rehearsal.md).
+
+The model talks to the station through the same genericClient port session a TCP client
+uses: ``GenericClientElement`` encodes exactly the messages OpenSees's ``genericClient``
+element sends (wire-protocols.md §2: the 44-byte sizes ID, then ``dataSize`` float64 per
+message, slot 0 the command code, one send buffer whose trial slots every message carries)
+and decodes its replies as the element does.  In a rehearsal its bytes go to the station's
+``HybridPort`` over a null-modem connection (ports/transport.InProcessConnection) instead of
+a socket, and the station's clock is stepped until the reply is complete; over TCP the same
+element class talks to ``vcontroller run`` and gives the same history to the last bit.
+
+Per model step, station time advances by ``dt × time_scale``: the port ramps each trial over
+that time (its ramp time is set to it) and the force is the one measured at the ramp's end.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from vcontroller.hybrid.verdict import Verdict
+from vcontroller.ports.base import (
+    COMMIT,
+    DEFAULT_DATA_SIZE,
+    DIE,
+    GET_FORCE,
+    GET_K_INIT,
+    GET_MASS,
+    ID_STRUCT,
+    SET_TRIAL,
+)
+
+if TYPE_CHECKING:
+    from vcontroller.api import Station
+    from vcontroller.hybrid.model import HybridModel
+
+__all__ = ["GenericClientElement", "Rehearsal", "RehearsalError", "rehearse"]
+
+_D = struct.Struct("<d")
+
+
+class RehearsalError(ValueError):
+    """The model and the station do not fit together (bad input: exit status 1)."""
+
+
+class _Stop(Exception):
+    """The rehearsal ends before its last step (the verdict says why)."""
+
+
+class GenericClientElement:
+    """The client side of a genericClient session, byte for byte as OpenSees's element.
+
+    ``send(bytes)`` delivers bytes to the server; ``recv(nbytes)`` returns exactly that many
+    bytes of reply.  The element keeps one send buffer of ``dataSize`` doubles and overwrites
+    slot 0 with each command code, so every message carries the latest trial (§2.4).  A trial
+    and the ``getForce`` that follows it go out in one write, as Nagle sends them.
+    """
+
+    def __init__(self, n: int, send: Callable[[bytes], Any], recv: Callable[[int], bytes],
+                 data_size: int = DEFAULT_DATA_SIZE) -> None:
+        self.n = n
+        self.data_size = max(data_size, 1 + 3 * n + 1, n * n)  # GenericClient.cpp:1061
+        self.nbytes = 8 * self.data_size
+        self.send = send
+        self.recv = recv
+        self._slots = struct.Struct(f"<{1 + 3 * n + 1}d")  # cmd, d, v, a, t
+        self._buf = bytearray(self.nbytes)
+        self._pair = bytearray(2 * self.nbytes)  # [3 | trial] [10 | trial]
+        self._force = struct.Struct(f"<{n}d")
+        self.messages = 0
+
+    def setup(self) -> None:
+        """Connect: the sizes ID, then the trial the element sends when it is created
+        (t = 0, zero state: wire-protocols.md §5.10)."""
+        n = self.n
+        self.send(ID_STRUCT.pack(n, n, n, 0, 1, 0, 0, 0, n, 0, self.data_size))
+        self.trial((0.0,) * n, (0.0,) * n, (0.0,) * n, 0.0)
+
+    def trial(self, d: Sequence[float], v: Sequence[float], a: Sequence[float],
+              t: float) -> None:
+        """setTrialResponse (3): no reply."""
+        self._slots.pack_into(self._buf, 0, SET_TRIAL, *d, *v, *a, t)
+        self.messages += 1
+        self.send(self._buf)
+
+    def trial_force(self, d: Sequence[float], v: Sequence[float], a: Sequence[float],
+                    t: float) -> tuple[float, ...]:
+        """setTrialResponse (3) then getForce (10): the resisting forces at the trial."""
+        pair, pack = self._pair, self._slots.pack_into
+        pack(pair, 0, SET_TRIAL, *d, *v, *a, t)
+        pack(pair, self.nbytes, GET_FORCE, *d, *v, *a, t)
+        self._buf[:] = pair[self.nbytes:]
+        self.messages += 2
+        self.send(pair)
+        return self._force.unpack_from(self.recv(self.nbytes))
+
+    def _code(self, code: int) -> None:
+        _D.pack_into(self._buf, 0, float(code))
+        self.messages += 1
+        self.send(self._buf)
+
+    def force(self) -> tuple[float, ...]:
+        """getForce (10) at the last trial."""
+        self._code(GET_FORCE)
+        return self._force.unpack_from(self.recv(self.nbytes))
+
+    def matrix(self, code: int) -> np.ndarray:
+        """getInitialStiff (12), getTangentStiff (13), getDamp (14), getMass (15): n×n,
+        column-major on the wire."""
+        self._code(code)
+        n = self.n
+        values = struct.unpack_from(f"<{n * n}d", self.recv(self.nbytes))
+        return np.array(values, dtype=float).reshape(n, n).T.copy()
+
+    def commit(self) -> None:
+        """commitState (5): no reply."""
+        self._code(COMMIT)
+
+    def die(self) -> None:
+        """DIE (99), as the element's destructor sends it: no reply."""
+        self._code(DIE)
+
+
+@dataclass
+class Rehearsal:
+    """What a finished rehearsal returns.
+
+    ``history`` holds one row per model step (step 0 is the initial state): ``time`` (model
+    s), ``station_time`` (s), ``displacement`` (every model DOF, model units), and per
+    experimental DOF ``command``, ``measured`` (displacement) and ``force``, in the station's
+    units.  ``summary`` is the ``--summary`` document, ``lines`` the human summary.
+    """
+
+    summary: dict
+    history: dict[str, np.ndarray]
+    lines: list[str]
+    exit_status: int
+    dof_names: list[str]  # the experimental DOFs' names (their control channels)
+    units: dict[str, str]  # "model_length", "station_length", "station_force"
+    verdict: Verdict
+    result: Any = None  # the station loop's RunResult
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+class _Link:
+    """The client's end of the null-modem connection: replies come once the station has run
+    the ticks the trial's ramp needs (the fast clock's rule, loop/runner.py)."""
+
+    def __init__(self, rt, port, conn, advance: Callable[[int], None],
+                 held: Callable[[], None]) -> None:
+        self.rt = rt
+        self.port = port
+        self.conn = conn
+        self.out = conn.out
+        self.write = conn.write
+        self.advance = advance
+        self.held = held
+        self.pending = rt.pending_ticks
+        self.poll = port.poll
+
+    def send(self, data: bytes | bytearray) -> None:
+        self.write(data)
+
+    def recv(self, nbytes: int) -> bytes:
+        out = self.out
+        while len(out) < nbytes:
+            if self.conn.closed:
+                raise _Stop(f"the port closed the connection: {self.conn.reason}")
+            need = self.pending()
+            if not need:
+                self.held()  # raises _Stop
+            self.advance(need)
+            self.poll()
+        data = bytes(out[:nbytes])
+        del out[:nbytes]
+        return data
+
+
+def _port_cfg(rt, model: HybridModel):
+    """The station's first hybrid port, its DOFs in the model's experimental order with the
+    model's factors where it gives them, ramping each trial over one model step."""
+    ports = [p for p in rt.cfg.ports if p.protocol != "csi"]
+    if not ports:
+        raise RehearsalError(f"{rt.cfg.path}: the station has no hybrid [[ports]] entry; a "
+                             "rehearsal needs its DOF map (docs/station-file.md)")
+    base = ports[0]
+    if not model.experimental:
+        raise RehearsalError("the model has no [[experimental]] DOF: nothing for the station "
+                             "to carry")
+    dofs = []
+    for i, e in enumerate(model.experimental):
+        if not 0 <= e.port_dof < len(base.dofs):
+            raise RehearsalError(f"experimental[{i}].port_dof = {e.port_dof}: the station's "
+                                 f"port maps {len(base.dofs)} DOF(s) (0 to "
+                                 f"{len(base.dofs) - 1})")
+        d = base.dofs[e.port_dof]
+        dofs.append(replace(
+            d, length_factor=d.length_factor if e.length_factor is None else e.length_factor,
+            force_factor=d.force_factor if e.force_factor is None else e.force_factor))
+    spec = model.integrator
+    ramp = spec.dt * spec.time_scale
+    return replace(base, protocol="genericclient", udp=False, ramp_time=ramp, dofs=dofs)
+
+
+def _expand(k_exp: np.ndarray, idx: Sequence[int], n: int) -> np.ndarray:
+    full = np.zeros((n, n))
+    full[np.ix_(idx, idx)] = k_exp
+    return full
+
+
+def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
+             log: Callable[[str], None] | None = None, record: str | None = None,
+             strategy: str = "sleep-spin", command_line: str | None = None,
+             profile: bool = False) -> Rehearsal:
+    """Run ``model`` against ``station`` in this process, to the end or to the verdict's stop.
+
+    Parameters
+    ----------
+    station : vcontroller.Station
+        Built, not served; its start-up hydraulics come up in the first ticks.
+    model : HybridModel
+        The numerical substructure (vcontroller.hybrid.model).
+    clock : str
+        ``"fast"``: station time advances only as the model asks; ``"realtime"``: each tick
+        waits for its wall-clock deadline (``strategy`` as ``vcontroller run``'s).
+    log : callable, optional
+        The rehearsal's own lines (default: the station's log).
+    record : str, optional
+        Record the station to this HDF5 file meanwhile (every row kept).
+    profile : bool
+        Time the integrator, the session and the station ticks apart (``timings``).
+
+    Returns
+    -------
+    Rehearsal
+        Summary, history, human summary lines, the exit status (0, 3 for a station fault).
+
+    Raises
+    ------
+    RehearsalError
+        The model does not fit the station (DOF map, sizes).
+    """
+    from vcontroller.api import report
+    from vcontroller.hybrid.integrators import make_integrator
+    from vcontroller.loop.runner import _Driver
+    from vcontroller.loop.watch import GrowthWatch
+    from vcontroller.ports.server import HybridPort
+    from vcontroller.ports.transport import Hub
+
+    if clock not in ("fast", "realtime"):
+        raise RehearsalError(f'clock must be "fast" or "realtime", not "{clock}"')
+    rt = station.runtime
+    say = log or rt.log
+    pcfg = _port_cfg(rt, model)
+    spec = model.integrator
+    rate = rt.system_rate
+    ticks_per_step = max(1, round(pcfg.ramp_time * rate))
+    if abs(ticks_per_step - pcfg.ramp_time * rate) > 1e-6 * ticks_per_step:
+        say(f"rehearsal: dt x time_scale = {pcfg.ramp_time:g} s is not a whole number of "
+            f"ticks at {rate} Hz: each step takes {ticks_per_step} tick(s) "
+            f"({ticks_per_step / rate:g} s of station time)")
+    n, exp = model.n, model.experimental
+    idx = [e.dof for e in exp]
+    if len(set(idx)) != len(idx) or not all(0 <= i < n for i in idx):
+        raise RehearsalError(f"[[experimental]] dof values {idx} must be distinct model DOFs "
+                             f"0 to {n - 1}")
+    k = len(exp)
+    names = [d.channel for d in pcfg.dofs]
+    sig = rt.program.signals
+    units = {"model_length": model.units.get("length", ""),
+             "station_length": sig[pcfg.dofs[0].displacement].unit,
+             "station_force": sig[pcfg.dofs[0].force].unit}
+    bounds = []  # a trial beyond its channel's feedback full scale diverged (model units)
+    for d in pcfg.dofs:
+        lo, hi = rt.full_scale(rt.active_feedback(d.channel))
+        bounds.append(min(abs(lo), abs(hi)) / abs(d.length_factor))
+
+    recorder = None
+    if record:
+        recorder = station.start_recording(record, on_full="wait", command_line=command_line)
+    hub = Hub(log=rt.log)
+    watch = GrowthWatch(rt, rt.log)
+    drive = _Driver(rt, watch)
+    verdict = Verdict(names)
+    timings = {"ticks": 0.0, "session": 0.0, "integrator": 0.0}
+    rclock = None
+    if clock == "realtime":
+        from vcontroller.loop.clocks import RealtimeClock
+
+        rclock = RealtimeClock(rate, strategy)
+    done_ticks = [0]
+
+    def advance(need: int) -> None:
+        if rclock is None:
+            drive.advance(need, split=False)
+            return
+        for _ in range(need):
+            j = done_ticks[0]
+            if j == 0:
+                rclock.start()
+                rclock.stats.add(0)
+            else:
+                due = rclock.deadline(j)
+                rclock.stats.add(rclock.wait(due) - due)
+            drive.advance(1, split=False)
+            done_ticks[0] = j + 1
+
+    if profile:
+        plain_advance = advance
+
+        def advance(need: int) -> None:  # noqa: F811  (the timed variant)
+            t0 = time.perf_counter()
+            plain_advance(need)
+            timings["ticks"] += time.perf_counter() - t0
+
+    now = [0.0]  # model time of the trial being computed
+
+    def held() -> None:
+        if rt.interlocks():
+            why = "interlock: " + "; ".join(rt.interlocks())
+        elif rt.program_state() != "run":
+            trips = [f'"{lim.signal}" {lim.kind} limit {lim.value:g} -> {lim.action}'
+                     for lim in rt.limits() if lim.tripped]
+            why = f"the program is {rt.program_state()}" + (
+                " (" + "; ".join(trips) + ")" if trips else "")
+        else:
+            why = f"the station is not ready (HSM {rt.hsm_state()})"
+        verdict.station_stopped(now[0], f"the station stopped the test: {why}")
+        raise _Stop(why)
+
+    port = HybridPort(hub, rt, pcfg, rt.log, listen=False)
+    conn = port.connect_in_process("rehearsal")
+    link = _Link(rt, port, conn, advance, held)
+    elem = GenericClientElement(k, link.send, link.recv)
+
+    nsteps = model.nsteps
+    rows = nsteps + 1
+    T = np.full(rows, np.nan)
+    ST = np.full(rows, np.nan)
+    D = np.full((rows, n), np.nan)
+    SIG = np.full((rows, 3 * k), np.nan)  # command, measured, force per experimental DOF
+    read = rt.reader([rt.channel(c).cfg.command_signal for c in names]
+                     + [d.displacement for d in pcfg.dofs] + [d.force for d in pcfg.dofs])
+    ix = np.array(idx)
+    zeros_k = (0.0,) * k
+    dt = spec.dt
+    integ = None
+    stopped_by = "end"
+    step = 0
+    trips0 = rt.trip_count
+    wall0 = time.perf_counter()
+    try:
+        elem.setup()
+        elem.matrix(GET_MASS)  # the analysis asks once (§2.6); no station time
+        k_exp = None
+        if model.reference is not None:
+            k_exp = _expand(np.asarray(model.reference.stiffness, dtype=float), idx, n)
+        elif rt.cfg.specimen.stiffness is not None:
+            k_exp = _expand(elem.matrix(GET_K_INIT), idx, n)
+        integ = make_integrator(model, k_experimental=k_exp)
+
+        def measure(d: np.ndarray) -> np.ndarray:
+            trial = d[ix].tolist()
+            t = now[0]
+            if not verdict.check_trial(t, trial, bounds):
+                raise _Stop("diverged")
+            v, a = integ.v, integ.a
+            q = elem.trial_force(trial, v[ix].tolist() if v is not None else zeros_k,
+                                 a[ix].tolist() if a is not None else zeros_k, t)
+            if not verdict.check_force(t, q):
+                raise _Stop("diverged")
+            f = np.zeros(n)
+            f[ix] = q
+            return f
+
+        if profile:
+            plain_measure = measure
+
+            def measure(d: np.ndarray) -> np.ndarray:  # noqa: F811  (the timed variant)
+                t0 = time.perf_counter()
+                try:
+                    return plain_measure(d)
+                finally:
+                    timings["session"] += time.perf_counter() - t0
+
+        integ.start(measure)
+        T[0], ST[0], D[0], SIG[0] = integ.t, rt.time(), integ.d, read()
+        seen = watch.episodes
+        for step in range(1, nsteps + 1):
+            now[0] = step * dt
+            integ.step(measure)
+            T[step] = integ.t
+            ST[step] = rt.tick / rate
+            D[step] = integ.d
+            SIG[step] = read()
+            elem.commit()
+            if watch.episodes != seen:
+                seen = watch.episodes
+                verdict.note_growth(integ.t, watch)
+        elem.die()
+    except _Stop as exc:
+        stopped_by = str(exc)
+        step -= 1  # the step in progress did not finish
+    finally:
+        wall = time.perf_counter() - wall0
+        if not conn.closed:
+            conn.close("peer closed the connection")
+        hub.close()
+        recording_error = station.stop_recording() if recorder is not None else None
+    done = max(0, step) + 1 if integ is not None and not math.isnan(T[0]) else 0
+    result = drive.result(rt.tick, wall, stopped_by, None)
+    rep = report(rt, clock, result, record, recorder, recording_error)
+    if profile:
+        timings["session"] -= timings["ticks"]
+        timings["integrator"] = wall - timings["session"] - timings["ticks"]
+        timings["wall"] = wall
+    history = {"time": T[:done], "station_time": ST[:done], "displacement": D[:done],
+               "command": SIG[:done, :k], "measured": SIG[:done, k:2 * k],
+               "force": SIG[:done, 2 * k:]}
+    late = rclock.stats.late if rclock is not None else 0
+    from vcontroller.hybrid.history import make_summary
+
+    summary, lines = make_summary(
+        model, history, verdict, names=names, units=units, station=rt.name,
+        clock=clock, wall_s=wall, late_ticks=late, limit_trips=rt.trip_count - trips0,
+        ticks_per_step=ticks_per_step, stopped_by=stopped_by, station_report=rep.summary,
+        length_factors=[d.length_factor for d in pcfg.dofs])
+    for line in lines:
+        say(line) if log is not None else None
+    return Rehearsal(summary, history, lines, rep.exit_status, names, units, verdict,
+                     result, timings)
