@@ -33,6 +33,12 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "Run the station's fixed-rate loop: command, PIDF per control channel, valve Output, "
         "calculated signals, limits and interlocks, recording.",
     ),
+    "rehearse": (
+        "rehearse a hybrid test: a numerical model coupled to the station in process",
+        "Couple a model file's numerical substructure to the station through its genericClient "
+        "port session (no socket), step by step; print the stability verdict and the "
+        "benchmark's J's; docs/rehearsal.md.",
+    ),
     "keys": (
         "list every key --set accepts on a station, with its value, unit and meaning",
         "Print each settable key of a station file as KEY=VALUE (the by-name form --set "

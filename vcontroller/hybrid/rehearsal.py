@@ -430,7 +430,8 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
         model, history, verdict, names=names, units=units, station=rt.name,
         clock=clock, wall_s=wall, late_ticks=late, limit_trips=rt.trip_count - trips0,
         ticks_per_step=ticks_per_step, stopped_by=stopped_by, station_report=rep.summary,
-        length_factors=[d.length_factor for d in pcfg.dofs])
+        length_factors=[d.length_factor for d in pcfg.dofs],
+        force_factors=[d.force_factor for d in pcfg.dofs])
     for line in lines:
         say(line) if log is not None else None
     return Rehearsal(summary, history, lines, rep.exit_status, names, units, verdict,

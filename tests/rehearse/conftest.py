@@ -1,0 +1,14 @@
+"""Rehearsal tests: tests/hybrid's helpers (stations in their own process, the watchdog) and
+tests/ports' byte builders importable; every test runs under the process watchdog."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+for path in (HERE, HERE.parent / "hybrid", HERE.parent / "ports", HERE.parent / "clients"):
+    if str(path) not in sys.path:
+        sys.path.insert(0, str(path))
+
+from hybrid_helpers import watchdog  # noqa: E402, F401  (the autouse watchdog fixture)

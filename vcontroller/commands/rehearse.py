@@ -1,0 +1,87 @@
+"""`vcontroller rehearse STATION.toml --model MODEL.toml`: a hybrid test rehearsed in process.
+
+The numerical model (docs/model-file.md) is coupled to the station through the same
+genericClient port session a TCP client uses (vcontroller/hybrid/rehearsal.py); the verdict,
+the benchmark's J's and the rest of the summary are docs/rehearsal.md's.  Station options as
+``vcontroller run``'s (its parsing helpers, commands/run.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from vcontroller.loop.exit_status import EXIT_ERROR
+
+__all__ = ["add_arguments", "run"]
+
+EPILOG = """\
+exit status:
+  0  the rehearsal finished, whatever its verdict (stable or not: see the summary)
+  1  bad input: the model file (its message names the key and the line), the station file,
+     a model that does not fit the station's port, or a file that cannot be written
+  3  a station fault: a calculation's run-time fault, an interlock, or a limit whose action
+     is "interlock", "station power off" or "program stop" (the rehearsal stops there)
+  4  the --record file was lost (its writer died); the rehearsal itself went on
+See docs/rehearsal.md.
+"""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.epilog = EPILOG
+    p.formatter_class = argparse.RawDescriptionHelpFormatter
+    p.add_argument("station", metavar="STATION.toml")
+    p.add_argument("--model", required=True, metavar="MODEL.toml",
+                   help="the numerical substructure (docs/model-file.md)")
+    p.add_argument("--clock", choices=("realtime", "fast"), default="fast",
+                   help="fast (default): station time advances only as the model asks; "
+                   "realtime: every tick on the wall clock")
+    p.add_argument("--strategy", choices=("sleep", "sleep-spin", "spin"), default="sleep-spin",
+                   help="how the real-time clock waits for a deadline (default sleep-spin)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a station-file value by its dotted path (TOML value)")
+    p.add_argument("--model-set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a model-file value, e.g. excitation.scale=0.2")
+    p.add_argument("--seed", type=int, default=None, help="noise seed (overrides station.seed)")
+    p.add_argument("--record", metavar="FILE.h5", help="record the station's signals to HDF5")
+    p.add_argument("--summary", metavar="FILE.json", help="write the summary as JSON")
+    p.add_argument("--history", metavar="FILE.csv",
+                   help="write one row per model step as CSV (columns named with units)")
+    p.add_argument("--quiet", "-q", action="store_true",
+                   help="no station log lines on stderr (the summary still goes to stdout)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from vcontroller.commands.run import command_line, load_station
+    from vcontroller.hybrid.model import ModelError, load_model
+
+    try:
+        model = load_model(args.model, args.model_set)
+    except ModelError as exc:
+        sys.stderr.write(f"vcontroller rehearse: {exc}\n")
+        return EXIT_ERROR
+    log = (lambda message: None) if args.quiet else None
+    station = load_station(args.station, list(args.set), args.seed, log=log)
+    from vcontroller.api import StationError
+    from vcontroller.hybrid.history import write_history, write_summary
+    from vcontroller.hybrid.rehearsal import RehearsalError, rehearse
+
+    station.startup()
+    try:
+        result = rehearse(station, model, clock=args.clock, record=args.record,
+                          strategy=args.strategy, command_line=command_line())
+    except (RehearsalError, StationError) as exc:
+        sys.stderr.write(f"vcontroller rehearse: {exc}\n")
+        return EXIT_ERROR
+    sys.stdout.write("\n".join(result.lines) + "\n")
+    sys.stdout.flush()
+    try:
+        if args.summary:
+            write_summary(args.summary, result.summary)
+        if args.history:
+            write_history(args.history, result)
+    except OSError as exc:
+        sys.stderr.write(f"vcontroller rehearse: cannot write {exc.filename}: "
+                         f"{exc.strerror}\n")
+        return EXIT_ERROR
+    return result.exit_status
