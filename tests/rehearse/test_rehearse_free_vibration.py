@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rehearse_helpers import IDEAL, REPO
+from rehearse_helpers import IDEAL
 
 from vcontroller.hybrid.integrators import amplification
 

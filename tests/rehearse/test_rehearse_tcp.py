@@ -16,7 +16,15 @@ from pathlib import Path
 
 import numpy as np
 from hybrid_helpers import Station
-from rehearse_helpers import DT, IDEAL, STEPS, TWO_DOF_SETS, run_opensees, tcp_rehearsal, two_dof_model
+from rehearse_helpers import (
+    DT,
+    IDEAL,
+    STEPS,
+    TWO_DOF_SETS,
+    run_opensees,
+    tcp_rehearsal,
+    two_dof_model,
+)
 
 from vcontroller import Station as Facade
 from vcontroller.hybrid.model import load_model

@@ -314,7 +314,7 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
     if profile:
         plain_advance = advance
 
-        def advance(need: int) -> None:  # noqa: F811  (the timed variant)
+        def advance(need: int) -> None:
             t0 = time.perf_counter()
             plain_advance(need)
             timings["ticks"] += time.perf_counter() - t0
@@ -382,7 +382,7 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
         if profile:
             plain_measure = measure
 
-            def measure(d: np.ndarray) -> np.ndarray:  # noqa: F811  (the timed variant)
+            def measure(d: np.ndarray) -> np.ndarray:
                 t0 = time.perf_counter()
                 try:
                     return plain_measure(d)
