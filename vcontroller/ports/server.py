@@ -19,6 +19,8 @@ line naming the peer and the reason; the channels hold their last command and ot
 on.  The station keeps serving after a client ends (DIE or disconnect).  Every store kept for a
 client is bounded (unparsed input, queued events, pending output, logged notices; the number of
 TCP connections and of UDP peers, which expire when idle) and released when the client goes.
+A port's ``listener`` sees every data reply (the ``--client`` watchdog's history, in
+vcontroller.hybrid.client); without one, replies pay nothing for it.
 """
 
 from __future__ import annotations
@@ -260,8 +262,17 @@ class _Client:
         self.unit = all(f == 1.0 for f in self.length_factors + self.force_factors)
         self.zeros = (0.0,) * n
         station = port.station
-        self.read = station.reader(self.names) if hasattr(station, "reader") else (
+        read = station.reader(self.names) if hasattr(station, "reader") else (
             lambda: station.read(self.names))
+        listener = port.listener
+        if listener is not None:  # wrapped once here: without a listener replies pay nothing
+            inner = read
+
+            def read() -> list[float]:
+                values = inner()
+                listener(self, values)
+                return values
+        self.read = read
         layout = getattr(self.session, "layout", None)
         if layout is not None and hasattr(layout, "quantity_packer"):
             self.force_pack = layout.quantity_packer("force")
@@ -350,6 +361,9 @@ class HybridPort:
         self.held_warning = ""
         self.orphans: list[int] = []  # ramps of clients that left before they ended
         self.unready = ""  # why the station is not ready, once a client has been told
+        # called with (client, values) on every data reply, values as read (displacements,
+        # then forces, in station units); set before clients connect (vcontroller.hybrid.client)
+        self.listener: Callable[[_Client, list[float]], None] | None = None
         self._next_sweep = 0.0
         # readiness (HSM high, no interlock) from two station signals, read without lookups;
         # a station without hydraulics (a benchmark's stub) is always ready
