@@ -257,6 +257,8 @@ class _Watch:
         self.faults = len(runtime.faults)
         self._checked_rows = 0
         self._next_check = 0.0
+        self.end_tick: int | None = None  # the fast clock's duration (see run_client)
+        self.duration = 0.0
 
     def end(self, ended: str, cause: str) -> None:
         with self.lock:
@@ -278,6 +280,8 @@ class _Watch:
         causes = rt.interlocks()
         if causes:
             self.end("station stopped: interlock (" + "; ".join(causes) + ")", "station")
+        if self.end_tick is not None and rt.tick >= self.end_tick:
+            self.end(f"station stopped: duration {self.duration:g} s reached", "station")
         activity = 0
         waiting = False
         for p in self.ports:
@@ -366,7 +370,9 @@ def run_client(
     bind : str
         The address the ports bind to.
     duration : float, optional
-        Simulated seconds after which the station stops (None: as long as the client runs).
+        Simulated seconds after which the station stops (None: as long as the client runs);
+        with the fast clock, the seconds the client's steps take (time does not run freely
+        while the client starts up).
     timeout : float, optional
         Wall seconds after which both are ended (None: no limit).
     stall_s : float, optional
@@ -420,6 +426,14 @@ def run_client(
         child_env = {**os.environ, **(env or {}), "VCONTROLLER_PORT": str(first.port),
                      "VCONTROLLER_HOST": bind}
         watch = _Watch(rt, hybrid, history, stop_if)
+        loop_duration = duration
+        if duration is not None and clock == "fast":
+            # the fast clock runs freely while no client is connected (docs/hybrid.md), which
+            # would spend the duration before the client has started: count only the ticks
+            # the client asks for
+            watch.end_tick = rt.tick + round(duration * rt.system_rate)
+            watch.duration = duration
+            loop_duration = None
         hub = server._hub  # api.Server's hub: the watch looks at the ports every cycle
         hub.pollers.append(watch.poll)
         t0 = time.monotonic()
@@ -437,7 +451,7 @@ def run_client(
         watcher.start()
         result = None
         try:
-            result = station.run_loop(clock, duration, strategy=strategy, server=server,
+            result = station.run_loop(clock, loop_duration, strategy=strategy, server=server,
                                       stop=watch.stop)
         finally:
             reason = result.stopped_by if result is not None else "an error in the station loop"

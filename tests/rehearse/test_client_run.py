@@ -1,0 +1,154 @@
+"""``run_client``: a real openseespy model against the ideal station, and clients that crash,
+hang, never connect, or outlive the station (vcontroller/hybrid/client.py)."""
+
+from __future__ import annotations
+
+import json
+import signal
+
+import numpy as np
+import pytest
+from client_helpers import (
+    CONNECT,
+    PY,
+    RUN_TIMEOUT,
+    SDOF,
+    TIGHT_LIMIT,
+    group_members,
+    ideal,
+    pid_alive,
+    python_c,
+)
+
+from vcontroller.hybrid.client import ClientError, client_command, run_client
+
+
+def sdof(tmp_path, *extra: str) -> str:
+    """examples/hybrid_sdof.py as a --client COMMAND string, the port as ``{port}``."""
+    out = tmp_path / "client.json"
+    return f"{PY} {SDOF} --port {{port}} --out {out} " + " ".join(extra)
+
+
+def test_openseespy_client_finishes_with_its_own_history(tmp_path):
+    run = run_client(ideal(), sdof(tmp_path, "--duration", "4"), timeout=RUN_TIMEOUT)
+    assert run.ended == "client finished", run.stderr_tail
+    assert run.cause == "finished" and run.returncode == 0 and run.connected
+    assert "200 steps" in run.stdout_tail
+    assert run.result.stopped_by == "stop"  # the client's end ended the station loop
+    own = json.loads((tmp_path / "client.json").read_text())
+    h = run.history
+    assert sorted(h) == ["cmd_0", "disp_0", "force_0", "station_time", "time"]
+    # one row per model step; the doubles cross the wire unchanged (unit factors), so the
+    # station's record is the model's own to the bit: its time, its displacement (the
+    # trial the ideal station reaches exactly) and the force it was answered
+    assert np.array_equal(h["time"], own["time"])
+    assert np.array_equal(h["cmd_0"], own["disp"])
+    assert np.array_equal(h["disp_0"], own["disp"])
+    assert np.array_equal(h["force_0"], own["force"])
+    assert np.all(np.diff(h["station_time"]) > 0)
+    assert group_members(run.pid) == []
+
+
+def test_port_reaches_the_client_in_its_arguments_and_environment():
+    code = CONNECT + "assert sys.argv[1] == os.environ['VCONTROLLER_PORT']; s.close()"
+    run = run_client(ideal(), [*python_c(code), "{port}"], timeout=RUN_TIMEOUT)
+    assert run.ended == "client finished", run.stderr_tail
+    assert run.command[-1] == str(run.port) and run.connected
+    assert run.history["time"].size == 0  # it sent no trial
+
+
+def test_client_exiting_with_an_error_ends_the_station():
+    run = run_client(ideal(), python_c(CONNECT + "sys.exit(3)"), timeout=RUN_TIMEOUT)
+    assert run.ended == "client exited with status 3"
+    assert run.cause == "exited" and run.returncode == 3
+    assert run.result.stopped_by == "stop"
+
+
+def test_client_raising_reports_its_traceback():
+    code = CONNECT + "raise RuntimeError('the model blew up')"
+    run = run_client(ideal(), python_c(code), timeout=RUN_TIMEOUT)
+    assert run.ended == "client exited with status 1"
+    assert "RuntimeError: the model blew up" in run.stderr_tail
+
+
+def test_client_killed_by_a_signal_is_a_crash():
+    code = CONNECT + "import signal; os.kill(os.getpid(), signal.SIGSEGV)"
+    run = run_client(ideal(), python_c(code), timeout=RUN_TIMEOUT)
+    assert run.ended == "client crashed (signal SIGSEGV)"
+    assert run.cause == "crashed" and run.returncode == -signal.SIGSEGV
+
+
+def test_hanging_client_is_killed_with_its_children(tmp_path):
+    # it connects, starts a child of its own, says the child's pid, then waits forever
+    child = tmp_path / "child.pid"
+    code = (CONNECT + "import subprocess; "
+            "c = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(600)']); "
+            f"open({str(child)!r}, 'w').write(str(c.pid)); time.sleep(600)")
+    run = run_client(ideal(), python_c(code), stall_s=1.0, timeout=RUN_TIMEOUT)
+    assert run.ended.startswith("client stalled for "), run.ended
+    assert run.cause == "stalled" and run.connected
+    assert float(run.ended.split()[-2]) >= 1.0
+    assert run.returncode == -signal.SIGTERM
+    assert group_members(run.pid) == []
+    assert not pid_alive(int(child.read_text()))
+
+
+def test_client_that_never_connects_times_out():
+    run = run_client(ideal(), python_c("import time; time.sleep(600)"), connect_timeout_s=1.0,
+                     timeout=RUN_TIMEOUT)
+    assert run.ended == "client never connected within 1 s"
+    assert run.cause == "never-connected" and not run.connected
+    assert group_members(run.pid) == []
+
+
+def test_limit_trip_stops_the_station_and_ends_the_client(tmp_path):
+    # the El Centro response peaks at 22.7 mm (docs/hybrid.md); a 5 mm "program hold" limit
+    # holds the test, the client waits for its reply for ever: the watchdog ends it
+    run = run_client(ideal(TIGHT_LIMIT), sdof(tmp_path, "--duration", "10"),
+                     timeout=RUN_TIMEOUT)
+    assert run.ended == ('station stopped: limit "DOF 1 Displacement" upper 5 -> program hold'
+                         ) or run.ended == ('station stopped: limit "DOF 1 Displacement" '
+                                            'lower -5 -> program hold'), run.ended
+    assert run.cause == "station" and run.returncode == -signal.SIGTERM
+    assert group_members(run.pid) == []
+    # the trial that crossed the limit was held, never answered: every row is within it,
+    # the last ones just below
+    assert 4.0 < np.max(np.abs(run.history["disp_0"])) <= 5.0
+    assert not (tmp_path / "client.json").exists()  # it never got to write its output
+
+
+def test_duration_counts_the_clients_steps(tmp_path):
+    # 2 ticks per model step (predictor and corrector, one-tick ramps): 0.25 s of station
+    # time is 128 steps; time does not run freely while openseespy starts
+    run = run_client(ideal(), sdof(tmp_path, "--duration", "10"), duration=0.25,
+                     timeout=RUN_TIMEOUT)
+    assert run.ended == "station stopped: duration 0.25 s reached"
+    assert run.history["station_time"][-1] == pytest.approx(0.25, abs=2 / 1024)
+    assert group_members(run.pid) == []
+
+
+def test_realtime_clock_serves_a_client():
+    run = run_client(ideal(), python_c(CONNECT + "s.close()"), clock="realtime",
+                     strategy="sleep", timeout=RUN_TIMEOUT)
+    assert run.ended == "client finished" and run.connected
+    assert run.result.ticks > 0
+
+
+def test_command_is_split_as_a_shell_would_with_the_port():
+    assert client_command("python 'my model.py' --port {port} --out=r{port}.json", 8090) == [
+        "python", "my model.py", "--port", "8090", "--out=r8090.json"]
+    assert client_command(["opensees", "model.tcl", "{port}"], 7) == ["opensees", "model.tcl",
+                                                                     "7"]
+
+
+@pytest.mark.parametrize("command, why", [
+    ("", "--client needs a command"),
+    ("python 'model.py", "No closing quotation"),
+    ("/nonexistent/opensees model.tcl", "cannot start the client /nonexistent/opensees"),
+])
+def test_bad_command_is_refused_and_the_port_closed(command, why):
+    station = ideal()
+    with pytest.raises(ClientError, match=why):
+        run_client(station, command, timeout=RUN_TIMEOUT)
+    with station.serve(port=0) as server:  # the station is served no longer
+        assert server.port
