@@ -30,21 +30,24 @@ def sdof(tmp_path, *extra: str) -> str:
 
 
 def test_openseespy_client_finishes_with_its_own_history(tmp_path):
-    run = run_client(ideal(), sdof(tmp_path, "--duration", "4"), timeout=RUN_TIMEOUT)
+    # El Centro's first 4 s are quiet: 6 s of it move the storey by 2.4 mm
+    run = run_client(ideal(), sdof(tmp_path, "--duration", "6"), timeout=RUN_TIMEOUT)
     assert run.ended == "client finished", run.stderr_tail
     assert run.cause == "finished" and run.returncode == 0 and run.connected
-    assert "200 steps" in run.stdout_tail
+    assert "300 steps, peak displacement 2.405 mm" in run.stdout_tail
     assert run.result.stopped_by == "stop"  # the client's end ended the station loop
     own = json.loads((tmp_path / "client.json").read_text())
     h = run.history
-    assert sorted(h) == ["cmd_0", "disp_0", "force_0", "station_time", "time"]
+    assert sorted(h) == ["command", "force", "measured", "station_time", "time"]
+    assert run.dof_names == ["DOF 1"] and run.length_factors == run.force_factors == [1.0]
+    assert h["command"].shape == h["measured"].shape == h["force"].shape == (300, 1)
     # one row per model step; the doubles cross the wire unchanged (unit factors), so the
     # station's record is the model's own to the bit: its time, its displacement (the
     # trial the ideal station reaches exactly) and the force it was answered
     assert np.array_equal(h["time"], own["time"])
-    assert np.array_equal(h["cmd_0"], own["disp"])
-    assert np.array_equal(h["disp_0"], own["disp"])
-    assert np.array_equal(h["force_0"], own["force"])
+    assert np.array_equal(h["command"][:, 0], own["disp"])
+    assert np.array_equal(h["measured"][:, 0], own["disp"])
+    assert np.array_equal(h["force"][:, 0], own["force"])
     assert np.all(np.diff(h["station_time"]) > 0)
     assert group_members(run.pid) == []
 
@@ -55,6 +58,7 @@ def test_port_reaches_the_client_in_its_arguments_and_environment():
     assert run.ended == "client finished", run.stderr_tail
     assert run.command[-1] == str(run.port) and run.connected
     assert run.history["time"].size == 0  # it sent no trial
+    assert run.history["command"].shape == (0, 0) and run.dof_names == []
 
 
 def test_client_exiting_with_an_error_ends_the_station():
@@ -113,7 +117,7 @@ def test_limit_trip_stops_the_station_and_ends_the_client(tmp_path):
     assert group_members(run.pid) == []
     # the trial that crossed the limit was held, never answered: every row is within it,
     # the last ones just below
-    assert 4.0 < np.max(np.abs(run.history["disp_0"])) <= 5.0
+    assert 4.0 < np.max(np.abs(run.history["measured"])) <= 5.0
     assert not (tmp_path / "client.json").exists()  # it never got to write its output
 
 
@@ -152,3 +156,18 @@ def test_bad_command_is_refused_and_the_port_closed(command, why):
         run_client(station, command, timeout=RUN_TIMEOUT)
     with station.serve(port=0) as server:  # the station is served no longer
         assert server.port
+
+
+def test_history_is_in_the_stations_units(tmp_path):
+    # the DOF map says the model works in m and N: the history holds what the station
+    # commanded and measured (mm, kN), the port's own conversion of the model's numbers
+    units = ['ports[0].dofs["DOF 1"].length_unit="m"', 'ports[0].dofs["DOF 1"].force_unit="N"']
+    run = run_client(ideal(*units), sdof(tmp_path, "--duration", "6"), timeout=RUN_TIMEOUT)
+    assert run.ended == "client finished", run.stderr_tail
+    assert run.length_factors == [1000.0] and run.force_factors == [0.001]
+    own = json.loads((tmp_path / "client.json").read_text())
+    h = run.history
+    assert np.max(np.abs(own["disp"])) > 1e-6  # the storey moves (by microns in metres)
+    assert np.array_equal(h["command"][:, 0], np.array(own["disp"]) * 1000.0)
+    assert np.array_equal(h["measured"][:, 0], h["command"][:, 0])  # the ideal actuator
+    assert np.array_equal(h["force"][:, 0] / 0.001, own["force"])

@@ -16,8 +16,8 @@ watchdog ends one when the other stops:
 
 ``ClientRun.ended`` says which, with the client's stderr tail.  Every reply on the port is
 observed (``HybridPort.listener``): one row per model step (the last trial at each model time
-and the reply to it; the iterations of an implicit step overwrite their row), the same columns
-as an in-process rehearsal, so the rehearsal's summary is computed the same way for both.
+and the reply to it; the iterations of an implicit step overwrite their row), in the layout of
+an in-process rehearsal's history, so its summary is computed the same way for both.
 """
 
 from __future__ import annotations
@@ -51,24 +51,17 @@ class ClientError(ValueError):
 
 # ----------------------------------------------------------------------------- history
 class StepHistory:
-    """Per model step of one client: time, and each DOF's command, measured displacement
-    and force in the client's (model) units, exactly the numbers it sent and received.
+    """Per model step of one client: its model time, the station time, and each DOF's
+    command, measured displacement and force in the station's units, the columns an
+    in-process rehearsal's history has (vcontroller.hybrid.rehearsal).
 
     Filled by the port's listener in the station loop's thread: preallocated rows that double
     when full, so a step costs a few array stores.
     """
 
-    def __init__(self, ndof: int, dof_names: Sequence[str] | None = None,
-                 rows: int = INITIAL_ROWS) -> None:
-        names = list(dof_names) if dof_names is not None else [str(i) for i in range(ndof)]
-        if len(names) < ndof:
-            raise ValueError(f"{ndof} DOFs need {ndof} names, got {names}")
+    def __init__(self, ndof: int, rows: int = INITIAL_ROWS) -> None:
         self.ndof = ndof
-        self.dof_names = names[:ndof]
-        self.columns = (["time", "station_time"] + [f"cmd_{d}" for d in self.dof_names]
-                        + [f"disp_{d}" for d in self.dof_names]
-                        + [f"force_{d}" for d in self.dof_names])
-        self.buf = np.full((max(1, rows), len(self.columns)), np.nan)
+        self.buf = np.full((max(1, rows), 2 + 3 * ndof), np.nan)
         self.n = 0
         self.used = 0  # DOFs the client has (its setup may map fewer than the port)
         self.client: Any = None  # the session the rows come from (the first that replied)
@@ -76,7 +69,8 @@ class StepHistory:
         self._timed = False  # whether that trial carried a model time
 
     def on_reply(self, client: Any, values: list[float]) -> None:
-        """The port's listener: a data reply to ``client``, ``values`` in station units."""
+        """The port's listener: a data reply to ``client``, ``values`` in station units
+        (the displacement signals, then the force signals, of the client's DOFs)."""
         trial = client.last_trial
         if trial is self._trial or trial is None or trial.disp is None:
             return  # another query on the same trial (a recorder's getForce): the step's row
@@ -86,8 +80,7 @@ class StepHistory:
             return
         self._trial = trial
         n = len(client.dofs)
-        station = client.port.station
-        now = station.time()
+        now = client.port.station.time()
         t = trial.time
         buf = self.buf
         if t is not None and self._timed and self.n and buf[self.n - 1, 0] == t:
@@ -102,19 +95,21 @@ class StepHistory:
         m = min(n, k)
         buf[row, 0] = now if t is None else t
         buf[row, 1] = now
-        lf, ff = client.length_factors, client.force_factors
-        for i in range(m):  # the division the port's reply makes, so the numbers are the same
-            buf[row, 2 + i] = trial.disp[i]
-            buf[row, 2 + k + i] = values[i] / lf[i]
-            buf[row, 2 + 2 * k + i] = values[n + i] / ff[i]
+        lf = client.length_factors
+        for i in range(m):  # the command as the port makes it from the trial
+            buf[row, 2 + i] = trial.disp[i] if client.unit else trial.disp[i] * lf[i]
+            buf[row, 2 + k + i] = values[i]
+            buf[row, 2 + 2 * k + i] = values[n + i]
         if m > self.used:
             self.used = m
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """The rows so far, one array per column (copies), only the DOFs the client used."""
-        keep = {"time", "station_time"} | {f"{p}_{d}" for p in ("cmd", "disp", "force")
-                                            for d in self.dof_names[: self.used]}
-        return {c: self.buf[: self.n, j].copy() for j, c in enumerate(self.columns) if c in keep}
+        """The rows so far (copies): ``time``, ``station_time`` (steps,), ``command``,
+        ``measured``, ``force`` (steps x DOFs the client used)."""
+        b, k, m = self.buf[: self.n], self.ndof, self.used
+        return {"time": b[:, 0].copy(), "station_time": b[:, 1].copy(),
+                "command": b[:, 2:2 + m].copy(), "measured": b[:, 2 + k:2 + k + m].copy(),
+                "force": b[:, 2 + 2 * k:2 + 2 * k + m].copy()}
 
 
 # ----------------------------------------------------------------------------- the result
@@ -144,13 +139,18 @@ class ClientRun:
     stderr_tail, stdout_tail : str
         The client's last lines of output.
     history : dict of str to numpy array
-        Per model step: ``time`` (model time from the trial, station time for protocols
-        without one), ``station_time``, ``cmd_<dof>``, ``disp_<dof>``, ``force_<dof>`` in the
-        client's units.
+        Per model step, as an in-process rehearsal's: ``time`` (the model time the trial
+        carries; the station time for protocols without one) and ``station_time`` (steps,),
+        ``command``, ``measured`` and ``force`` (steps x DOFs, station units, column j for
+        ``dof_names[j]``).
     result : RunResult
         The station loop's result (``vcontroller.api.report`` makes ``run``'s summary of it).
     wall_s : float
         Wall time from the client's start to the end of the run.
+    dof_names : list of str
+        The control channels of the DOFs the client used (the history's columns).
+    length_factors, force_factors : list of float
+        Station units per client unit of those DOFs (docs/station-file.md's DOF map).
     """
 
     ended: str
@@ -166,6 +166,8 @@ class ClientRun:
     result: Any
     wall_s: float
     dof_names: list[str] = field(default_factory=list)
+    length_factors: list[float] = field(default_factory=list)
+    force_factors: list[float] = field(default_factory=list)
 
     @property
     def client_ok(self) -> bool:
@@ -341,7 +343,6 @@ def run_client(
     timeout: float | None = None,
     stall_s: float | None = 30.0,
     connect_timeout_s: float | None = 60.0,
-    dof_names: Sequence[str] | None = None,
     stop_if: Callable[[dict[str, np.ndarray]], str | None] | None = None,
     cwd: str | Path | None = None,
     env: Mapping[str, str] | None = None,
@@ -380,8 +381,6 @@ def run_client(
         has stalled (None: never).
     connect_timeout_s : float, optional
         A client that has not connected this long after its start never will (None: wait).
-    dof_names : sequence of str, optional
-        The names in the history's columns for the port's DOFs in order (default "0", "1"..).
     stop_if : callable, optional
         Called in the loop with the history so far (at most every 0.1 s wall, when it grew);
         a non-empty string stops the station with that reason (an online stability verdict).
@@ -420,7 +419,7 @@ def run_client(
             raise ClientError(f"{rt.cfg.path}: no hybrid [[ports]] entry for a client to "
                               "connect to (a genericclient, shadowsite or generictcp port)")
         first = hybrid[0]
-        history = StepHistory(len(first.cfg.dofs), dof_names)
+        history = StepHistory(len(first.cfg.dofs))
         first.listener = history.on_reply
         argv = client_command(command, first.port)
         child_env = {**os.environ, **(env or {}), "VCONTROLLER_PORT": str(first.port),
@@ -463,6 +462,7 @@ def run_client(
                 say(f"client (pid {proc.pid}) ended: {watch.ended}")
             _kill_group(proc)
         wall = time.monotonic() - t0
+        dofs = first.cfg.dofs[: history.used]
         if watch.cause not in ("finished", "exited", "crashed"):
             say(f"watchdog: {watch.ended}")
         return ClientRun(
@@ -470,7 +470,8 @@ def run_client(
             returncode=proc.returncode, connected=watch.connected,
             stderr_tail=err_tail.text(), stdout_tail=out_tail.text(),
             history=history.arrays(), result=result, wall_s=wall,
-            dof_names=history.dof_names[: history.used])
+            dof_names=[d.channel for d in dofs], length_factors=[d.length_factor for d in dofs],
+            force_factors=[d.force_factor for d in dofs])
     finally:
         if proc is not None and proc.poll() is None:
             _kill_group(proc)
