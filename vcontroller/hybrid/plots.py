@@ -4,20 +4,21 @@ What a user looks at to judge a hybrid test before the real one:
 
 * ``command-feedback.png``: each experimental DOF's command and measured displacement against
   time, one axes per DOF;
-* ``tracking-error.png``: measured minus commanded displacement against time (the actuator's
-  lag shows as an error that grows with the velocity), one axes per DOF;
+* ``tracking-error.png``: command minus measured displacement against time (the summary's
+  rms and peak error; an actuator's lag shows as an error that grows with the velocity),
+  one axes per DOF;
 * ``synchronization.png``: the synchronisation subspace plot, measured against commanded
   displacement with the 45° line of perfect tracking; a delay opens it into an ellipse whose
   width grows with the delay, one axes per DOF;
 * ``hysteresis-<dof>.png``: the force–displacement loop of each experimental DOF;
-* ``reference.png``: with a reference history, every column both histories hold (the model
-  DOFs' displacements) against the reference response, one axes per column.
+* ``reference.png``: with a reference response, every entry both hold (the model DOFs'
+  displacements) against it, one axes per column.
 
-The history is a dict of per-step arrays (``time``, ``cmd_<dof>``, ``disp_<dof>``,
-``force_<dof>``, ...), as vcontroller.hybrid.rehearsal and vcontroller.hybrid.client make
-it.  Figures follow vcontroller.record.plot (``vcontroller plot``): matplotlib's Agg canvas
-directly, no pyplot and no global backend switch, imported only when plotting; its figure
-sizes, line widths and min/max envelope for long time histories.
+The history is a rehearsal's (vcontroller.hybrid.rehearsal, or vcontroller.hybrid.client for
+an external model): ``time``, then ``command``, ``measured`` and ``force`` as steps x
+experimental DOFs.  Figures follow vcontroller.record.plot (``vcontroller plot``):
+matplotlib's Agg canvas directly, no pyplot and no global backend switch, imported only when
+plotting; its figure sizes, line widths and min/max envelope for long time histories.
 """
 
 from __future__ import annotations
@@ -29,25 +30,25 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["dof_names_of", "figures", "write_plots"]
+__all__ = ["figures", "write_plots"]
 
 PANEL_HEIGHT = 2.2  # inches per time-history axes, as vcontroller plot
 XY_SIZE = (7.0, 6.0)  # an x-y figure, as vcontroller plot
 MAX_XY_POINTS = 200_000  # beyond this an x-y line is decimated
 
 
-def dof_names_of(history: Mapping[str, np.ndarray]) -> list[str]:
-    """The experimental DOFs a history holds: ``<dof>`` of every ``cmd_<dof>`` column, in
-    order, that also has ``disp_<dof>``."""
-    return [k[4:] for k in history if k.startswith("cmd_") and f"disp_{k[4:]}" in history]
-
-
 def _slug(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9]+", "-", name).strip("-").lower() or "dof"
 
 
-def _unit(units: Mapping[str, str], kind: str) -> str:
-    u = units.get(kind, "")
+def _columns(a: Any) -> np.ndarray:
+    """A history entry as steps x columns (a 1-D array is one column)."""
+    a = np.asarray(a, dtype=float)
+    return a[:, None] if a.ndim == 1 else a
+
+
+def _unit(units: Mapping[str, str], *keys: str) -> str:
+    u = next((units[k] for k in keys if units.get(k)), "")
     return f" ({u})" if u else ""
 
 
@@ -73,17 +74,22 @@ def figures(history: Mapping[str, np.ndarray], *,
     Parameters
     ----------
     history : mapping of str to array
-        Per model step: ``time`` and, for each experimental DOF, ``cmd_<dof>``,
-        ``disp_<dof>`` and ``force_<dof>`` (a DOF without force gets no hysteresis plot).
+        Per model step, as vcontroller.hybrid.rehearsal and vcontroller.hybrid.client make
+        it: ``time`` (steps,); ``command`` and ``measured`` (steps x experimental DOFs);
+        optionally ``force`` (the same shape: one hysteresis plot per DOF) and
+        ``displacement`` (steps x model DOFs).
     reference : mapping of str to array, optional
-        A reference response (``time`` and columns named as the history's); every column both
-        hold, besides ``time``, is drawn against it in ``reference.png``.
+        A reference response: ``time`` and entries named as the history's (e.g.
+        ``displacement``, steps x model DOFs, the full structure analysed numerically);
+        every entry both hold, besides ``time``, is drawn against it, column by column.
     dof_names : sequence of str, optional
-        The DOFs to draw (default: every ``cmd_<dof>`` of the history).
+        The experimental DOFs' names, one per column (default "0", "1", ...): the control
+        channels, as the rehearsal's ``dof_names``.
     units : mapping, optional
-        ``{"length": "mm", "force": "kN"}`` for the axis labels (a model file's ``units``).
+        Axis label units: ``station_length``, ``station_force`` and ``model_length`` (a
+        rehearsal's ``units``); ``length`` and ``force`` (a model file's) stand in for them.
     title : str
-        Put before each figure's title (e.g. the station and the model).
+        Put before each figure's title (e.g. the station's name).
 
     Returns
     -------
@@ -94,64 +100,65 @@ def figures(history: Mapping[str, np.ndarray], *,
     Raises
     ------
     ValueError
-        No ``time``, no DOF to draw, a DOF's columns missing, columns of unequal lengths, no
-        step at all, or a reference with no column in common with the history.
+        No ``time``, ``command`` or ``measured``, entries whose shapes do not fit, no step at
+        all, or a reference with nothing in common with the history.
     """
     from vcontroller.record.plot import _envelope, _new_figure
 
     units = units or {}
-    if "time" not in history:
-        raise ValueError(f"the history has no time column (it has {', '.join(history)})")
-    names = list(dof_names) if dof_names is not None else dof_names_of(history)
-    if not names:
-        raise ValueError("the history has no experimental DOF (cmd_<dof> and disp_<dof> "
-                         "columns) to plot")
-    missing = [c for d in names for c in (f"cmd_{d}", f"disp_{d}") if c not in history]
+    missing = [k for k in ("time", "command", "measured") if k not in history]
     if missing:
-        raise ValueError(f"the history has no {', '.join(missing)} column")
+        raise ValueError(f"the history has no {', '.join(missing)} (it has "
+                         f"{', '.join(history) or 'nothing'})")
     t = np.asarray(history["time"], dtype=float)
-    if len(t) == 0:
+    if t.ndim != 1 or len(t) == 0:
         raise ValueError("the history holds no step to plot")
-    cols = {k: np.asarray(v, dtype=float) for k, v in history.items()}
-    uneven = [k for k, v in cols.items() if v.shape != t.shape]
+    cols = {k: _columns(v) for k, v in history.items() if k != "time"}
+    uneven = [k for k, v in cols.items() if len(v) != len(t)]
     if uneven:
-        raise ValueError(f"columns {', '.join(uneven)} do not have one value per step "
-                         f"({len(t)})")
+        raise ValueError(f"{', '.join(uneven)} do not have one row per step ({len(t)})")
+    cmd, meas = cols["command"], cols["measured"]
+    k = cmd.shape[1]
+    if k == 0:
+        raise ValueError("the history has no experimental DOF to plot")
+    for name in ("measured", "force"):
+        if name in cols and cols[name].shape != cmd.shape:
+            raise ValueError(f"{name} has {cols[name].shape[1]} DOF(s), command {k}")
+    names = list(dof_names) if dof_names is not None else [str(j) for j in range(k)]
+    if len(names) != k:
+        raise ValueError(f"{len(names)} DOF name(s) for {k} experimental DOF(s)")
     prefix = f"{title} — " if title else ""
-    lu, fu = _unit(units, "length"), _unit(units, "force")
+    lu = _unit(units, "station_length", "length")
+    fu = _unit(units, "station_force", "force")
     out: dict[str, Any] = {}
 
-    fig, axes = _time_figure(_new_figure, len(names), prefix + "command and measured "
-                             "displacement")
-    for ax, d in zip(axes, names, strict=True):
-        for kind, label in (("cmd", "command"), ("disp", "measured")):
-            ax.plot(*_envelope(t, cols[f"{kind}_{d}"]), linewidth=0.8, label=label)
-        ax.set_ylabel(f"DOF {d}{lu}")
+    fig, axes = _time_figure(_new_figure, k, prefix + "command and measured displacement")
+    for j, ax in enumerate(axes):
+        ax.plot(*_envelope(t, cmd[:, j]), linewidth=0.8, label="command")
+        ax.plot(*_envelope(t, meas[:, j]), linewidth=0.8, label="measured")
+        ax.set_ylabel(f"{names[j]}{lu}")
         ax.legend(loc="upper right", fontsize="small")
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("Time (s)")
     out["command-feedback.png"] = fig
 
-    fig, axes = _time_figure(_new_figure, len(names), prefix + "tracking error (measured − "
-                             "command)")
-    for ax, d in zip(axes, names, strict=True):
-        ax.plot(*_envelope(t, cols[f"disp_{d}"] - cols[f"cmd_{d}"]), linewidth=0.8)
+    fig, axes = _time_figure(_new_figure, k, prefix + "tracking error (command − measured)")
+    for j, ax in enumerate(axes):
+        ax.plot(*_envelope(t, cmd[:, j] - meas[:, j]), linewidth=0.8)
         ax.axhline(0.0, color="0.5", linewidth=0.6)
-        ax.set_ylabel(f"DOF {d} error{lu}")
+        ax.set_ylabel(f"{names[j]} error{lu}")
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("Time (s)")
     out["tracking-error.png"] = fig
 
-    ncols = min(len(names), 3)
-    nrows = -(-len(names) // ncols)
+    ncols = min(k, 3)
+    nrows = -(-k // ncols)
     fig = _new_figure(XY_SIZE[0] * ncols * 0.8, XY_SIZE[1] * nrows * 0.8 + 0.4)
-    grid = fig.subplots(nrows, ncols, squeeze=False)
-    for i, ax in enumerate(grid.ravel()):
-        if i >= len(names):
-            ax.remove()
-            continue
-        d = names[i]
-        x, y = cols[f"cmd_{d}"], cols[f"disp_{d}"]
+    grid = fig.subplots(nrows, ncols, squeeze=False).ravel()
+    for ax in grid[k:]:
+        ax.remove()
+    for j, ax in enumerate(grid[:k]):
+        x, y = cmd[:, j], meas[:, j]
         finite = np.isfinite(x) & np.isfinite(y)
         lo = float(min(x[finite].min(), y[finite].min())) if finite.any() else -1.0
         hi = float(max(x[finite].max(), y[finite].max())) if finite.any() else 1.0
@@ -160,58 +167,67 @@ def figures(history: Mapping[str, np.ndarray], *,
         ax.plot([lo, hi], [lo, hi], color="0.5", linewidth=0.8, linestyle="--",
                 label="perfect tracking")
         ax.plot(*_xy(x, y), linewidth=0.8, label="measured")
-        ax.set_xlabel(f"DOF {d} command{lu}")
-        ax.set_ylabel(f"DOF {d} measured{lu}")
+        ax.set_xlabel(f"{names[j]} command{lu}")
+        ax.set_ylabel(f"{names[j]} measured{lu}")
         ax.set_aspect("equal", adjustable="datalim")
         ax.legend(loc="upper left", fontsize="small")
         ax.grid(True, alpha=0.3)
     fig.suptitle(prefix + "synchronisation subspace")
     out["synchronization.png"] = fig
 
-    used: set[str] = set()
-    for d in names:
-        if f"force_{d}" not in cols:
-            continue
-        fig = _new_figure(*XY_SIZE)
-        ax = fig.subplots()
-        ax.plot(*_xy(cols[f"disp_{d}"], cols[f"force_{d}"]), linewidth=0.8)
-        ax.set_xlabel(f"DOF {d} displacement{lu}")
-        ax.set_ylabel(f"DOF {d} force{fu}")
-        ax.grid(True, alpha=0.3)
-        ax.set_title(prefix + f"force–displacement, DOF {d}")
-        name, k = f"hysteresis-{_slug(d)}.png", 2
-        while name in used:  # two names with one slug
-            name, k = f"hysteresis-{_slug(d)}-{k}.png", k + 1
-        used.add(name)
-        out[name] = fig
+    if "force" in cols:
+        force = cols["force"]
+        for j in range(k):
+            fig = _new_figure(*XY_SIZE)
+            ax = fig.subplots()
+            ax.plot(*_xy(meas[:, j], force[:, j]), linewidth=0.8)
+            ax.set_xlabel(f"{names[j]} displacement{lu}")
+            ax.set_ylabel(f"{names[j]} force{fu}")
+            ax.grid(True, alpha=0.3)
+            ax.set_title(prefix + f"force–displacement, {names[j]}")
+            name, n = f"hysteresis-{_slug(names[j])}.png", 2
+            while name in out:  # two names with one slug
+                name, n = f"hysteresis-{_slug(names[j])}-{n}.png", n + 1
+            out[name] = fig
 
     if reference is not None:
         out["reference.png"] = _reference_figure(_new_figure, _envelope, t, cols, reference,
-                                                 prefix)
+                                                 names, units, prefix)
     return out
 
 
 def _reference_figure(new_figure: Any, envelope: Any, t: np.ndarray,
                       cols: Mapping[str, np.ndarray], reference: Mapping[str, np.ndarray],
-                      prefix: str) -> Any:
+                      names: Sequence[str], units: Mapping[str, str], prefix: str) -> Any:
     if "time" not in reference:
         raise ValueError("the reference has no time column")
     rt = np.asarray(reference["time"], dtype=float)
-    common = [k for k in cols if k != "time" and k in reference]
+    common = [key for key in cols if key not in ("time", "station_time") and key in reference]
     if not common:
-        raise ValueError("the reference has no column in common with the history (it has "
-                         f"{', '.join(k for k in reference if k != 'time') or 'none'})")
-    fig, axes = _time_figure(new_figure, len(common), prefix + "response against the "
+        raise ValueError("the reference has nothing in common with the history (it has "
+                         f"{', '.join(k for k in reference if k != 'time') or 'nothing'})")
+    panels = []
+    for key in common:
+        ref = _columns(reference[key])
+        if len(ref) != len(rt) or ref.shape[1] != cols[key].shape[1]:
+            raise ValueError(f"the reference's {key} is {ref.shape[0]} x {ref.shape[1]}: it "
+                             f"needs one row per reference step ({len(rt)}) and "
+                             f"{cols[key].shape[1]} column(s), as the history's")
+        for j in range(ref.shape[1]):
+            if key == "displacement":
+                label = f"u{j}{_unit(units, 'model_length', 'length')}"
+            else:
+                unit = _unit(units, "station_force", "force") if key == "force" else _unit(
+                    units, "station_length", "length")
+                label = f"{names[j] if j < len(names) else j} {key}{unit}"
+            panels.append((label, ref[:, j], cols[key][:, j]))
+    fig, axes = _time_figure(new_figure, len(panels), prefix + "response against the "
                              "reference")
-    for ax, k in zip(axes, common, strict=True):
-        ref = np.asarray(reference[k], dtype=float)
-        if ref.shape != rt.shape:
-            raise ValueError(f"the reference's {k} does not have one value per step "
-                             f"({len(rt)})")
-        ax.plot(*envelope(rt, ref), linewidth=0.8, color="0.3", linestyle="--",
+    for ax, (label, ref_y, y) in zip(axes, panels, strict=True):
+        ax.plot(*envelope(rt, ref_y), linewidth=0.8, color="0.3", linestyle="--",
                 label="reference")
-        ax.plot(*envelope(t, cols[k]), linewidth=0.8, label="rehearsal")
-        ax.set_ylabel(k)
+        ax.plot(*envelope(t, y), linewidth=0.8, label="rehearsal")
+        ax.set_ylabel(label)
         ax.legend(loc="upper right", fontsize="small")
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("Time (s)")
