@@ -20,6 +20,7 @@ import struct
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from operator import itemgetter
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -58,20 +59,26 @@ class GenericClientElement:
 
     ``send(bytes)`` delivers bytes to the server; ``recv(nbytes)`` returns exactly that many
     bytes of reply.  The element keeps one send buffer of ``dataSize`` doubles and overwrites
-    slot 0 with each command code, so every message carries the latest trial (§2.4).  A trial
-    and the ``getForce`` that follows it go out in one write, as Nagle sends them.
+    slot 0 with each command code, so every message carries the latest trial (§2.4).  What
+    the element sends back to back without waiting for a reply goes out in one write, as
+    Nagle sends it: a step's commitState (5) with the next step's setTrialResponse (3) and
+    getForce (10).  The bytes, and their order, are the element's.
     """
 
     def __init__(self, n: int, send: Callable[[bytes], Any], recv: Callable[[int], bytes],
                  data_size: int = DEFAULT_DATA_SIZE) -> None:
         self.n = n
         self.data_size = max(data_size, 1 + 3 * n + 1, n * n)  # GenericClient.cpp:1061
-        self.nbytes = 8 * self.data_size
+        self.nbytes = nb = 8 * self.data_size
         self.send = send
         self.recv = recv
         self._slots = struct.Struct(f"<{1 + 3 * n + 1}d")  # cmd, d, v, a, t
-        self._buf = bytearray(self.nbytes)
-        self._pair = bytearray(2 * self.nbytes)  # [3 | trial] [10 | trial]
+        self._used = self._slots.size  # the bytes a trial sets; the rest stays zero
+        # [5 | trial before] [3 | trial] [10 | trial]: the last third is the element's buffer
+        self._run = bytearray(3 * nb)
+        self._view = memoryview(self._run)
+        self._buf = self._view[2 * nb:]
+        self._commit_pending = False
         self._force = struct.Struct(f"<{n}d")
         self.messages = 0
 
@@ -82,9 +89,17 @@ class GenericClientElement:
         self.send(ID_STRUCT.pack(n, n, n, 0, 1, 0, 0, 0, n, 0, self.data_size))
         self.trial((0.0,) * n, (0.0,) * n, (0.0,) * n, 0.0)
 
+    def _flush(self) -> None:
+        """Send a commit still held back (before anything that is not a trial)."""
+        if self._commit_pending:
+            self._commit_pending = False
+            _D.pack_into(self._buf, 0, float(COMMIT))
+            self.send(self._buf)
+
     def trial(self, d: Sequence[float], v: Sequence[float], a: Sequence[float],
               t: float) -> None:
         """setTrialResponse (3): no reply."""
+        self._flush()
         self._slots.pack_into(self._buf, 0, SET_TRIAL, *d, *v, *a, t)
         self.messages += 1
         self.send(self._buf)
@@ -92,15 +107,24 @@ class GenericClientElement:
     def trial_force(self, d: Sequence[float], v: Sequence[float], a: Sequence[float],
                     t: float) -> tuple[float, ...]:
         """setTrialResponse (3) then getForce (10): the resisting forces at the trial."""
-        pair, pack = self._pair, self._slots.pack_into
-        pack(pair, 0, SET_TRIAL, *d, *v, *a, t)
-        pack(pair, self.nbytes, GET_FORCE, *d, *v, *a, t)
-        self._buf[:] = pair[self.nbytes:]
+        run, nb, used = self._run, self.nbytes, self._used
+        pack = self._slots.pack_into
+        if self._commit_pending:  # [5 | the last trial] goes first, in the same write
+            self._commit_pending = False
+            run[:used] = run[2 * nb:2 * nb + used]
+            _D.pack_into(run, 0, float(COMMIT))
+            start = 0
+        else:
+            start = nb
+        pack(run, nb, SET_TRIAL, *d, *v, *a, t)
+        run[2 * nb:2 * nb + used] = run[nb:nb + used]
+        _D.pack_into(run, 2 * nb, float(GET_FORCE))
         self.messages += 2
-        self.send(pair)
-        return self._force.unpack_from(self.recv(self.nbytes))
+        self.send(self._view[start:])
+        return self._force.unpack_from(self.recv(nb))
 
     def _code(self, code: int) -> None:
+        self._flush()
         _D.pack_into(self._buf, 0, float(code))
         self.messages += 1
         self.send(self._buf)
@@ -119,8 +143,11 @@ class GenericClientElement:
         return np.array(values, dtype=float).reshape(n, n).T.copy()
 
     def commit(self) -> None:
-        """commitState (5): no reply."""
-        self._code(COMMIT)
+        """commitState (5): no reply; it goes out with the next trial (or before the next
+        other message)."""
+        self._flush()
+        self._commit_pending = True
+        self.messages += 1
 
     def die(self) -> None:
         """DIE (99), as the element's destructor sends it: no reply."""
@@ -177,6 +204,10 @@ class _Link:
                 self.held()  # raises _Stop
             self.advance(need)
             self.poll()
+        if len(out) == nbytes:  # the usual case: exactly the reply
+            data = bytes(out)
+            out.clear()
+            return data
         data = bytes(out[:nbytes])
         del out[:nbytes]
         return data
@@ -341,14 +372,12 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
 
     nsteps = model.nsteps
     rows = nsteps + 1
-    T = np.full(rows, np.nan)
-    ST = np.full(rows, np.nan)
+    ST = np.full(rows, np.nan)  # station tick at each step's end
     D = np.full((rows, n), np.nan)
     SIG = np.full((rows, 3 * k), np.nan)  # command, measured, force per experimental DOF
     read = rt.reader([rt.channel(c).cfg.command_signal for c in names]
                      + [d.displacement for d in pcfg.dofs] + [d.force for d in pcfg.dofs])
     ix = np.array(idx)
-    zeros_k = (0.0,) * k
     dt = spec.dt
     integ = None
     stopped_by = "end"
@@ -365,19 +394,38 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
             k_exp = _expand(elem.matrix(GET_K_INIT), idx, n)
         integ = make_integrator(model, k_experimental=k_exp)
 
+        # the experimental DOFs' entries of u and of the state [d, v, a, ...], as lists
+        if idx == list(range(idx[0], idx[0] + k)):
+            take_d = itemgetter(slice(idx[0], idx[0] + k))
+            take_v = itemgetter(slice(n + idx[0], n + idx[0] + k))
+            take_a = itemgetter(slice(2 * n + idx[0], 2 * n + idx[0] + k))
+        else:
+            take_d = itemgetter(*idx) if k > 1 else itemgetter(slice(idx[0], idx[0] + 1))
+            take_v = (itemgetter(*[n + i for i in idx]) if k > 1
+                      else itemgetter(slice(n + idx[0], n + idx[0] + 1)))
+            take_a = (itemgetter(*[2 * n + i for i in idx]) if k > 1
+                      else itemgetter(slice(2 * n + idx[0], 2 * n + idx[0] + 1)))
+        bound = min(bounds)
+        force = np.zeros(n)  # reused: the integrator copies it into its own state
+        trial_force = elem.trial_force
+        i0 = idx[0]
+
         def measure(d: np.ndarray) -> np.ndarray:
-            trial = d[ix].tolist()
+            trial = take_d(d.tolist())
             t = now[0]
-            if not verdict.check_trial(t, trial, bounds):
+            if not (-bound <= min(trial) and max(trial) <= bound) and \
+                    not verdict.check_trial(t, trial, bounds):
                 raise _Stop("diverged")
-            v, a = integ.v, integ.a
-            q = elem.trial_force(trial, v[ix].tolist() if v is not None else zeros_k,
-                                 a[ix].tolist() if a is not None else zeros_k, t)
-            if not verdict.check_force(t, q):
+            state = integ.s.tolist()
+            q = trial_force(trial, take_v(state), take_a(state), t)
+            total = sum(q)
+            if total - total != 0.0 and not verdict.check_force(t, q):
                 raise _Stop("diverged")
-            f = np.zeros(n)
-            f[ix] = q
-            return f
+            if k == 1:
+                force[i0] = q[0]
+            else:
+                force[ix] = q
+            return force
 
         if profile:
             plain_measure = measure
@@ -390,19 +438,23 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
                     timings["session"] += time.perf_counter() - t0
 
         integ.start(measure)
-        T[0], ST[0], D[0], SIG[0] = integ.t, rt.time(), integ.d, read()
+        ST[0], D[0], SIG[0] = rt.tick, integ.d, read()
+        looked = drive.next_look
         seen = watch.episodes
+        commit = elem.commit
+        step_ = integ.step
         for step in range(1, nsteps + 1):
             now[0] = step * dt
-            integ.step(measure)
-            T[step] = integ.t
-            ST[step] = rt.tick / rate
+            step_(measure)
+            ST[step] = rt.tick
             D[step] = integ.d
             SIG[step] = read()
-            elem.commit()
-            if watch.episodes != seen:
-                seen = watch.episodes
-                verdict.note_growth(integ.t, watch)
+            commit()
+            if drive.next_look != looked:  # the growth watch took a sample
+                looked = drive.next_look
+                if watch.episodes != seen:
+                    seen = watch.episodes
+                    verdict.note_growth(integ.t, watch)
         elem.die()
     except _Stop as exc:
         stopped_by = str(exc)
@@ -413,14 +465,15 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
             conn.close("peer closed the connection")
         hub.close()
         recording_error = station.stop_recording() if recorder is not None else None
-    done = max(0, step) + 1 if integ is not None and not math.isnan(T[0]) else 0
+    done = max(0, step) + 1 if integ is not None and not math.isnan(ST[0]) else 0
     result = drive.result(rt.tick, wall, stopped_by, None)
     rep = report(rt, clock, result, record, recorder, recording_error)
     if profile:
         timings["session"] -= timings["ticks"]
         timings["integrator"] = wall - timings["session"] - timings["ticks"]
         timings["wall"] = wall
-    history = {"time": T[:done], "station_time": ST[:done], "displacement": D[:done],
+    history = {"time": np.arange(done) * dt, "station_time": ST[:done] / rate,
+               "displacement": D[:done],
                "command": SIG[:done, :k], "measured": SIG[:done, k:2 * k],
                "force": SIG[:done, 2 * k:]}
     late = rclock.stats.late if rclock is not None else 0
