@@ -77,8 +77,8 @@ def _energy(model: HybridModel, history: dict[str, np.ndarray], lf: np.ndarray,
 
 def make_summary(model: HybridModel, history: dict[str, np.ndarray], verdict: Verdict, *,
                  names: Sequence[str], units: dict[str, str], station: str, clock: str,
-                 wall_s: float, late_ticks: int, limit_trips: int, ticks_per_step: int,
-                 stopped_by: str, station_report: dict,
+                 wall_s: float, cpu_s: float, late_ticks: int, limit_trips: int,
+                 ticks_per_step: int, stopped_by: str, station_report: dict,
                  length_factors: Sequence[float],
                  force_factors: Sequence[float]) -> tuple[dict, list[str]]:
     """The summary document and its human lines."""
@@ -129,6 +129,7 @@ def make_summary(model: HybridModel, history: dict[str, np.ndarray], verdict: Ve
         "limit_trips": limit_trips,
         "late_ticks": late_ticks,
         "wall_s": round(wall_s, 4),
+        "cpu_s": round(cpu_s, 4),
         "units": dict(units),
         "experimental_dofs": list(names),
         "signs": list(verdict.signs),

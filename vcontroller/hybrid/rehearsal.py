@@ -383,7 +383,7 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
     stopped_by = "end"
     step = 0
     trips0 = rt.trip_count
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     try:
         elem.setup()
         elem.matrix(GET_MASS)  # the analysis asks once (§2.6); no station time
@@ -460,7 +460,7 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
         stopped_by = str(exc)
         step -= 1  # the step in progress did not finish
     finally:
-        wall = time.perf_counter() - wall0
+        wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
         if not conn.closed:
             conn.close("peer closed the connection")
         hub.close()
@@ -481,7 +481,7 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
 
     summary, lines = make_summary(
         model, history, verdict, names=names, units=units, station=rt.name,
-        clock=clock, wall_s=wall, late_ticks=late, limit_trips=rt.trip_count - trips0,
+        clock=clock, wall_s=wall, cpu_s=cpu, late_ticks=late, limit_trips=rt.trip_count - trips0,
         ticks_per_step=ticks_per_step, stopped_by=stopped_by, station_report=rep.summary,
         length_factors=[d.length_factor for d in pcfg.dofs],
         force_factors=[d.force_factor for d in pcfg.dofs])

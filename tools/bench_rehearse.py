@@ -1,0 +1,80 @@
+#!/usr/bin/env python3
+"""Rehearsal benchmark: the RTHS benchmark's case 1 rehearsed in process; prints JSON.
+
+examples/rths-benchmark/case1.toml (El Centro at 40 %, Chen-Ricles at dt = 1/4096 s, one
+station tick per model step) against stations/rths-benchmark-2020.toml in the fast clock, in
+this process on one core (docs/rehearsal.md).  Target: the whole record (about 41 s, 168k
+steps) in at most 2 s of wall time.
+
+* ``wall_s`` and ``cpu_s``: the rehearsal's loop (set-up to the last step; the summary's
+  reference response and metrics are timed apart as ``summary_s``), from a plain run;
+* ``parts``: a second run with ``rehearse(profile=True)``, which times each step's three
+  parts apart: ``ticks`` (the station's tick function), ``session`` (the genericClient bytes
+  encoded, fed to the port session, decoded by the port and the reply decoded again: the
+  coupling, ramp set-up included) and ``integrator`` (the rest: the model's step, the
+  history rows, the verdict's checks).  The timers cost a little themselves, so the parts
+  add up to more than ``wall_s``.
+
+The machine may be shared: compare within one run, and prefer ``cpu_s``.
+
+    python tools/bench_rehearse.py [--duration S] [--no-parts]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+STATION = REPO / "stations" / "rths-benchmark-2020.toml"
+CASE = REPO / "examples" / "rths-benchmark" / "case1.toml"
+TARGET_S = 2.0
+
+
+def one_run(duration: float | None, profile: bool) -> dict:
+    from vcontroller import Station
+    from vcontroller.hybrid.model import load_model
+    from vcontroller.hybrid.rehearsal import rehearse
+
+    sets = [f"excitation.duration={duration}"] if duration is not None else []
+    model = load_model(CASE, sets)
+    station = Station.from_file(STATION, log=lambda line: None)
+    t0 = time.perf_counter()
+    r = rehearse(station, model, profile=profile)
+    total = time.perf_counter() - t0
+    s = r.summary
+    loop = s["wall_s"]
+    out = {"steps": s["steps_done"], "model_s": s["steps_done"] * model.integrator.dt,
+           "wall_s": round(loop, 3), "cpu_s": s["cpu_s"],
+           "summary_s": round(total - loop, 3), "stable": s["stable"],
+           "us_per_step": round(1e6 * loop / max(1, r.summary["steps_done"]), 2)}
+    if profile:
+        out["parts"] = {k: round(v, 3) for k, v in r.timings.items()}
+    return out
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--duration", type=float, default=None,
+                   help="model seconds to rehearse (default: the whole record)")
+    p.add_argument("--no-parts", action="store_true", help="skip the timed second run")
+    args = p.parse_args()
+    plain = one_run(args.duration, profile=False)
+    result = {"benchmark": "rehearse", "case": str(CASE.relative_to(REPO)),
+              "station": str(STATION.relative_to(REPO)), "clock": "fast",
+              "python": sys.version.split()[0], "machine": platform.machine(),
+              "target_wall_s": TARGET_S, **plain,
+              "meets_target": plain["wall_s"] <= TARGET_S
+              if args.duration is None else None}
+    if not args.no_parts:
+        result["parts"] = one_run(args.duration, profile=True)["parts"]
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
