@@ -31,8 +31,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.epilog = EPILOG
     p.formatter_class = argparse.RawDescriptionHelpFormatter
     p.add_argument("station", metavar="STATION.toml")
-    p.add_argument("--model", required=True, metavar="MODEL.toml",
-                   help="the numerical substructure (docs/model-file.md)")
+    p.add_argument("--model", metavar="MODEL.toml",
+                   help="the numerical substructure (docs/model-file.md), rehearsed in process")
+    p.add_argument("--client", metavar="COMMAND",
+                   help="instead of --model: an external hybrid model (openseespy, OpenSees "
+                   "Tcl) started with this command; it finds the port in VCONTROLLER_PORT and "
+                   "as {port} in COMMAND")
     p.add_argument("--clock", choices=("realtime", "fast"), default="fast",
                    help="fast (default): station time advances only as the model asks; "
                    "realtime: every tick on the wall clock")
@@ -47,6 +51,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--summary", metavar="FILE.json", help="write the summary as JSON")
     p.add_argument("--history", metavar="FILE.csv",
                    help="write one row per model step as CSV (columns named with units)")
+    p.add_argument("--plots", metavar="DIR",
+                   help="write the rehearsal's plots (PNG) into DIR")
     p.add_argument("--quiet", "-q", action="store_true",
                    help="no station log lines on stderr (the summary still goes to stdout)")
 
@@ -55,22 +61,34 @@ def run(args: argparse.Namespace) -> int:
     from vcontroller.commands.run import command_line, load_station
     from vcontroller.hybrid.model import ModelError, load_model
 
-    try:
-        model = load_model(args.model, args.model_set)
-    except ModelError as exc:
-        sys.stderr.write(f"vcontroller rehearse: {exc}\n")
+    if (args.model is None) == (args.client is None):
+        sys.stderr.write("vcontroller rehearse: give --model MODEL.toml (rehearsed in "
+                         "process) or --client COMMAND (an external model), one of them\n")
         return EXIT_ERROR
+    model = None
+    if args.model is not None:
+        try:
+            model = load_model(args.model, args.model_set)
+        except ModelError as exc:
+            sys.stderr.write(f"vcontroller rehearse: {exc}\n")
+            return EXIT_ERROR
     log = (lambda message: None) if args.quiet else None
     station = load_station(args.station, list(args.set), args.seed, log=log)
-    from vcontroller.api import StationError
+    from vcontroller.api import StationConfigError, StationError
+    from vcontroller.hybrid.client import ClientError
     from vcontroller.hybrid.history import write_history, write_summary
-    from vcontroller.hybrid.rehearsal import RehearsalError, rehearse
+    from vcontroller.hybrid.rehearsal import RehearsalError, rehearse, rehearse_client
 
     station.startup()
     try:
-        result = rehearse(station, model, clock=args.clock, record=args.record,
-                          strategy=args.strategy, command_line=command_line())
-    except (RehearsalError, StationError) as exc:
+        if model is not None:
+            result = rehearse(station, model, clock=args.clock, record=args.record,
+                              strategy=args.strategy, command_line=command_line())
+        else:
+            result = rehearse_client(station, args.client, clock=args.clock,
+                                     record=args.record, strategy=args.strategy,
+                                     command_line=command_line())
+    except (RehearsalError, StationError, StationConfigError, ClientError) as exc:
         sys.stderr.write(f"vcontroller rehearse: {exc}\n")
         return EXIT_ERROR
     sys.stdout.write("\n".join(result.lines) + "\n")
@@ -80,8 +98,20 @@ def run(args: argparse.Namespace) -> int:
             write_summary(args.summary, result.summary)
         if args.history:
             write_history(args.history, result)
+        if args.plots:
+            write_plots(args.plots, result, model)
     except OSError as exc:
         sys.stderr.write(f"vcontroller rehearse: cannot write {exc.filename}: "
                          f"{exc.strerror}\n")
         return EXIT_ERROR
     return result.exit_status
+
+
+def write_plots(out_dir: str, result, model) -> None:
+    """--plots: hybrid/plots.py's PNGs, with the reference response when the model has one."""
+    from vcontroller.hybrid.plots import write_plots as write
+    from vcontroller.hybrid.reference import reference_response
+
+    reference = reference_response(model) if model is not None else None
+    write(result.history, out_dir, reference=reference, dof_names=result.dof_names,
+          units=result.units, title=result.summary["station"])

@@ -75,16 +75,22 @@ def _energy(model: HybridModel, history: dict[str, np.ndarray], lf: np.ndarray,
     return metrics.energy_error(force, cmd, meas, e_in)
 
 
-def make_summary(model: HybridModel, history: dict[str, np.ndarray], verdict: Verdict, *,
-                 names: Sequence[str], units: dict[str, str], station: str, clock: str,
+def make_summary(model: HybridModel | None, history: dict[str, np.ndarray], verdict: Verdict,
+                 *, names: Sequence[str], units: dict[str, str], station: str, clock: str,
                  wall_s: float, cpu_s: float, late_ticks: int, limit_trips: int,
-                 ticks_per_step: int, stopped_by: str, station_report: dict,
-                 length_factors: Sequence[float],
-                 force_factors: Sequence[float]) -> tuple[dict, list[str]]:
-    """The summary document and its human lines."""
+                 ticks_per_step: int | None, stopped_by: str, station_report: dict,
+                 length_factors: Sequence[float], force_factors: Sequence[float],
+                 dt: float | None = None, client: dict | None = None
+                 ) -> tuple[dict, list[str]]:
+    """The summary document and its human lines.
+
+    ``model`` is None for an external model (``--client``): then ``dt`` is the history's
+    step, there is no reference (J4-J9 null) and the energy error has no input energy.
+    """
     from vcontroller.hybrid import metrics
 
-    dt = model.integrator.dt
+    if model is not None:
+        dt = model.integrator.dt
     cmd, meas, force = history["command"], history["measured"], history["force"]
     steps = len(history["time"])
     err = cmd - meas
@@ -96,27 +102,36 @@ def make_summary(model: HybridModel, history: dict[str, np.ndarray], verdict: Ve
     js: dict[str, float | None] = {f"J{i}": None for i in range(1, 10)}
     fei = None
     energy = None
-    exp0 = model.experimental[0].dof if model.experimental else 0
-    numerical = [i for i in range(model.n) if i not in {e.dof for e in model.experimental}]
-    if steps >= 2:
-        ref = _reference(model, steps)
-        x_ref1 = ref[:, exp0] * length_factors[0] if ref is not None else None
-        x_num = history["displacement"][:, numerical] if numerical else None
-        x_ref_num = ref[:, numerical] if ref is not None and numerical else None
+    lf = np.asarray(length_factors, dtype=float)
+    ff = np.asarray(force_factors, dtype=float)
+    if steps >= 2 and cmd.shape[1] and dt:
+        x_ref1 = x_num = x_ref_num = None
+        if model is not None:
+            exp0 = model.experimental[0].dof
+            expd = {e.dof for e in model.experimental}
+            numerical = [i for i in range(model.n) if i not in expd]
+            ref = _reference(model, steps)
+            x_ref1 = ref[:, exp0] * length_factors[0] if ref is not None else None
+            x_num = history["displacement"][:, numerical] if numerical else None
+            x_ref_num = ref[:, numerical] if ref is not None and numerical else None
         js.update(metrics.benchmark_j(dt, cmd[:, 0], meas[:, 0], x_ref1=x_ref1,
                                       x_num=x_num, x_ref_num=x_ref_num))
         fei = metrics.fei(dt, cmd[:, 0], meas[:, 0])
-        energy = _energy(model, history, np.asarray(length_factors, dtype=float),
-                         np.asarray(force_factors, dtype=float))
+        if model is not None:
+            energy = _energy(model, history, lf, ff)
+        else:
+            energy = metrics.energy_error(force / ff, cmd / lf, meas / lf, None)
+    kind = model.integrator.type if model is not None else None
     summary: dict[str, Any] = {
         "station": station,
-        "model": str(model.path) if model.path is not None else None,
-        "integrator": model.integrator.type,
+        "model": str(model.path) if model is not None and model.path is not None else None,
+        "client": client,
+        "integrator": kind,
         "dt": dt,
-        "time_scale": model.integrator.time_scale,
+        "time_scale": model.integrator.time_scale if model is not None else None,
         "ticks_per_step": ticks_per_step,
         "clock": clock,
-        "steps": model.nsteps,
+        "steps": model.nsteps if model is not None else max(0, steps - 1),
         "steps_done": max(0, steps - 1),
         "stopped_by": stopped_by,
         **verdict.summary(),
@@ -142,9 +157,11 @@ def make_summary(model: HybridModel, history: dict[str, np.ndarray], verdict: Ve
     summary = _clean(summary)
     lines = [_verdict_line(summary)]
     lu, fu = units["station_length"], units["station_force"]
-    lines.append(f"  {summary['steps_done']} of {summary['steps']} steps of {dt:g} s "
-                 f"({model.integrator.type}), {ticks_per_step} tick(s) a step, "
-                 f"{clock} clock, {summary['wall_s']:.3f} s wall")
+    what = f"({kind}), {ticks_per_step} tick(s) a step" if kind else "(external model)"
+    lines.append(f"  {summary['steps_done']} of {summary['steps']} steps of {_g(dt)} s "
+                 f"{what}, {clock} clock, {summary['wall_s']:.3f} s wall")
+    if client is not None:
+        lines.append(f"  client: {client['ended']}")
     if peak_force is not None:
         lines.append(f"  peak force {peak_force:.4g} {fu}; tracking error rms "
                      f"{_g(rms_error)} {lu}, peak {_g(peak_error)} {lu}")

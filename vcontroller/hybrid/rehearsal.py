@@ -16,6 +16,7 @@ that time (its ramp time is set to it) and the force is the one measured at the 
 from __future__ import annotations
 
 import math
+import re
 import struct
 import time
 from collections.abc import Callable, Sequence
@@ -41,7 +42,7 @@ if TYPE_CHECKING:
     from vcontroller.api import Station
     from vcontroller.hybrid.model import HybridModel
 
-__all__ = ["GenericClientElement", "Rehearsal", "RehearsalError", "rehearse"]
+__all__ = ["GenericClientElement", "Rehearsal", "RehearsalError", "rehearse", "rehearse_client"]
 
 _D = struct.Struct("<d")
 
@@ -489,3 +490,107 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
         say(line) if log is not None else None
     return Rehearsal(summary, history, lines, rep.exit_status, names, units, verdict,
                      result, timings)
+
+
+_GROWTH = re.compile(r'^control channel "(.+)": oscillation growing: .* at t = ([0-9.]+) s')
+
+
+def rehearse_client(station: Station, command: str | Sequence[str], *, clock: str = "fast",
+                    strategy: str = "sleep-spin", record: str | None = None,
+                    command_line: str | None = None, stall_s: float | None = 30.0,
+                    connect_timeout_s: float | None = 60.0) -> Rehearsal:
+    """An external model (``--client COMMAND``, vcontroller.hybrid.client) against the
+    station, judged as an in-process rehearsal: the same verdict and summary keys.
+
+    The station loop's growth watch logs a growing oscillation (its line is noted here), a
+    trial or force that is not finite or beyond its channel's full scale stops the station
+    (``stop_if``), and the client watchdog stops it when a limit acts.  There is no model
+    file: J4-J9 are null and the history has no model displacements.
+
+    Raises
+    ------
+    ClientError
+        The command cannot be started, or the station has no hybrid port.
+    """
+    from vcontroller.api import report
+    from vcontroller.hybrid.client import run_client
+    from vcontroller.hybrid.history import make_summary
+
+    rt = station.runtime
+    ports = [p for p in rt.cfg.ports if p.protocol != "csi"]
+    dofs = ports[0].dofs if ports else []
+    names = [d.channel for d in dofs]
+    verdict = Verdict(names)
+    bounds = {}
+    for d in dofs:
+        lo, hi = rt.full_scale(rt.active_feedback(d.channel))
+        bounds[d.channel] = min(abs(lo), abs(hi))
+    growth: list[tuple[str, float]] = []
+    station_log = rt.log
+
+    def log(line: str) -> None:
+        m = _GROWTH.match(line)
+        if m:
+            growth.append((m[1], float(m[2])))
+        station_log(line)
+
+    def stop_if(h: dict[str, np.ndarray]) -> str | None:
+        cmd, force = h["command"], h["force"]
+        if not len(cmd):
+            return None
+        for j, name in enumerate(names[: cmd.shape[1]]):
+            t = float(h["time"][-1])
+            if not verdict.check_trial(t, [float(np.max(np.abs(cmd[-1:, j])))],
+                                       [bounds[name]]) or \
+                    not verdict.check_force(t, [float(force[-1, j])]):
+                return verdict.reason
+        return None
+
+    recorder = None
+    if record:
+        recorder = station.start_recording(record, on_full="wait", command_line=command_line)
+    trips0 = rt.trip_count
+    cpu0 = time.process_time()
+    rt.log = log  # the loop's growth watch is made with the station's log (api.run_loop)
+    try:
+        run = run_client(station, command, clock=clock, strategy=strategy, stall_s=stall_s,
+                         connect_timeout_s=connect_timeout_s, stop_if=stop_if,
+                         log=station_log)
+    finally:
+        rt.log = station_log
+        recording_error = station.stop_recording() if recorder is not None else None
+    cpu = time.process_time() - cpu0
+    h = run.history
+    k = len(run.dof_names)
+    verdict.channels = list(run.dof_names) or names
+    for name, t_station in growth:
+        if name in verdict.channels and len(h["time"]):
+            t_model = float(np.interp(t_station, h["station_time"], h["time"]))
+            verdict.unstable(t_model, f'growing oscillation of the tracking error on "{name}"',
+                              [name])
+    if run.cause == "station" and verdict.stable:
+        t_end = float(h["time"][-1]) if len(h["time"]) else 0.0
+        verdict.station_stopped(t_end, f"the station stopped the test: {run.ended}")
+    result = run.result
+    rep = report(rt, clock, result, record, recorder, recording_error)
+    sig = rt.program.signals
+    units = {"model_length": "",
+             "station_length": sig[dofs[0].displacement].unit if dofs else "",
+             "station_force": sig[dofs[0].force].unit if dofs else ""}
+    times = h["time"]
+    dt = float(np.median(np.diff(times))) if len(times) > 1 else None
+    history = {"time": times, "station_time": h["station_time"],
+               "displacement": np.zeros((len(times), 0)), "command": h["command"],
+               "measured": h["measured"], "force": h["force"]}
+    client = {"command": run.command, "ended": run.ended, "cause": run.cause,
+              "returncode": run.returncode, "connected": run.connected,
+              "stderr_tail": run.stderr_tail}
+    summary, lines = make_summary(
+        None, history, verdict, names=list(run.dof_names), units=units, station=rt.name,
+        clock=clock, wall_s=run.wall_s, cpu_s=cpu,
+        late_ticks=(result.lateness or {}).get("late_ticks", 0) if result else 0,
+        limit_trips=rt.trip_count - trips0, ticks_per_step=None, stopped_by=run.ended,
+        station_report=rep.summary, length_factors=run.length_factors or [1.0] * k,
+        force_factors=run.force_factors or [1.0] * k, dt=dt, client=client)
+    return Rehearsal(summary, history, lines, rep.exit_status, list(run.dof_names), units,
+                     verdict, result)

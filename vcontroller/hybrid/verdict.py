@@ -41,7 +41,7 @@ class Verdict:
     signs: list[str] = field(default_factory=list)  # every sign seen, in order
     stop: bool = False  # the rehearsal must end now
 
-    def _unstable(self, t: float, sign: str, dofs: Sequence[str]) -> None:
+    def unstable(self, t: float, sign: str, dofs: Sequence[str]) -> None:
         if self.stable:
             self.stable = False
             self.onset_s = t
@@ -57,7 +57,7 @@ class Verdict:
         new = [c for c in grew if c not in self.unstable_dofs]
         if not new:
             return False
-        self._unstable(t, "growing oscillation of the tracking error on "
+        self.unstable(t, "growing oscillation of the tracking error on "
                        + ", ".join(f'"{c}"' for c in new), new)
         return True
 
@@ -66,7 +66,7 @@ class Verdict:
         for name, x, b in zip(self.channels, trial, bounds, strict=True):
             if not -b <= x <= b:  # NaN fails too
                 what = "not finite" if not math.isfinite(x) else f"beyond the bound {b:g}"
-                self._unstable(t, f'diverged: trial {x:g} for "{name}" is {what}', [name])
+                self.unstable(t, f'diverged: trial {x:g} for "{name}" is {what}', [name])
                 self.stop = True
         return not self.stop
 
@@ -74,13 +74,13 @@ class Verdict:
         """False (and the rehearsal stops) when a measured force is not finite."""
         for name, f in zip(self.channels, force, strict=True):
             if not math.isfinite(f):
-                self._unstable(t, f'diverged: measured force of "{name}" is not finite', [name])
+                self.unstable(t, f'diverged: measured force of "{name}" is not finite', [name])
                 self.stop = True
         return not self.stop
 
     def station_stopped(self, t: float, why: str) -> None:
         """The station stopped or held the test (limit action, interlock, program state)."""
-        self._unstable(t, why, [])
+        self.unstable(t, why, [])
         self.stop = True
 
     def summary(self) -> dict:
