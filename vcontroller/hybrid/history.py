@@ -131,8 +131,9 @@ def make_summary(model: HybridModel | None, history: dict[str, np.ndarray], verd
         "time_scale": model.integrator.time_scale if model is not None else None,
         "ticks_per_step": ticks_per_step,
         "clock": clock,
-        "steps": model.nsteps if model is not None else max(0, steps - 1),
-        "steps_done": max(0, steps - 1),
+        # an in-process history starts with the initial state; a client's with its first step
+        "steps": model.nsteps if model is not None else steps,
+        "steps_done": max(0, steps - 1) if model is not None else steps,
         "stopped_by": stopped_by,
         **verdict.summary(),
         **js,
