@@ -366,6 +366,25 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
         verdict.station_stopped(now[0], f"the station stopped the test: {why}")
         raise _Stop(why)
 
+    seen_trips: set[str] = set()
+    dof_of = {}  # a limit's signal -> the experimental DOF it belongs to
+    for d in pcfg.dofs:
+        for name in (d.displacement, d.force, f"{d.channel} Error",
+                     rt.channel(d.channel).cfg.command_signal):
+            dof_of[name] = d.channel
+
+    def note_trips(t: float) -> None:
+        new = [lim for lim in rt.limits() if lim.tripped
+               and f"{lim.signal} {lim.kind}" not in seen_trips]
+        if not new:
+            return
+        seen_trips.update(f"{lim.signal} {lim.kind}" for lim in new)
+        dofs = {dof_of[lim.signal] for lim in new if lim.signal in dof_of}
+        if not dofs and k == 1:
+            dofs = {names[0]}  # one DOF: whatever tripped, it was its test
+        verdict.note_trips(t, [f'"{lim.signal}" {lim.kind} limit {lim.value:g} -> '
+                               f"{lim.action}" for lim in new], sorted(dofs))
+
     port = HybridPort(hub, rt, pcfg, rt.log, listen=False)
     conn = port.connect_in_process("rehearsal")
     link = _Link(rt, port, conn, advance, held)
@@ -440,6 +459,9 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
 
         integ.start(measure)
         ST[0], D[0], SIG[0] = rt.tick, integ.d, read()
+        trips = rt.trip_count
+        if trips != trips0:
+            note_trips(0.0)
         looked = drive.next_look
         seen = watch.episodes
         commit = elem.commit
@@ -451,6 +473,9 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
             D[step] = integ.d
             SIG[step] = read()
             commit()
+            if rt.trip_count != trips:  # a limit detector tripped this step
+                trips = rt.trip_count
+                note_trips(integ.t)
             if drive.next_look != looked:  # the growth watch took a sample
                 looked = drive.next_look
                 if watch.episodes != seen:
@@ -493,6 +518,7 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
 
 
 _GROWTH = re.compile(r'^control channel "(.+)": oscillation growing: .* at t = ([0-9.]+) s')
+_TRIP = re.compile(r'^limit [^:]+: (".+" crossed its .+ -> .+) at tick \d+ \(t = ([0-9.]+) s\)')
 
 
 def rehearse_client(station: Station, command: str | Sequence[str], *, clock: str = "fast",
@@ -526,12 +552,16 @@ def rehearse_client(station: Station, command: str | Sequence[str], *, clock: st
         lo, hi = rt.full_scale(rt.active_feedback(d.channel))
         bounds[d.channel] = min(abs(lo), abs(hi))
     growth: list[tuple[str, float]] = []
+    trips: list[tuple[str, float]] = []
     station_log = rt.log
 
     def log(line: str) -> None:
         m = _GROWTH.match(line)
         if m:
             growth.append((m[1], float(m[2])))
+        m = _TRIP.match(line)
+        if m:
+            trips.append((m[1], float(m[2])))
         station_log(line)
 
     def stop_if(h: dict[str, np.ndarray]) -> str | None:
@@ -568,6 +598,11 @@ def rehearse_client(station: Station, command: str | Sequence[str], *, clock: st
             t_model = float(np.interp(t_station, h["station_time"], h["time"]))
             verdict.unstable(t_model, f'growing oscillation of the tracking error on "{name}"',
                               [name])
+    for what, t_station in trips:
+        if len(h["time"]):
+            t_model = float(np.interp(t_station, h["station_time"], h["time"]))
+            verdict.note_trips(t_model, [what], verdict.channels[:1]
+                               if len(verdict.channels) == 1 else [])
     if run.cause == "station" and verdict.stable:
         t_end = float(h["time"][-1]) if len(h["time"]) else 0.0
         verdict.station_stopped(t_end, f"the station stopped the test: {run.ended}")

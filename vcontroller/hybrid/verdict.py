@@ -7,6 +7,8 @@ Three signs of an unstable hybrid test, each with the model time it was first se
   drive: a delay-induced instability shows as a tracking error swinging wider and wider;
 * **divergence**: a trial or a measured force that is not finite, or a trial beyond the
   full scale of its channel's feedback (the station would refuse it);
+* a **limit trip**: any limit detector tripping (an "indicate" one too: the benchmark
+  station's actuator-capacity detector says the force pinned at its saturation);
 * the **station acting**: a limit whose action stops or holds the test, an interlock, or
   the program held or stopped, so that the trial's ramp cannot finish: the rehearsal stops
   there, as an operator would.
@@ -77,6 +79,11 @@ class Verdict:
                 self.unstable(t, f'diverged: measured force of "{name}" is not finite', [name])
                 self.stop = True
         return not self.stop
+
+    def note_trips(self, t: float, trips: Sequence[str], dofs: Sequence[str]) -> None:
+        """Limit detectors tripped (``trips``: their descriptions); ``dofs``: the DOFs they
+        concern."""
+        self.unstable(t, "limit tripped: " + "; ".join(trips), dofs)
 
     def station_stopped(self, t: float, why: str) -> None:
         """The station stopped or held the test (limit action, interlock, program state)."""
