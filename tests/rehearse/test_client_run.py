@@ -171,3 +171,23 @@ def test_history_is_in_the_stations_units(tmp_path):
     assert np.array_equal(h["command"][:, 0], np.array(own["disp"]) * 1000.0)
     assert np.array_equal(h["measured"][:, 0], h["command"][:, 0])  # the ideal actuator
     assert np.array_equal(h["force"][:, 0] / 0.001, own["force"])
+
+
+def test_an_online_verdict_stops_the_station(tmp_path):
+    seen = []
+
+    def grew(h: dict) -> str | None:
+        seen.append(h["measured"].shape)
+        return "grew past 3 mm" if np.max(np.abs(h["measured"]), initial=0.0) > 3.0 else None
+
+    run = run_client(ideal(), sdof(tmp_path, "--duration", "10"), stop_if=grew,
+                     stop_if_every=8, timeout=RUN_TIMEOUT)
+    assert run.ended == "station stopped: grew past 3 mm"
+    assert run.cause == "station" and group_members(run.pid) == []
+    # called every 8 steps or more with the rows so far, and stopped at the first call past
+    # 3 mm: the steps are counted, not timed, so it stops in time on any machine
+    rows = [s[0] for s in seen]
+    assert len(rows) >= 2 and rows[0] >= 8 and all(b - a >= 8 for a, b in zip(rows, rows[1:]))
+    assert all(s[1] == 1 for s in seen)
+    measured = np.abs(run.history["measured"][:, 0])
+    assert np.max(measured[: rows[-2]]) <= 3.0 < np.max(measured[: rows[-1]])

@@ -103,13 +103,14 @@ class StepHistory:
         if m > self.used:
             self.used = m
 
-    def arrays(self) -> dict[str, np.ndarray]:
-        """The rows so far (copies): ``time``, ``station_time`` (steps,), ``command``,
-        ``measured``, ``force`` (steps x DOFs the client used)."""
+    def arrays(self, copy: bool = True) -> dict[str, np.ndarray]:
+        """The rows so far: ``time``, ``station_time`` (steps,), ``command``, ``measured``,
+        ``force`` (steps x DOFs the client used); ``copy=False``: views, valid until the
+        next reply."""
         b, k, m = self.buf[: self.n], self.ndof, self.used
-        return {"time": b[:, 0].copy(), "station_time": b[:, 1].copy(),
-                "command": b[:, 2:2 + m].copy(), "measured": b[:, 2 + k:2 + k + m].copy(),
-                "force": b[:, 2 + 2 * k:2 + 2 * k + m].copy()}
+        out = {"time": b[:, 0], "station_time": b[:, 1], "command": b[:, 2:2 + m],
+               "measured": b[:, 2 + k:2 + k + m], "force": b[:, 2 + 2 * k:2 + 2 * k + m]}
+        return {key: v.copy() for key, v in out.items()} if copy else out
 
 
 # ----------------------------------------------------------------------------- the result
@@ -258,7 +259,7 @@ class _Watch:
         self.trips = runtime.trip_count
         self.faults = len(runtime.faults)
         self._checked_rows = 0
-        self._next_check = 0.0
+        self.every = 1  # rows between stop_if calls
         self.end_tick: int | None = None  # the fast clock's duration (see run_client)
         self.duration = 0.0
 
@@ -296,14 +297,11 @@ class _Watch:
             self.last_activity = time.monotonic()
             if activity:
                 self.connected = True
-        if self.stop_if is not None and self.history.n != self._checked_rows:
-            now = time.monotonic()
-            if now >= self._next_check:
-                self._next_check = now + 0.1
-                self._checked_rows = self.history.n
-                why = self.stop_if(self.history.arrays())
-                if why:
-                    self.end(f"station stopped: {why}", "station")
+        if self.stop_if is not None and self.history.n >= self._checked_rows + self.every:
+            self._checked_rows = self.history.n
+            why = self.stop_if(self.history.arrays(copy=False))
+            if why:
+                self.end(f"station stopped: {why}", "station")
         return False
 
     def watch(self, proc: subprocess.Popen, t0: float, timeout: float | None,
@@ -344,6 +342,7 @@ def run_client(
     stall_s: float | None = 30.0,
     connect_timeout_s: float | None = 60.0,
     stop_if: Callable[[dict[str, np.ndarray]], str | None] | None = None,
+    stop_if_every: int = 16,
     cwd: str | Path | None = None,
     env: Mapping[str, str] | None = None,
     strategy: str = "sleep-spin",
@@ -382,8 +381,12 @@ def run_client(
     connect_timeout_s : float, optional
         A client that has not connected this long after its start never will (None: wait).
     stop_if : callable, optional
-        Called in the loop with the history so far (at most every 0.1 s wall, when it grew);
-        a non-empty string stops the station with that reason (an online stability verdict).
+        Called in the loop with the history so far (views into it) every ``stop_if_every``
+        model steps; a non-empty string stops the station with that reason (an online
+        stability verdict: ``ended`` is then ``"station stopped: <it>"``).
+    stop_if_every : int
+        Model steps between ``stop_if`` calls (counted in steps, so a run stops at the
+        same step however fast the machine).
     cwd : str or Path, optional
         The client's working folder (default: this process's).
     env : mapping, optional
@@ -404,6 +407,8 @@ def run_client(
         The command is empty, cannot be started, or the station has no hybrid port.
     StationConfigError
         The ports cannot be opened (e.g. the port is in use).
+    StationError
+        The station is being served already.
     """
     from vcontroller.ports.server import HybridPort
 
@@ -425,6 +430,7 @@ def run_client(
         child_env = {**os.environ, **(env or {}), "VCONTROLLER_PORT": str(first.port),
                      "VCONTROLLER_HOST": bind}
         watch = _Watch(rt, hybrid, history, stop_if)
+        watch.every = max(1, int(stop_if_every))
         loop_duration = duration
         if duration is not None and clock == "fast":
             # the fast clock runs freely while no client is connected (docs/hybrid.md), which
