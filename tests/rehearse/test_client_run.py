@@ -187,7 +187,7 @@ def test_an_online_verdict_stops_the_station(tmp_path):
     # called every 8 steps or more with the rows so far, and stopped at the first call past
     # 3 mm: the steps are counted, not timed, so it stops in time on any machine
     rows = [s[0] for s in seen]
-    assert len(rows) >= 2 and rows[0] >= 8 and all(b - a >= 8 for a, b in zip(rows, rows[1:]))
+    assert len(rows) >= 2 and rows[0] >= 8 and min(np.diff(rows)) >= 8
     assert all(s[1] == 1 for s in seen)
     measured = np.abs(run.history["measured"][:, 0])
     assert np.max(measured[: rows[-2]]) <= 3.0 < np.max(measured[: rows[-1]])
