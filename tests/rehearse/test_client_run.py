@@ -191,3 +191,22 @@ def test_an_online_verdict_stops_the_station(tmp_path):
     assert all(s[1] == 1 for s in seen)
     measured = np.abs(run.history["measured"][:, 0])
     assert np.max(measured[: rows[-2]]) <= 3.0 < np.max(measured[: rows[-1]])
+
+
+def test_a_port_served_without_the_watchdog_answers_as_before(tmp_path):
+    # the reply hook costs nothing and changes nothing when unused: `vcontroller run`'s ports
+    # (here Station.serve) answer an openseespy model as they did before it existed
+    import subprocess
+
+    out = tmp_path / "plain.json"
+    station = ideal()
+    with station.serve(port=0) as server:
+        proc = subprocess.run([PY, str(SDOF), "--port", str(server.port), "--duration", "6",
+                               "--out", str(out)], capture_output=True, text=True,
+                              timeout=RUN_TIMEOUT)
+    assert proc.returncode == 0, proc.stderr
+    assert "300 steps, peak displacement 2.405 mm" in proc.stdout
+    with_watchdog = run_client(ideal(), sdof(tmp_path, "--duration", "6"), timeout=RUN_TIMEOUT)
+    own = json.loads((tmp_path / "client.json").read_text())
+    assert json.loads(out.read_text()) == own
+    assert with_watchdog.ended == "client finished"

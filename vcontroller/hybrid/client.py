@@ -15,7 +15,7 @@ watchdog ends one when the other stops:
   nothing) or never connects (``connect_timeout_s``): it is killed and the station stops.
 
 ``ClientRun.ended`` says which, with the client's stderr tail.  Every reply on the port is
-observed (``HybridPort.listener``): one row per model step (the last trial at each model time
+observed (``HybridPort.on_reply``): one row per model step (the last trial at each model time
 and the reply to it; the iterations of an implicit step overwrite their row), in the layout of
 an in-process rehearsal's history, so its summary is computed the same way for both.
 """
@@ -55,7 +55,7 @@ class StepHistory:
     command, measured displacement and force in the station's units, the columns an
     in-process rehearsal's history has (vcontroller.hybrid.rehearsal).
 
-    Filled by the port's listener in the station loop's thread: preallocated rows that double
+    Filled by the port's ``on_reply`` in the station loop's thread: preallocated rows that double
     when full, so a step costs a few array stores.
     """
 
@@ -69,7 +69,7 @@ class StepHistory:
         self._timed = False  # whether that trial carried a model time
 
     def on_reply(self, client: Any, values: list[float]) -> None:
-        """The port's listener: a data reply to ``client``, ``values`` in station units
+        """The port's ``on_reply``: a data reply to ``client``, ``values`` in station units
         (the displacement signals, then the force signals, of the client's DOFs)."""
         trial = client.last_trial
         if trial is self._trial or trial is None or trial.disp is None:
@@ -425,7 +425,7 @@ def run_client(
                               "connect to (a genericclient, shadowsite or generictcp port)")
         first = hybrid[0]
         history = StepHistory(len(first.cfg.dofs))
-        first.listener = history.on_reply
+        first.on_reply = history.on_reply
         argv = client_command(command, first.port)
         child_env = {**os.environ, **(env or {}), "VCONTROLLER_PORT": str(first.port),
                      "VCONTROLLER_HOST": bind}

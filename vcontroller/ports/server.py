@@ -19,7 +19,7 @@ line naming the peer and the reason; the channels hold their last command and ot
 on.  The station keeps serving after a client ends (DIE or disconnect).  Every store kept for a
 client is bounded (unparsed input, queued events, pending output, logged notices; the number of
 TCP connections and of UDP peers, which expire when idle) and released when the client goes.
-A port's ``listener`` sees every data reply (the ``--client`` watchdog's history, in
+A port's ``on_reply`` sees every data reply (the ``--client`` watchdog's history, in
 vcontroller.hybrid.client); without one, replies pay nothing for it.
 """
 
@@ -265,13 +265,13 @@ class _Client:
         station = port.station
         read = station.reader(self.names) if hasattr(station, "reader") else (
             lambda: station.read(self.names))
-        listener = port.listener
-        if listener is not None:  # wrapped once here: without a listener replies pay nothing
+        on_reply = port.on_reply
+        if on_reply is not None:  # wrapped once here: without one, replies pay nothing
             inner = read
 
             def read() -> list[float]:
                 values = inner()
-                listener(self, values)
+                on_reply(self, values)
                 return values
         self.read = read
         layout = getattr(self.session, "layout", None)
@@ -366,7 +366,7 @@ class HybridPort:
         self.unready = ""  # why the station is not ready, once a client has been told
         # called with (client, values) on every data reply, values as read (displacements,
         # then forces, in station units); set before clients connect (vcontroller.hybrid.client)
-        self.listener: Callable[[_Client, list[float]], None] | None = None
+        self.on_reply: Callable[[_Client, list[float]], None] | None = None
         self._next_sweep = 0.0
         # readiness (HSM high, no interlock) from two station signals, read without lookups;
         # a station without hydraulics (a benchmark's stub) is always ready
