@@ -49,6 +49,7 @@ def test_openseespy_client_finishes_with_its_own_history(tmp_path):
     assert np.array_equal(h["measured"][:, 0], own["disp"])
     assert np.array_equal(h["force"][:, 0], own["force"])
     assert np.all(np.diff(h["station_time"]) > 0)
+    assert run.dt == pytest.approx(0.02, rel=1e-9)  # El Centro's step, as the model took it
     assert group_members(run.pid) == []
 
 

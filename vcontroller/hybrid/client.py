@@ -175,6 +175,13 @@ class ClientRun:
         """The client ran to its end by itself with status 0."""
         return self.cause == "finished"
 
+    @property
+    def dt(self) -> float | None:
+        """The model's time step as its trials' times show it (the median step; None with
+        fewer than two steps): what the benchmark metrics need without a model file."""
+        t = self.history["time"]
+        return float(np.median(np.diff(t))) if len(t) >= 2 else None
+
 
 def client_command(command: str | Sequence[str], port: int) -> list[str]:
     """The client's argv: ``command`` split as a shell would (shlex), ``{port}`` replaced.
