@@ -49,6 +49,8 @@ def test_openseespy_client_finishes_with_its_own_history(tmp_path):
     assert np.array_equal(h["measured"][:, 0], own["disp"])
     assert np.array_equal(h["force"][:, 0], own["force"])
     assert np.all(np.diff(h["station_time"]) > 0)
+    assert run.lines() == [f"client {run.summary()['command']} (port {run.port}): "
+                           "client finished"]
     assert run.dt == pytest.approx(0.02, rel=1e-9)  # El Centro's step, as the model took it
     assert group_members(run.pid) == []
 
@@ -74,6 +76,13 @@ def test_client_raising_reports_its_traceback():
     run = run_client(ideal(), python_c(code), timeout=RUN_TIMEOUT)
     assert run.ended == "client exited with status 1"
     assert "RuntimeError: the model blew up" in run.stderr_tail
+    lines = run.lines()
+    assert lines[0].endswith(f"(port {run.port}): client exited with status 1")
+    assert lines[-1] == "    RuntimeError: the model blew up"
+    summary = run.summary()
+    assert (summary["ended"], summary["cause"], summary["returncode"], summary["steps"]) == (
+        "client exited with status 1", "exited", 1, 0)
+    assert json.loads(json.dumps(summary)) == summary
 
 
 def test_client_killed_by_a_signal_is_a_crash():

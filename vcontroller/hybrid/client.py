@@ -175,6 +175,22 @@ class ClientRun:
         """The client ran to its end by itself with status 0."""
         return self.cause == "finished"
 
+    def summary(self) -> dict[str, Any]:
+        """What happened, for a rehearsal's summary JSON (``client``)."""
+        return {"command": shlex.join(self.command), "port": self.port, "ended": self.ended,
+                "cause": self.cause, "returncode": self.returncode,
+                "connected": self.connected, "steps": len(self.history["time"]),
+                "wall_s": round(self.wall_s, 4), "stderr_tail": self.stderr_tail}
+
+    def lines(self, tail: int = 10) -> list[str]:
+        """What happened, for people: one line, then the client's last stderr lines when it
+        did not finish by itself."""
+        out = [f"client {shlex.join(self.command)} (port {self.port}): {self.ended}"]
+        if self.cause != "finished" and self.stderr_tail.strip():
+            out.append("  its stderr ended with:")
+            out += ["    " + line for line in self.stderr_tail.rstrip().splitlines()[-tail:]]
+        return out
+
     @property
     def dt(self) -> float | None:
         """The model's time step as its trials' times show it (the median step; None with
