@@ -52,6 +52,9 @@ def test_openseespy_client_finishes_with_its_own_history(tmp_path):
     assert run.lines() == [f"client {run.summary()['command']} (port {run.port}): "
                            "client finished"]
     assert run.dt == pytest.approx(0.02, rel=1e-9)  # El Centro's step, as the model took it
+    # where the time went: openseespy's start-up alone takes CPU; the rest is accounted for
+    assert sorted(run.timings) == ["client_cpu_s", "station_cpu_s", "wall_s"]
+    assert run.timings["client_cpu_s"] > 0 and run.timings["station_cpu_s"] > 0
     assert group_members(run.pid) == []
 
 

@@ -148,6 +148,11 @@ class ClientRun:
         The station loop's result (``vcontroller.api.report`` makes ``run``'s summary of it).
     wall_s : float
         Wall time from the client's start to the end of the run.
+    timings : dict
+        Where the wall time went: ``client_cpu_s`` (the client and its children, from the
+        kernel's accounting once they are reaped), ``station_cpu_s`` (this process: the
+        station loop, its ports and the watchdog), and ``wall_s``; with the fast clock the
+        two take turns, so the rest is the transport and the waits between them.
     dof_names : list of str
         The control channels of the DOFs the client used (the history's columns).
     length_factors, force_factors : list of float
@@ -167,6 +172,7 @@ class ClientRun:
     result: Any
     wall_s: float
     dof_names: list[str] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
     length_factors: list[float] = field(default_factory=list)
     force_factors: list[float] = field(default_factory=list)
 
@@ -465,6 +471,8 @@ def run_client(
         hub = server._hub  # api.Server's hub: the watch looks at the ports every cycle
         hub.pollers.append(watch.poll)
         t0 = time.monotonic()
+        cpu0 = time.process_time()
+        children0 = _children_cpu()
         try:
             proc = subprocess.Popen(argv, cwd=cwd, env=child_env, stdin=subprocess.DEVNULL,
                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -491,6 +499,8 @@ def run_client(
                 say(f"client (pid {proc.pid}) ended: {watch.ended}")
             _kill_group(proc)
         wall = time.monotonic() - t0
+        timings = {"wall_s": wall, "client_cpu_s": _children_cpu() - children0,
+                   "station_cpu_s": time.process_time() - cpu0}
         dofs = first.cfg.dofs[: history.used]
         if watch.cause not in ("finished", "exited", "crashed"):
             say(f"watchdog: {watch.ended}")
@@ -498,13 +508,21 @@ def run_client(
             ended=watch.ended, cause=watch.cause, command=argv, port=first.port, pid=proc.pid,
             returncode=proc.returncode, connected=watch.connected,
             stderr_tail=err_tail.text(), stdout_tail=out_tail.text(),
-            history=history.arrays(), result=result, wall_s=wall,
+            history=history.arrays(), result=result, wall_s=wall, timings=timings,
             dof_names=[d.channel for d in dofs], length_factors=[d.length_factor for d in dofs],
             force_factors=[d.force_factor for d in dofs])
     finally:
         if proc is not None and proc.poll() is None:
             _kill_group(proc)
         server.stop()
+
+
+def _children_cpu() -> float:
+    """User + system CPU seconds of this process's reaped children so far."""
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
 
 
 def _loop_reason(stopped_by: str, duration: float | None) -> str:
