@@ -101,8 +101,13 @@ def test_hanging_client_is_killed_with_its_children(tmp_path):
     code = (CONNECT + "import subprocess; "
             "c = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(600)']); "
             f"open({str(child)!r}, 'w').write(str(c.pid)); time.sleep(600)")
-    run = run_client(ideal(), python_c(code), stall_s=1.0, timeout=RUN_TIMEOUT)
+    said: list[str] = []
+    run = run_client(ideal(), python_c(code), stall_s=1.0, timeout=RUN_TIMEOUT,
+                     log=said.append)
     assert run.ended.startswith("client stalled for "), run.ended
+    assert said[0].startswith(f"client started (pid {run.pid}): ")
+    assert said[-1] == (f"watchdog: {run.ended}; the client (pid {run.pid}) and its process "
+                        "group were ended")
     assert run.cause == "stalled" and run.connected
     assert float(run.ended.split()[-2]) >= 1.0
     assert run.returncode == -signal.SIGTERM

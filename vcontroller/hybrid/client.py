@@ -55,8 +55,8 @@ class StepHistory:
     command, measured displacement and force in the station's units, the columns an
     in-process rehearsal's history has (vcontroller.hybrid.rehearsal).
 
-    Filled by the port's ``on_reply`` in the station loop's thread: preallocated rows that double
-    when full, so a step costs a few array stores.
+    Filled by the port's ``on_reply`` in the station loop's thread: preallocated rows that
+    double when full, so a step costs a few array stores.
     """
 
     def __init__(self, ndof: int, rows: int = INITIAL_ROWS) -> None:
@@ -495,15 +495,14 @@ def run_client(
                 watch.end(f"station stopped: {_loop_reason(reason, duration)}", "station")
             watch.stop.set()
             watcher.join(5.0)
-            if proc.poll() is None:
-                say(f"client (pid {proc.pid}) ended: {watch.ended}")
+            running = proc.poll() is None
             _kill_group(proc)
+            say(f"watchdog: {watch.ended}" + (f"; the client (pid {proc.pid}) and its process "
+                                              "group were ended" if running else ""))
         wall = time.monotonic() - t0
         timings = {"wall_s": wall, "client_cpu_s": _children_cpu() - children0,
                    "station_cpu_s": time.process_time() - cpu0}
         dofs = first.cfg.dofs[: history.used]
-        if watch.cause not in ("finished", "exited", "crashed"):
-            say(f"watchdog: {watch.ended}")
         return ClientRun(
             ended=watch.ended, cause=watch.cause, command=argv, port=first.port, pid=proc.pid,
             returncode=proc.returncode, connected=watch.connected,
