@@ -15,9 +15,11 @@ watchdog ends one when the other stops:
   nothing) or never connects (``connect_timeout_s``): it is killed and the station stops.
 
 ``ClientRun.ended`` says which, with the client's stderr tail.  Every reply on the port is
-observed (``HybridPort.on_reply``): one row per model step (the last trial at each model time
-and the reply to it; the iterations of an implicit step overwrite their row), in the layout of
-an in-process rehearsal's history, so its summary is computed the same way for both.
+observed (``HybridPort.on_reply``): one row per model step, that is per model time the trials
+carry (the last trial at that time and its reply: an implicit step's predictor and iterations
+share the step's time and overwrite their row; a commit is no boundary, as OpenSees's Linear
+algorithm has its last trial answered only after the commit), in the layout of an in-process
+rehearsal's history, so its summary is computed the same way for both.
 """
 
 from __future__ import annotations
