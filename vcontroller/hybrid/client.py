@@ -19,7 +19,10 @@ observed (``HybridPort.on_reply``): one row per model step, that is per model ti
 carry (the last trial at that time and its reply: an implicit step's predictor and iterations
 share the step's time and overwrite their row; a commit is no boundary, as OpenSees's Linear
 algorithm has its last trial answered only after the commit), in the layout of an in-process
-rehearsal's history, so its summary is computed the same way for both.
+rehearsal's history, so its summary is computed the same way for both.  A row is made by a
+reply: a trial nothing asks a reply for (the Linear algorithm's last trial of a step when no
+recorder or ``eleResponse`` asks for the element's force) leaves the step's row with the
+trial before it.
 """
 
 from __future__ import annotations
