@@ -62,6 +62,13 @@ class StepHistory:
 
     Filled by the port's ``on_reply`` in the station loop's thread: preallocated rows that
     double when full, so a step costs a few array stores.
+
+    Parameters
+    ----------
+    ndof : int
+        The DOFs the port maps (a client may use fewer).
+    rows : int
+        Rows allocated before the first growth.
     """
 
     def __init__(self, ndof: int, rows: int = INITIAL_ROWS) -> None:
@@ -74,8 +81,15 @@ class StepHistory:
         self._timed = False  # whether that trial carried a model time
 
     def on_reply(self, client: Any, values: list[float]) -> None:
-        """The port's ``on_reply``: a data reply to ``client``, ``values`` in station units
-        (the displacement signals, then the force signals, of the client's DOFs)."""
+        """The port's ``on_reply``: a data reply to a client.
+
+        Parameters
+        ----------
+        client : vcontroller.ports.server._Client
+            The port's client the reply goes to (its ``last_trial``, DOFs and factors).
+        values : list of float
+            The displacement signals, then the force signals, of its DOFs (station units).
+        """
         trial = client.last_trial
         if trial is self._trial or trial is None or trial.disp is None:
             return  # another query on the same trial (a recorder's getForce): the step's row
@@ -109,9 +123,19 @@ class StepHistory:
             self.used = m
 
     def arrays(self, copy: bool = True) -> dict[str, np.ndarray]:
-        """The rows so far: ``time``, ``station_time`` (steps,), ``command``, ``measured``,
-        ``force`` (steps x DOFs the client used); ``copy=False``: views, valid until the
-        next reply."""
+        """The rows so far, as a rehearsal's history.
+
+        Parameters
+        ----------
+        copy : bool
+            False: views into the buffer, valid until the next reply.
+
+        Returns
+        -------
+        dict of str to numpy array
+            ``time``, ``station_time`` (steps,); ``command``, ``measured``, ``force`` (steps x
+            the DOFs the client used).
+        """
         b, k, m = self.buf[: self.n], self.ndof, self.used
         out = {"time": b[:, 0], "station_time": b[:, 1], "command": b[:, 2:2 + m],
                "measured": b[:, 2 + k:2 + k + m], "force": b[:, 2 + 2 * k:2 + 2 * k + m]}
@@ -121,9 +145,9 @@ class StepHistory:
 # ----------------------------------------------------------------------------- the result
 @dataclass
 class ClientRun:
-    """How a ``--client`` run went.
+    """How a ``--client`` run went (``run_client`` makes it).
 
-    Attributes
+    Parameters
     ----------
     ended : str
         ``"client finished"``, ``"client exited with status N"``, ``"client crashed (signal
@@ -153,15 +177,15 @@ class ClientRun:
         The station loop's result (``vcontroller.api.report`` makes ``run``'s summary of it).
     wall_s : float
         Wall time from the client's start to the end of the run.
+    dof_names : list of str
+        The control channels of the DOFs the client used (the history's columns).
+    length_factors, force_factors : list of float
+        Station units per client unit of those DOFs (docs/station-file.md's DOF map).
     timings : dict
         Where the wall time went: ``client_cpu_s`` (the client and its children, from the
         kernel's accounting once they are reaped), ``station_cpu_s`` (this process: the
         station loop, its ports and the watchdog), and ``wall_s``; with the fast clock the
         two take turns, so the rest is the transport and the waits between them.
-    dof_names : list of str
-        The control channels of the DOFs the client used (the history's columns).
-    length_factors, force_factors : list of float
-        Station units per client unit of those DOFs (docs/station-file.md's DOF map).
     """
 
     ended: str
@@ -177,9 +201,9 @@ class ClientRun:
     result: Any
     wall_s: float
     dof_names: list[str] = field(default_factory=list)
-    timings: dict[str, float] = field(default_factory=dict)
     length_factors: list[float] = field(default_factory=list)
     force_factors: list[float] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
 
     @property
     def client_ok(self) -> bool:
@@ -195,7 +219,18 @@ class ClientRun:
 
     def lines(self, tail: int = 10) -> list[str]:
         """What happened, for people: one line, then the client's last stderr lines when it
-        did not finish by itself."""
+        did not finish by itself.
+
+        Parameters
+        ----------
+        tail : int
+            How many of its stderr lines to show at most.
+
+        Returns
+        -------
+        list of str
+            The lines, without line ends.
+        """
         out = [f"client {shlex.join(self.command)} (port {self.port}): {self.ended}"]
         if self.cause != "finished" and self.stderr_tail.strip():
             out.append("  its stderr ended with:")
@@ -212,6 +247,18 @@ class ClientRun:
 
 def client_command(command: str | Sequence[str], port: int) -> list[str]:
     """The client's argv: ``command`` split as a shell would (shlex), ``{port}`` replaced.
+
+    Parameters
+    ----------
+    command : str or sequence of str
+        A command line, or an argv used as it is.
+    port : int
+        The number ``{port}`` stands for.
+
+    Returns
+    -------
+    list of str
+        The argv to start.
 
     Raises
     ------

@@ -240,6 +240,21 @@ def write_plots(history: Mapping[str, np.ndarray], out_dir: str | Path, *,
                 units: Mapping[str, str] | None = None, title: str = "") -> list[Path]:
     """Write the rehearsal's PNGs into ``out_dir`` (made if needed); see ``figures``.
 
+    Parameters
+    ----------
+    history : mapping of str to array
+        The rehearsal's history, as for ``figures``.
+    out_dir : str or Path
+        The folder the files go to (made if needed).
+    reference : mapping of str to array, optional
+        A reference response, as for ``figures``.
+    dof_names : sequence of str, optional
+        The experimental DOFs' names, as for ``figures``.
+    units : mapping, optional
+        Axis label units, as for ``figures``.
+    title : str
+        Put before each figure's title.
+
     Returns
     -------
     list of Path
