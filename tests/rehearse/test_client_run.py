@@ -49,6 +49,12 @@ def test_openseespy_client_finishes_with_its_own_history(tmp_path):
     assert np.array_equal(h["measured"][:, 0], own["disp"])
     assert np.array_equal(h["force"][:, 0], own["force"])
     assert np.all(np.diff(h["station_time"]) > 0)
+    assert run.lines() == [f"client {run.summary()['command']} (port {run.port}): "
+                           "client finished"]
+    assert run.dt == pytest.approx(0.02, rel=1e-9)  # El Centro's step, as the model took it
+    # where the time went: openseespy's start-up alone takes CPU; the rest is accounted for
+    assert sorted(run.timings) == ["client_cpu_s", "station_cpu_s", "wall_s"]
+    assert run.timings["client_cpu_s"] > 0 and run.timings["station_cpu_s"] > 0
     assert group_members(run.pid) == []
 
 
@@ -73,6 +79,13 @@ def test_client_raising_reports_its_traceback():
     run = run_client(ideal(), python_c(code), timeout=RUN_TIMEOUT)
     assert run.ended == "client exited with status 1"
     assert "RuntimeError: the model blew up" in run.stderr_tail
+    lines = run.lines()
+    assert lines[0].endswith(f"(port {run.port}): client exited with status 1")
+    assert lines[-1] == "    RuntimeError: the model blew up"
+    summary = run.summary()
+    assert (summary["ended"], summary["cause"], summary["returncode"], summary["steps"]) == (
+        "client exited with status 1", "exited", 1, 0)
+    assert json.loads(json.dumps(summary)) == summary
 
 
 def test_client_killed_by_a_signal_is_a_crash():
@@ -88,8 +101,13 @@ def test_hanging_client_is_killed_with_its_children(tmp_path):
     code = (CONNECT + "import subprocess; "
             "c = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(600)']); "
             f"open({str(child)!r}, 'w').write(str(c.pid)); time.sleep(600)")
-    run = run_client(ideal(), python_c(code), stall_s=1.0, timeout=RUN_TIMEOUT)
+    said: list[str] = []
+    run = run_client(ideal(), python_c(code), stall_s=1.0, timeout=RUN_TIMEOUT,
+                     log=said.append)
     assert run.ended.startswith("client stalled for "), run.ended
+    assert said[0].startswith(f"client started (pid {run.pid}): ")
+    assert said[-1] == (f"watchdog: {run.ended}; the client (pid {run.pid}) and its process "
+                        "group were ended")
     assert run.cause == "stalled" and run.connected
     assert float(run.ended.split()[-2]) >= 1.0
     assert run.returncode == -signal.SIGTERM
@@ -171,3 +189,42 @@ def test_history_is_in_the_stations_units(tmp_path):
     assert np.array_equal(h["command"][:, 0], np.array(own["disp"]) * 1000.0)
     assert np.array_equal(h["measured"][:, 0], h["command"][:, 0])  # the ideal actuator
     assert np.array_equal(h["force"][:, 0] / 0.001, own["force"])
+
+
+def test_an_online_verdict_stops_the_station(tmp_path):
+    seen = []
+
+    def grew(h: dict) -> str | None:
+        seen.append(h["measured"].shape)
+        return "grew past 3 mm" if np.max(np.abs(h["measured"]), initial=0.0) > 3.0 else None
+
+    run = run_client(ideal(), sdof(tmp_path, "--duration", "10"), stop_if=grew,
+                     stop_if_every=8, timeout=RUN_TIMEOUT)
+    assert run.ended == "station stopped: grew past 3 mm"
+    assert run.cause == "station" and group_members(run.pid) == []
+    # called every 8 steps or more with the rows so far, and stopped at the first call past
+    # 3 mm: the steps are counted, not timed, so it stops in time on any machine
+    rows = [s[0] for s in seen]
+    assert len(rows) >= 2 and rows[0] >= 8 and min(np.diff(rows)) >= 8
+    assert all(s[1] == 1 for s in seen)
+    measured = np.abs(run.history["measured"][:, 0])
+    assert np.max(measured[: rows[-2]]) <= 3.0 < np.max(measured[: rows[-1]])
+
+
+def test_a_port_served_without_the_watchdog_answers_as_before(tmp_path):
+    # the reply hook costs nothing and changes nothing when unused: `vcontroller run`'s ports
+    # (here Station.serve) answer an openseespy model as they did before it existed
+    import subprocess
+
+    out = tmp_path / "plain.json"
+    station = ideal()
+    with station.serve(port=0) as server:
+        proc = subprocess.run([PY, str(SDOF), "--port", str(server.port), "--duration", "6",
+                               "--out", str(out)], capture_output=True, text=True,
+                              timeout=RUN_TIMEOUT)
+    assert proc.returncode == 0, proc.stderr
+    assert "300 steps, peak displacement 2.405 mm" in proc.stdout
+    with_watchdog = run_client(ideal(), sdof(tmp_path, "--duration", "6"), timeout=RUN_TIMEOUT)
+    own = json.loads((tmp_path / "client.json").read_text())
+    assert json.loads(out.read_text()) == own
+    assert with_watchdog.ended == "client finished"

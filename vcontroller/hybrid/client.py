@@ -15,9 +15,14 @@ watchdog ends one when the other stops:
   nothing) or never connects (``connect_timeout_s``): it is killed and the station stops.
 
 ``ClientRun.ended`` says which, with the client's stderr tail.  Every reply on the port is
-observed (``HybridPort.listener``): one row per model step (the last trial at each model time
-and the reply to it; the iterations of an implicit step overwrite their row), in the layout of
-an in-process rehearsal's history, so its summary is computed the same way for both.
+observed (``HybridPort.on_reply``): one row per model step, that is per model time the trials
+carry (the last trial at that time and its reply: an implicit step's predictor and iterations
+share the step's time and overwrite their row; a commit is no boundary, as OpenSees's Linear
+algorithm has its last trial answered only after the commit), in the layout of an in-process
+rehearsal's history, so its summary is computed the same way for both.  A row is made by a
+reply: a trial nothing asks a reply for (the Linear algorithm's last trial of a step when no
+recorder or ``eleResponse`` asks for the element's force) leaves the step's row with the
+trial before it.
 """
 
 from __future__ import annotations
@@ -55,8 +60,15 @@ class StepHistory:
     command, measured displacement and force in the station's units, the columns an
     in-process rehearsal's history has (vcontroller.hybrid.rehearsal).
 
-    Filled by the port's listener in the station loop's thread: preallocated rows that double
-    when full, so a step costs a few array stores.
+    Filled by the port's ``on_reply`` in the station loop's thread: preallocated rows that
+    double when full, so a step costs a few array stores.
+
+    Parameters
+    ----------
+    ndof : int
+        The DOFs the port maps (a client may use fewer).
+    rows : int
+        Rows allocated before the first growth.
     """
 
     def __init__(self, ndof: int, rows: int = INITIAL_ROWS) -> None:
@@ -69,8 +81,15 @@ class StepHistory:
         self._timed = False  # whether that trial carried a model time
 
     def on_reply(self, client: Any, values: list[float]) -> None:
-        """The port's listener: a data reply to ``client``, ``values`` in station units
-        (the displacement signals, then the force signals, of the client's DOFs)."""
+        """The port's ``on_reply``: a data reply to a client.
+
+        Parameters
+        ----------
+        client : vcontroller.ports.server._Client
+            The port's client the reply goes to (its ``last_trial``, DOFs and factors).
+        values : list of float
+            The displacement signals, then the force signals, of its DOFs (station units).
+        """
         trial = client.last_trial
         if trial is self._trial or trial is None or trial.disp is None:
             return  # another query on the same trial (a recorder's getForce): the step's row
@@ -103,21 +122,32 @@ class StepHistory:
         if m > self.used:
             self.used = m
 
-    def arrays(self) -> dict[str, np.ndarray]:
-        """The rows so far (copies): ``time``, ``station_time`` (steps,), ``command``,
-        ``measured``, ``force`` (steps x DOFs the client used)."""
+    def arrays(self, copy: bool = True) -> dict[str, np.ndarray]:
+        """The rows so far, as a rehearsal's history.
+
+        Parameters
+        ----------
+        copy : bool
+            False: views into the buffer, valid until the next reply.
+
+        Returns
+        -------
+        dict of str to numpy array
+            ``time``, ``station_time`` (steps,); ``command``, ``measured``, ``force`` (steps x
+            the DOFs the client used).
+        """
         b, k, m = self.buf[: self.n], self.ndof, self.used
-        return {"time": b[:, 0].copy(), "station_time": b[:, 1].copy(),
-                "command": b[:, 2:2 + m].copy(), "measured": b[:, 2 + k:2 + k + m].copy(),
-                "force": b[:, 2 + 2 * k:2 + 2 * k + m].copy()}
+        out = {"time": b[:, 0], "station_time": b[:, 1], "command": b[:, 2:2 + m],
+               "measured": b[:, 2 + k:2 + k + m], "force": b[:, 2 + 2 * k:2 + 2 * k + m]}
+        return {key: v.copy() for key, v in out.items()} if copy else out
 
 
 # ----------------------------------------------------------------------------- the result
 @dataclass
 class ClientRun:
-    """How a ``--client`` run went.
+    """How a ``--client`` run went (``run_client`` makes it).
 
-    Attributes
+    Parameters
     ----------
     ended : str
         ``"client finished"``, ``"client exited with status N"``, ``"client crashed (signal
@@ -151,6 +181,11 @@ class ClientRun:
         The control channels of the DOFs the client used (the history's columns).
     length_factors, force_factors : list of float
         Station units per client unit of those DOFs (docs/station-file.md's DOF map).
+    timings : dict
+        Where the wall time went: ``client_cpu_s`` (the client and its children, from the
+        kernel's accounting once they are reaped), ``station_cpu_s`` (this process: the
+        station loop, its ports and the watchdog), and ``wall_s``; with the fast clock the
+        two take turns, so the rest is the transport and the waits between them.
     """
 
     ended: str
@@ -168,15 +203,62 @@ class ClientRun:
     dof_names: list[str] = field(default_factory=list)
     length_factors: list[float] = field(default_factory=list)
     force_factors: list[float] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
 
     @property
     def client_ok(self) -> bool:
         """The client ran to its end by itself with status 0."""
         return self.cause == "finished"
 
+    def summary(self) -> dict[str, Any]:
+        """What happened, for a rehearsal's summary JSON (``client``)."""
+        return {"command": shlex.join(self.command), "port": self.port, "ended": self.ended,
+                "cause": self.cause, "returncode": self.returncode,
+                "connected": self.connected, "steps": len(self.history["time"]),
+                "wall_s": round(self.wall_s, 4), "stderr_tail": self.stderr_tail}
+
+    def lines(self, tail: int = 10) -> list[str]:
+        """What happened, for people: one line, then the client's last stderr lines when it
+        did not finish by itself.
+
+        Parameters
+        ----------
+        tail : int
+            How many of its stderr lines to show at most.
+
+        Returns
+        -------
+        list of str
+            The lines, without line ends.
+        """
+        out = [f"client {shlex.join(self.command)} (port {self.port}): {self.ended}"]
+        if self.cause != "finished" and self.stderr_tail.strip():
+            out.append("  its stderr ended with:")
+            out += ["    " + line for line in self.stderr_tail.rstrip().splitlines()[-tail:]]
+        return out
+
+    @property
+    def dt(self) -> float | None:
+        """The model's time step as its trials' times show it (the median step; None with
+        fewer than two steps): what the benchmark metrics need without a model file."""
+        t = self.history["time"]
+        return float(np.median(np.diff(t))) if len(t) >= 2 else None
+
 
 def client_command(command: str | Sequence[str], port: int) -> list[str]:
     """The client's argv: ``command`` split as a shell would (shlex), ``{port}`` replaced.
+
+    Parameters
+    ----------
+    command : str or sequence of str
+        A command line, or an argv used as it is.
+    port : int
+        The number ``{port}`` stands for.
+
+    Returns
+    -------
+    list of str
+        The argv to start.
 
     Raises
     ------
@@ -258,7 +340,7 @@ class _Watch:
         self.trips = runtime.trip_count
         self.faults = len(runtime.faults)
         self._checked_rows = 0
-        self._next_check = 0.0
+        self.every = 1  # rows between stop_if calls
         self.end_tick: int | None = None  # the fast clock's duration (see run_client)
         self.duration = 0.0
 
@@ -296,14 +378,11 @@ class _Watch:
             self.last_activity = time.monotonic()
             if activity:
                 self.connected = True
-        if self.stop_if is not None and self.history.n != self._checked_rows:
-            now = time.monotonic()
-            if now >= self._next_check:
-                self._next_check = now + 0.1
-                self._checked_rows = self.history.n
-                why = self.stop_if(self.history.arrays())
-                if why:
-                    self.end(f"station stopped: {why}", "station")
+        if self.stop_if is not None and self.history.n >= self._checked_rows + self.every:
+            self._checked_rows = self.history.n
+            why = self.stop_if(self.history.arrays(copy=False))
+            if why:
+                self.end(f"station stopped: {why}", "station")
         return False
 
     def watch(self, proc: subprocess.Popen, t0: float, timeout: float | None,
@@ -344,6 +423,7 @@ def run_client(
     stall_s: float | None = 30.0,
     connect_timeout_s: float | None = 60.0,
     stop_if: Callable[[dict[str, np.ndarray]], str | None] | None = None,
+    stop_if_every: int = 16,
     cwd: str | Path | None = None,
     env: Mapping[str, str] | None = None,
     strategy: str = "sleep-spin",
@@ -382,8 +462,12 @@ def run_client(
     connect_timeout_s : float, optional
         A client that has not connected this long after its start never will (None: wait).
     stop_if : callable, optional
-        Called in the loop with the history so far (at most every 0.1 s wall, when it grew);
-        a non-empty string stops the station with that reason (an online stability verdict).
+        Called in the loop with the history so far (views into it) every ``stop_if_every``
+        model steps; a non-empty string stops the station with that reason (an online
+        stability verdict: ``ended`` is then ``"station stopped: <it>"``).
+    stop_if_every : int
+        Model steps between ``stop_if`` calls (counted in steps, so a run stops at the
+        same step however fast the machine).
     cwd : str or Path, optional
         The client's working folder (default: this process's).
     env : mapping, optional
@@ -404,6 +488,8 @@ def run_client(
         The command is empty, cannot be started, or the station has no hybrid port.
     StationConfigError
         The ports cannot be opened (e.g. the port is in use).
+    StationError
+        The station is being served already.
     """
     from vcontroller.ports.server import HybridPort
 
@@ -420,11 +506,12 @@ def run_client(
                               "connect to (a genericclient, shadowsite or generictcp port)")
         first = hybrid[0]
         history = StepHistory(len(first.cfg.dofs))
-        first.listener = history.on_reply
+        first.on_reply = history.on_reply
         argv = client_command(command, first.port)
         child_env = {**os.environ, **(env or {}), "VCONTROLLER_PORT": str(first.port),
                      "VCONTROLLER_HOST": bind}
         watch = _Watch(rt, hybrid, history, stop_if)
+        watch.every = max(1, int(stop_if_every))
         loop_duration = duration
         if duration is not None and clock == "fast":
             # the fast clock runs freely while no client is connected (docs/hybrid.md), which
@@ -436,6 +523,8 @@ def run_client(
         hub = server._hub  # api.Server's hub: the watch looks at the ports every cycle
         hub.pollers.append(watch.poll)
         t0 = time.monotonic()
+        cpu0 = time.process_time()
+        children0 = _children_cpu()
         try:
             proc = subprocess.Popen(argv, cwd=cwd, env=child_env, stdin=subprocess.DEVNULL,
                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -458,24 +547,33 @@ def run_client(
                 watch.end(f"station stopped: {_loop_reason(reason, duration)}", "station")
             watch.stop.set()
             watcher.join(5.0)
-            if proc.poll() is None:
-                say(f"client (pid {proc.pid}) ended: {watch.ended}")
+            running = proc.poll() is None
             _kill_group(proc)
+            say(f"watchdog: {watch.ended}" + (f"; the client (pid {proc.pid}) and its process "
+                                              "group were ended" if running else ""))
         wall = time.monotonic() - t0
+        timings = {"wall_s": wall, "client_cpu_s": _children_cpu() - children0,
+                   "station_cpu_s": time.process_time() - cpu0}
         dofs = first.cfg.dofs[: history.used]
-        if watch.cause not in ("finished", "exited", "crashed"):
-            say(f"watchdog: {watch.ended}")
         return ClientRun(
             ended=watch.ended, cause=watch.cause, command=argv, port=first.port, pid=proc.pid,
             returncode=proc.returncode, connected=watch.connected,
             stderr_tail=err_tail.text(), stdout_tail=out_tail.text(),
-            history=history.arrays(), result=result, wall_s=wall,
+            history=history.arrays(), result=result, wall_s=wall, timings=timings,
             dof_names=[d.channel for d in dofs], length_factors=[d.length_factor for d in dofs],
             force_factors=[d.force_factor for d in dofs])
     finally:
         if proc is not None and proc.poll() is None:
             _kill_group(proc)
         server.stop()
+
+
+def _children_cpu() -> float:
+    """User + system CPU seconds of this process's reaped children so far."""
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
 
 
 def _loop_reason(stopped_by: str, duration: float | None) -> str:
