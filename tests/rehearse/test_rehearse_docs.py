@@ -62,7 +62,7 @@ def test_every_shell_line_runs(folder: Path) -> None:
         "command-feedback.png", "hysteresis-actuator.png", "reference.png",
         "synchronization.png", "tracking-error.png"]
     assert outs[2].startswith("rehearsal on Ideal virtual test system: stable")
-    assert "client: client finished" in outs[2]
+    assert outs[2].splitlines()[1].endswith("): client finished")
 
 
 def test_python_snippet_prints_what_the_page_says(folder: Path) -> None:

@@ -161,8 +161,6 @@ def make_summary(model: HybridModel | None, history: dict[str, np.ndarray], verd
     what = f"({kind}), {ticks_per_step} tick(s) a step" if kind else "(external model)"
     lines.append(f"  {summary['steps_done']} of {summary['steps']} steps of {_g(dt)} s "
                  f"{what}, {clock} clock, {summary['wall_s']:.3f} s wall")
-    if client is not None:
-        lines.append(f"  client: {client['ended']}")
     if peak_force is not None:
         lines.append(f"  peak force {peak_force:.4g} {fu}; tracking error rms "
                      f"{_g(rms_error)} {lu}, peak {_g(peak_error)} {lu}")

@@ -613,19 +613,17 @@ def rehearse_client(station: Station, command: str | Sequence[str], *, clock: st
              "station_length": sig[dofs[0].displacement].unit if dofs else "",
              "station_force": sig[dofs[0].force].unit if dofs else ""}
     times = h["time"]
-    dt = float(np.median(np.diff(times))) if len(times) > 1 else None
     history = {"time": times, "station_time": h["station_time"],
                "displacement": np.zeros((len(times), 0)), "command": h["command"],
                "measured": h["measured"], "force": h["force"]}
-    client = {"command": run.command, "ended": run.ended, "cause": run.cause,
-              "returncode": run.returncode, "connected": run.connected,
-              "stderr_tail": run.stderr_tail}
+    client = run.summary()
     summary, lines = make_summary(
         None, history, verdict, names=list(run.dof_names), units=units, station=rt.name,
         clock=clock, wall_s=run.wall_s, cpu_s=cpu,
         late_ticks=(result.lateness or {}).get("late_ticks", 0) if result else 0,
         limit_trips=rt.trip_count - trips0, ticks_per_step=None, stopped_by=run.ended,
         station_report=rep.summary, length_factors=run.length_factors or [1.0] * k,
-        force_factors=run.force_factors or [1.0] * k, dt=dt, client=client)
+        force_factors=run.force_factors or [1.0] * k, dt=run.dt, client=client)
+    lines = [lines[0], *("  " + line for line in run.lines()), *lines[1:]]
     return Rehearsal(summary, history, lines, rep.exit_status, list(run.dof_names), units,
                      verdict, result)
