@@ -48,7 +48,7 @@ ALLOWED: dict[str, set[str]] = {
     "ident": SHARED | {"calc", "station", "loop", "record", "api"},
     "tune": SHARED | {"calc", "station", "loop", "record", "api", "ident"},
     "commands": SHARED | {"calc", "csi", "station", "loop", "ports", "record", "api", "ident",
-                          "tune"},
+                          "tune", "hybrid"},
     "cli": SHARED | {"commands"},
     "__main__": {"cli"},
 }
