@@ -114,3 +114,4 @@ def test_model_that_does_not_fit_the_port_exits_1(tmp_path: Path) -> None:
     done = rehearse_cli(tmp_path, str(IDEAL), "--model", str(model))
     assert done.returncode == 1
     assert "experimental[0].port_dof = 3: the station's port maps 1 DOF(s)" in done.stderr
+

@@ -55,6 +55,10 @@ class _Stop(Exception):
     """The rehearsal ends before its last step (the verdict says why)."""
 
 
+class _Closed(_Stop):
+    """The port closed the connection (it refused the client, or a trial)."""
+
+
 class GenericClientElement:
     """The client side of a genericClient session, byte for byte as OpenSees's element.
 
@@ -199,7 +203,7 @@ class _Link:
         out = self.out
         while len(out) < nbytes:
             if self.conn.closed:
-                raise _Stop(f"the port closed the connection: {self.conn.reason}")
+                raise _Closed(self.conn.reason)
             need = self.pending()
             if not need:
                 self.held()  # raises _Stop
@@ -401,6 +405,7 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
     dt = spec.dt
     integ = None
     stopped_by = "end"
+    refused = ""
     step = 0
     trips0 = rt.trip_count
     wall0, cpu0 = time.perf_counter(), time.process_time()
@@ -485,12 +490,20 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
     except _Stop as exc:
         stopped_by = str(exc)
         step -= 1  # the step in progress did not finish
+        if isinstance(exc, _Closed):
+            if step < 0:  # before the first state: the model does not fit the port
+                refused = f"the station's port refused the model: {exc}"
+            else:
+                stopped_by = f"the port closed the connection: {exc}"
+                verdict.station_stopped(now[0], stopped_by)
     finally:
         wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
         if not conn.closed:
             conn.close("peer closed the connection")
         hub.close()
         recording_error = station.stop_recording() if recorder is not None else None
+    if refused:
+        raise RehearsalError(refused)
     done = max(0, step) + 1 if integ is not None and not math.isnan(ST[0]) else 0
     result = drive.result(rt.tick, wall, stopped_by, None)
     rep = report(rt, clock, result, record, recorder, recording_error)
