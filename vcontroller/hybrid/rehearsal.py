@@ -524,8 +524,9 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
         ticks_per_step=ticks_per_step, stopped_by=stopped_by, station_report=rep.summary,
         length_factors=[d.length_factor for d in pcfg.dofs],
         force_factors=[d.force_factor for d in pcfg.dofs])
-    for line in lines:
-        say(line) if log is not None else None
+    if log is not None:  # the caller wants the summary among its lines too
+        for line in lines:
+            log(line)
     return Rehearsal(summary, history, lines, rep.exit_status, names, units, verdict,
                      result, timings)
 
