@@ -69,3 +69,15 @@ def test_model_or_client_one_of_them(tmp_path: Path) -> None:
         assert done.returncode == 1
         assert "give --model MODEL.toml (rehearsed in process) or --client COMMAND" in \
             done.stderr
+
+
+def test_time_scale_stretches_each_step_on_the_station() -> None:
+    slow = SDOF.replace("dt = 0.01\n", "dt = 0.01\ntime_scale = 10.0\n")
+    station = Station.from_file(IDEAL, SETS, log=lambda line: None)
+    r = rehearse(station, load_model_text(slow))
+    fast = run("fast")
+    assert r.summary["ticks_per_step"] == 102 and fast.summary["ticks_per_step"] == 10
+    st = r.history["station_time"]
+    assert np.all(np.diff(st) == 102 / 1024)  # round(0.1 s x 1024 Hz) ticks a step
+    # the ideal rig has no dynamics: the slowed test is the same test
+    assert np.array_equal(r.history["displacement"], fast.history["displacement"])

@@ -291,6 +291,9 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
 
     if clock not in ("fast", "realtime"):
         raise RehearsalError(f'clock must be "fast" or "realtime", not "{clock}"')
+    if getattr(station, "_server", None) is not None:
+        raise RehearsalError("the station is being served (Station.serve); a rehearsal runs "
+                             "its loop itself: stop the server first")
     rt = station.runtime
     say = log or rt.log
     pcfg = _port_cfg(rt, model)
@@ -415,7 +418,8 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
         k_exp = None
         if model.reference is not None:
             k_exp = _expand(np.asarray(model.reference.stiffness, dtype=float), idx, n)
-        elif rt.cfg.specimen.stiffness is not None:
+        elif (rt.cfg.specimen.stiffness is not None
+              and all(c in rt.cfg.specimen.channels for c in names)):
             k_exp = _expand(elem.matrix(GET_K_INIT), idx, n)
         integ = make_integrator(model, k_experimental=k_exp)
 
