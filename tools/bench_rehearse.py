@@ -7,8 +7,9 @@ this process on one core (docs/rehearsal.md).  Target: the whole record (about 4
 steps) in at most 2 s of wall time.
 
 * ``wall_s`` and ``cpu_s``: the rehearsal's loop (set-up to the last step; the summary's
-  reference response and metrics are timed apart as ``summary_s``), from a plain run;
-* ``parts``: a second run with ``rehearse(profile=True)``, which times each step's three
+  reference response and metrics are timed apart as ``summary_s``), from the fastest of
+  ``--rounds`` plain runs;
+* ``parts``: a first run with ``rehearse(profile=True)``, which times each step's three
   parts apart: ``ticks`` (the station's tick function), ``session`` (the genericClient bytes
   encoded, fed to the port session, decoded by the port and the reply decoded again: the
   coupling, ramp set-up included) and ``integrator`` (the rest: the model's step, the
@@ -17,7 +18,7 @@ steps) in at most 2 s of wall time.
 
 The machine may be shared: compare within one run, and prefer ``cpu_s``.
 
-    python tools/bench_rehearse.py [--duration S] [--no-parts]
+    python tools/bench_rehearse.py [--duration S] [--rounds N] [--no-parts]
 """
 
 from __future__ import annotations
@@ -61,17 +62,21 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--duration", type=float, default=None,
                    help="model seconds to rehearse (default: the whole record)")
-    p.add_argument("--no-parts", action="store_true", help="skip the timed second run")
+    p.add_argument("--no-parts", action="store_true", help="skip the timed run")
+    p.add_argument("--rounds", type=int, default=1,
+                   help="plain runs; the fastest is reported (default 1)")
     args = p.parse_args()
-    plain = one_run(args.duration, profile=False)
+    parts = None if args.no_parts else one_run(args.duration, profile=True)["parts"]
+    plain = min((one_run(args.duration, profile=False) for _ in range(max(1, args.rounds))),
+                key=lambda r: r["wall_s"])
     result = {"benchmark": "rehearse", "case": str(CASE.relative_to(REPO)),
               "station": str(STATION.relative_to(REPO)), "clock": "fast",
               "python": sys.version.split()[0], "machine": platform.machine(),
               "target_wall_s": TARGET_S, **plain,
               "meets_target": plain["wall_s"] <= TARGET_S
               if args.duration is None else None}
-    if not args.no_parts:
-        result["parts"] = one_run(args.duration, profile=True)["parts"]
+    if parts is not None:
+        result["parts"] = parts
     print(json.dumps(result, indent=2))
     return 0
 
