@@ -29,6 +29,7 @@ __all__ = [
     "ATS_RATES",
     "BENCHMARK_LEAD",
     "COMP_FIELDS",
+    "COMP_FIRST",
     "CompensatorCode",
     "ats_update",
     "compensated_signal",
@@ -46,6 +47,7 @@ ATS_RATES = (2.0, 0.05, 0.001)
 ATS_RIDGE = 1e-6  # relative pull toward the current estimate: a direction the window does not
 # excite (a sine makes x and its 2nd rate collinear) keeps its value instead of drifting
 BUTTER_ORDER = 6
+COMP_FIRST = "kf"  # the field a control-mode change sets to start the law again
 
 COMP_FIELDS = frozenset({
     "kf",  # first tick of the compensator: histories start at the command
@@ -289,7 +291,9 @@ class CompensatorCode:
         """Chen & Ricles (2010): alpha = alpha0 + kp TI + ki integral(TI), bounded.
 
         TI (Mercan & Ricles 2007, plant-models.md §3.2) compares the command one tick back
-        with the feedback read now (its response), so a loop without lag gives TI = 0.
+        with the feedback read now (its response), so a loop without lag gives TI = 0.  Its
+        sign is taken so that a lagging actuator gives TI > 0 (the area the synchronisation
+        subspace plot encloses, x_t dx_m - x_m dx_t summed), and alpha then grows.
         """
         e, comp = self.gen.emit, self.comp
         dt = 1.0 / self.rate
@@ -298,8 +302,8 @@ class CompensatorCode:
         e(t + 1, f"{k.kfb} = {fb}")
         e(t + 1, f"{k.kf} = False")
         e(t, f"if {fb} == {fb} and {k.kfb} == {k.kfb}:")  # INVALID feedback: no adaptation
-        e(t + 1, f"{k.kti} += 0.5 * ({fb} + {k.kfb}) * ({k.kx1} - {k.kx2}) - 0.5 * ({k.kx1} + "
-                 f"{k.kx2}) * ({fb} - {k.kfb})")
+        e(t + 1, f"{k.kti} += 0.5 * ({k.kx1} + {k.kx2}) * ({fb} - {k.kfb}) - 0.5 * ({fb} + "
+                 f"{k.kfb}) * ({k.kx1} - {k.kx2})")
         e(t + 1, f"_cin = {k.kin} + {k.kti} * {_lit(dt)}")
         e(t + 1, f"_cal = {_lit(comp.alpha)} + {_lit(comp.kp)} * {k.kti} + {_lit(comp.ki)} * _cin")
         e(t + 1, f"if _cal > {_lit(comp.alpha_max)}:")
