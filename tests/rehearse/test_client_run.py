@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import json
 import signal
+import subprocess
 
 import numpy as np
 import pytest
 from client_helpers import (
     CONNECT,
+    IDEAL,
     PY,
     RUN_TIMEOUT,
     SDOF,
@@ -214,8 +216,6 @@ def test_an_online_verdict_stops_the_station(tmp_path):
 def test_a_port_served_without_the_watchdog_answers_as_before(tmp_path):
     # the reply hook costs nothing and changes nothing when unused: `vcontroller run`'s ports
     # (here Station.serve) answer an openseespy model as they did before it existed
-    import subprocess
-
     out = tmp_path / "plain.json"
     station = ideal()
     with station.serve(port=0) as server:
@@ -228,3 +228,36 @@ def test_a_port_served_without_the_watchdog_answers_as_before(tmp_path):
     own = json.loads((tmp_path / "client.json").read_text())
     assert json.loads(out.read_text()) == own
     assert with_watchdog.ended == "client finished"
+
+
+RUNNER = """
+import sys
+from vcontroller import Station
+from vcontroller.hybrid.client import run_client
+station = Station.from_file(sys.argv[1], ["specimen.stiffness=[[1.19]]"])
+run = run_client(station, sys.argv[2:], stall_s=None, timeout=120.0)
+print(run.pid, run.ended, flush=True)
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_or_sigterm_ends_the_station_and_the_client(sig):
+    # run_client in a process of its own (the signal goes to it alone), its client connected
+    # and waiting for ever; the station log on stderr says when the client is in
+    hang = python_c(CONNECT + "time.sleep(600)")
+    proc = subprocess.Popen([PY, "-c", RUNNER, str(IDEAL), *hang], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        for line in proc.stderr:
+            if " connected" in line:
+                break
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=RUN_TIMEOUT)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    pid, ended = out.split(" ", 1)
+    assert ended.strip() == f"station stopped: {sig.name}"
+    assert group_members(int(pid)) == []
