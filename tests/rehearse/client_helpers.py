@@ -21,8 +21,13 @@ RUN_TIMEOUT = 120.0  # wall seconds for one run_client call; normally a few seco
 
 # the storey of examples/hybrid_sdof.py, so the ideal station measures its force
 SDOF_STIFFNESS = "specimen.stiffness=[[1.19]]"
-TIGHT_LIMIT = ('limits=[{signal = "DOF 1 Displacement", upper = 5.0, lower = -5.0, '
-               'action = "program hold"}]')
+
+
+def tight_limit(action: str = "program hold") -> str:
+    """A ±5 mm limit on the storey's displacement (its El Centro response peaks at 22.7 mm)."""
+    return ('limits=[{signal = "DOF 1 Displacement", upper = 5.0, lower = -5.0, '
+            f'action = "{action}"}}]')
+
 
 # connect to the port the environment names, then do what follows
 CONNECT = ("import os, socket, sys, time; "
@@ -66,4 +71,4 @@ def pid_alive(pid: int) -> bool:
 
 
 __all__ = ["CONNECT", "IDEAL", "PY", "REPO", "RUN_TIMEOUT", "SDOF", "SDOF_STIFFNESS",
-           "TIGHT_LIMIT", "group_members", "ideal", "pid_alive", "python_c"]
+           "group_members", "ideal", "pid_alive", "python_c", "tight_limit"]

@@ -15,11 +15,11 @@ from client_helpers import (
     PY,
     RUN_TIMEOUT,
     SDOF,
-    TIGHT_LIMIT,
     group_members,
     ideal,
     pid_alive,
     python_c,
+    tight_limit,
 )
 
 from vcontroller.hybrid.client import ClientError, client_command, run_client
@@ -125,19 +125,23 @@ def test_client_that_never_connects_times_out():
     assert group_members(run.pid) == []
 
 
-def test_limit_trip_stops_the_station_and_ends_the_client(tmp_path):
-    # the El Centro response peaks at 22.7 mm (docs/hybrid.md); a 5 mm "program hold" limit
-    # holds the test, the client waits for its reply for ever: the watchdog ends it
-    run = run_client(ideal(TIGHT_LIMIT), sdof(tmp_path, "--duration", "10"),
+@pytest.mark.parametrize("action", ["program hold", "program stop", "interlock",
+                                    "station power off"])
+def test_limit_trip_stops_the_station_and_ends_the_client(tmp_path, action):
+    # the El Centro response peaks at 22.7 mm (docs/hybrid.md); a 5 mm limit holds or stops
+    # the test, the client waits for its reply for ever: the watchdog ends it
+    run = run_client(ideal(tight_limit(action)), sdof(tmp_path, "--duration", "10"),
                      timeout=RUN_TIMEOUT)
-    assert run.ended == ('station stopped: limit "DOF 1 Displacement" upper 5 -> program hold'
-                         ) or run.ended == ('station stopped: limit "DOF 1 Displacement" '
-                                            'lower -5 -> program hold'), run.ended
+    assert run.ended in (f'station stopped: limit "DOF 1 Displacement" upper 5 -> {action}',
+                         f'station stopped: limit "DOF 1 Displacement" lower -5 -> {action}')
     assert run.cause == "station" and run.returncode == -signal.SIGTERM
     assert group_members(run.pid) == []
     # the trial that crossed the limit was held, never answered: every row is within it,
     # the last ones just below
     assert 4.0 < np.max(np.abs(run.history["measured"])) <= 5.0
+    # the station loop's own account, as `vcontroller run` reports it (a station fault for
+    # the actions that end the test, docs/running.md)
+    assert bool(run.result.stops) == (action != "program hold")
     assert not (tmp_path / "client.json").exists()  # it never got to write its output
 
 
