@@ -16,10 +16,12 @@ that time (its ramp time is set to it) and the force is the one measured at the 
 from __future__ import annotations
 
 import math
+import re
 import struct
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from operator import itemgetter
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -40,7 +42,7 @@ if TYPE_CHECKING:
     from vcontroller.api import Station
     from vcontroller.hybrid.model import HybridModel
 
-__all__ = ["GenericClientElement", "Rehearsal", "RehearsalError", "rehearse"]
+__all__ = ["GenericClientElement", "Rehearsal", "RehearsalError", "rehearse", "rehearse_client"]
 
 _D = struct.Struct("<d")
 
@@ -58,20 +60,26 @@ class GenericClientElement:
 
     ``send(bytes)`` delivers bytes to the server; ``recv(nbytes)`` returns exactly that many
     bytes of reply.  The element keeps one send buffer of ``dataSize`` doubles and overwrites
-    slot 0 with each command code, so every message carries the latest trial (§2.4).  A trial
-    and the ``getForce`` that follows it go out in one write, as Nagle sends them.
+    slot 0 with each command code, so every message carries the latest trial (§2.4).  What
+    the element sends back to back without waiting for a reply goes out in one write, as
+    Nagle sends it: a step's commitState (5) with the next step's setTrialResponse (3) and
+    getForce (10).  The bytes, and their order, are the element's.
     """
 
     def __init__(self, n: int, send: Callable[[bytes], Any], recv: Callable[[int], bytes],
                  data_size: int = DEFAULT_DATA_SIZE) -> None:
         self.n = n
         self.data_size = max(data_size, 1 + 3 * n + 1, n * n)  # GenericClient.cpp:1061
-        self.nbytes = 8 * self.data_size
+        self.nbytes = nb = 8 * self.data_size
         self.send = send
         self.recv = recv
         self._slots = struct.Struct(f"<{1 + 3 * n + 1}d")  # cmd, d, v, a, t
-        self._buf = bytearray(self.nbytes)
-        self._pair = bytearray(2 * self.nbytes)  # [3 | trial] [10 | trial]
+        self._used = self._slots.size  # the bytes a trial sets; the rest stays zero
+        # [5 | trial before] [3 | trial] [10 | trial]: the last third is the element's buffer
+        self._run = bytearray(3 * nb)
+        self._view = memoryview(self._run)
+        self._buf = self._view[2 * nb:]
+        self._commit_pending = False
         self._force = struct.Struct(f"<{n}d")
         self.messages = 0
 
@@ -82,9 +90,17 @@ class GenericClientElement:
         self.send(ID_STRUCT.pack(n, n, n, 0, 1, 0, 0, 0, n, 0, self.data_size))
         self.trial((0.0,) * n, (0.0,) * n, (0.0,) * n, 0.0)
 
+    def _flush(self) -> None:
+        """Send a commit still held back (before anything that is not a trial)."""
+        if self._commit_pending:
+            self._commit_pending = False
+            _D.pack_into(self._buf, 0, float(COMMIT))
+            self.send(self._buf)
+
     def trial(self, d: Sequence[float], v: Sequence[float], a: Sequence[float],
               t: float) -> None:
         """setTrialResponse (3): no reply."""
+        self._flush()
         self._slots.pack_into(self._buf, 0, SET_TRIAL, *d, *v, *a, t)
         self.messages += 1
         self.send(self._buf)
@@ -92,15 +108,24 @@ class GenericClientElement:
     def trial_force(self, d: Sequence[float], v: Sequence[float], a: Sequence[float],
                     t: float) -> tuple[float, ...]:
         """setTrialResponse (3) then getForce (10): the resisting forces at the trial."""
-        pair, pack = self._pair, self._slots.pack_into
-        pack(pair, 0, SET_TRIAL, *d, *v, *a, t)
-        pack(pair, self.nbytes, GET_FORCE, *d, *v, *a, t)
-        self._buf[:] = pair[self.nbytes:]
+        run, nb, used = self._run, self.nbytes, self._used
+        pack = self._slots.pack_into
+        if self._commit_pending:  # [5 | the last trial] goes first, in the same write
+            self._commit_pending = False
+            run[:used] = run[2 * nb:2 * nb + used]
+            _D.pack_into(run, 0, float(COMMIT))
+            start = 0
+        else:
+            start = nb
+        pack(run, nb, SET_TRIAL, *d, *v, *a, t)
+        run[2 * nb:2 * nb + used] = run[nb:nb + used]
+        _D.pack_into(run, 2 * nb, float(GET_FORCE))
         self.messages += 2
-        self.send(pair)
-        return self._force.unpack_from(self.recv(self.nbytes))
+        self.send(self._view[start:])
+        return self._force.unpack_from(self.recv(nb))
 
     def _code(self, code: int) -> None:
+        self._flush()
         _D.pack_into(self._buf, 0, float(code))
         self.messages += 1
         self.send(self._buf)
@@ -119,8 +144,11 @@ class GenericClientElement:
         return np.array(values, dtype=float).reshape(n, n).T.copy()
 
     def commit(self) -> None:
-        """commitState (5): no reply."""
-        self._code(COMMIT)
+        """commitState (5): no reply; it goes out with the next trial (or before the next
+        other message)."""
+        self._flush()
+        self._commit_pending = True
+        self.messages += 1
 
     def die(self) -> None:
         """DIE (99), as the element's destructor sends it: no reply."""
@@ -177,6 +205,10 @@ class _Link:
                 self.held()  # raises _Stop
             self.advance(need)
             self.poll()
+        if len(out) == nbytes:  # the usual case: exactly the reply
+            data = bytes(out)
+            out.clear()
+            return data
         data = bytes(out[:nbytes])
         del out[:nbytes]
         return data
@@ -334,6 +366,25 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
         verdict.station_stopped(now[0], f"the station stopped the test: {why}")
         raise _Stop(why)
 
+    seen_trips: set[str] = set()
+    dof_of = {}  # a limit's signal -> the experimental DOF it belongs to
+    for d in pcfg.dofs:
+        for name in (d.displacement, d.force, f"{d.channel} Error",
+                     rt.channel(d.channel).cfg.command_signal):
+            dof_of[name] = d.channel
+
+    def note_trips(t: float) -> None:
+        new = [lim for lim in rt.limits() if lim.tripped
+               and f"{lim.signal} {lim.kind}" not in seen_trips]
+        if not new:
+            return
+        seen_trips.update(f"{lim.signal} {lim.kind}" for lim in new)
+        dofs = {dof_of[lim.signal] for lim in new if lim.signal in dof_of}
+        if not dofs and k == 1:
+            dofs = {names[0]}  # one DOF: whatever tripped, it was its test
+        verdict.note_trips(t, [f'"{lim.signal}" {lim.kind} limit {lim.value:g} -> '
+                               f"{lim.action}" for lim in new], sorted(dofs))
+
     port = HybridPort(hub, rt, pcfg, rt.log, listen=False)
     conn = port.connect_in_process("rehearsal")
     link = _Link(rt, port, conn, advance, held)
@@ -341,20 +392,18 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
 
     nsteps = model.nsteps
     rows = nsteps + 1
-    T = np.full(rows, np.nan)
-    ST = np.full(rows, np.nan)
+    ST = np.full(rows, np.nan)  # station tick at each step's end
     D = np.full((rows, n), np.nan)
     SIG = np.full((rows, 3 * k), np.nan)  # command, measured, force per experimental DOF
     read = rt.reader([rt.channel(c).cfg.command_signal for c in names]
                      + [d.displacement for d in pcfg.dofs] + [d.force for d in pcfg.dofs])
     ix = np.array(idx)
-    zeros_k = (0.0,) * k
     dt = spec.dt
     integ = None
     stopped_by = "end"
     step = 0
     trips0 = rt.trip_count
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     try:
         elem.setup()
         elem.matrix(GET_MASS)  # the analysis asks once (§2.6); no station time
@@ -365,19 +414,38 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
             k_exp = _expand(elem.matrix(GET_K_INIT), idx, n)
         integ = make_integrator(model, k_experimental=k_exp)
 
+        # the experimental DOFs' entries of u and of the state [d, v, a, ...], as lists
+        if idx == list(range(idx[0], idx[0] + k)):
+            take_d = itemgetter(slice(idx[0], idx[0] + k))
+            take_v = itemgetter(slice(n + idx[0], n + idx[0] + k))
+            take_a = itemgetter(slice(2 * n + idx[0], 2 * n + idx[0] + k))
+        else:
+            take_d = itemgetter(*idx) if k > 1 else itemgetter(slice(idx[0], idx[0] + 1))
+            take_v = (itemgetter(*[n + i for i in idx]) if k > 1
+                      else itemgetter(slice(n + idx[0], n + idx[0] + 1)))
+            take_a = (itemgetter(*[2 * n + i for i in idx]) if k > 1
+                      else itemgetter(slice(2 * n + idx[0], 2 * n + idx[0] + 1)))
+        bound = min(bounds)
+        force = np.zeros(n)  # reused: the integrator copies it into its own state
+        trial_force = elem.trial_force
+        i0 = idx[0]
+
         def measure(d: np.ndarray) -> np.ndarray:
-            trial = d[ix].tolist()
+            trial = take_d(d.tolist())
             t = now[0]
-            if not verdict.check_trial(t, trial, bounds):
+            if not (-bound <= min(trial) and max(trial) <= bound) and \
+                    not verdict.check_trial(t, trial, bounds):
                 raise _Stop("diverged")
-            v, a = integ.v, integ.a
-            q = elem.trial_force(trial, v[ix].tolist() if v is not None else zeros_k,
-                                 a[ix].tolist() if a is not None else zeros_k, t)
-            if not verdict.check_force(t, q):
+            state = integ.s.tolist()
+            q = trial_force(trial, take_v(state), take_a(state), t)
+            total = sum(q)
+            if total - total != 0.0 and not verdict.check_force(t, q):
                 raise _Stop("diverged")
-            f = np.zeros(n)
-            f[ix] = q
-            return f
+            if k == 1:
+                force[i0] = q[0]
+            else:
+                force[ix] = q
+            return force
 
         if profile:
             plain_measure = measure
@@ -390,37 +458,48 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
                     timings["session"] += time.perf_counter() - t0
 
         integ.start(measure)
-        T[0], ST[0], D[0], SIG[0] = integ.t, rt.time(), integ.d, read()
+        ST[0], D[0], SIG[0] = rt.tick, integ.d, read()
+        trips = rt.trip_count
+        if trips != trips0:
+            note_trips(0.0)
+        looked = drive.next_look
         seen = watch.episodes
+        commit = elem.commit
+        step_ = integ.step
         for step in range(1, nsteps + 1):
             now[0] = step * dt
-            integ.step(measure)
-            T[step] = integ.t
-            ST[step] = rt.tick / rate
+            step_(measure)
+            ST[step] = rt.tick
             D[step] = integ.d
             SIG[step] = read()
-            elem.commit()
-            if watch.episodes != seen:
-                seen = watch.episodes
-                verdict.note_growth(integ.t, watch)
+            commit()
+            if rt.trip_count != trips:  # a limit detector tripped this step
+                trips = rt.trip_count
+                note_trips(integ.t)
+            if drive.next_look != looked:  # the growth watch took a sample
+                looked = drive.next_look
+                if watch.episodes != seen:
+                    seen = watch.episodes
+                    verdict.note_growth(integ.t, watch)
         elem.die()
     except _Stop as exc:
         stopped_by = str(exc)
         step -= 1  # the step in progress did not finish
     finally:
-        wall = time.perf_counter() - wall0
+        wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
         if not conn.closed:
             conn.close("peer closed the connection")
         hub.close()
         recording_error = station.stop_recording() if recorder is not None else None
-    done = max(0, step) + 1 if integ is not None and not math.isnan(T[0]) else 0
+    done = max(0, step) + 1 if integ is not None and not math.isnan(ST[0]) else 0
     result = drive.result(rt.tick, wall, stopped_by, None)
     rep = report(rt, clock, result, record, recorder, recording_error)
     if profile:
         timings["session"] -= timings["ticks"]
         timings["integrator"] = wall - timings["session"] - timings["ticks"]
         timings["wall"] = wall
-    history = {"time": T[:done], "station_time": ST[:done], "displacement": D[:done],
+    history = {"time": np.arange(done) * dt, "station_time": ST[:done] / rate,
+               "displacement": D[:done],
                "command": SIG[:done, :k], "measured": SIG[:done, k:2 * k],
                "force": SIG[:done, 2 * k:]}
     late = rclock.stats.late if rclock is not None else 0
@@ -428,7 +507,7 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
 
     summary, lines = make_summary(
         model, history, verdict, names=names, units=units, station=rt.name,
-        clock=clock, wall_s=wall, late_ticks=late, limit_trips=rt.trip_count - trips0,
+        clock=clock, wall_s=wall, cpu_s=cpu, late_ticks=late, limit_trips=rt.trip_count - trips0,
         ticks_per_step=ticks_per_step, stopped_by=stopped_by, station_report=rep.summary,
         length_factors=[d.length_factor for d in pcfg.dofs],
         force_factors=[d.force_factor for d in pcfg.dofs])
@@ -436,3 +515,117 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
         say(line) if log is not None else None
     return Rehearsal(summary, history, lines, rep.exit_status, names, units, verdict,
                      result, timings)
+
+
+_GROWTH = re.compile(r'^control channel "(.+)": oscillation growing: .* at t = ([0-9.]+) s')
+_TRIP = re.compile(r'^limit [^:]+: (".+" crossed its .+ -> .+) at tick \d+ \(t = ([0-9.]+) s\)')
+
+
+def rehearse_client(station: Station, command: str | Sequence[str], *, clock: str = "fast",
+                    strategy: str = "sleep-spin", record: str | None = None,
+                    command_line: str | None = None, stall_s: float | None = 30.0,
+                    connect_timeout_s: float | None = 60.0) -> Rehearsal:
+    """An external model (``--client COMMAND``, vcontroller.hybrid.client) against the
+    station, judged as an in-process rehearsal: the same verdict and summary keys.
+
+    The station loop's growth watch logs a growing oscillation (its line is noted here), a
+    trial or force that is not finite or beyond its channel's full scale stops the station
+    (``stop_if``), and the client watchdog stops it when a limit acts.  There is no model
+    file: J4-J9 are null and the history has no model displacements.
+
+    Raises
+    ------
+    ClientError
+        The command cannot be started, or the station has no hybrid port.
+    """
+    from vcontroller.api import report
+    from vcontroller.hybrid.client import run_client
+    from vcontroller.hybrid.history import make_summary
+
+    rt = station.runtime
+    ports = [p for p in rt.cfg.ports if p.protocol != "csi"]
+    dofs = ports[0].dofs if ports else []
+    names = [d.channel for d in dofs]
+    verdict = Verdict(names)
+    bounds = {}
+    for d in dofs:
+        lo, hi = rt.full_scale(rt.active_feedback(d.channel))
+        bounds[d.channel] = min(abs(lo), abs(hi))
+    growth: list[tuple[str, float]] = []
+    trips: list[tuple[str, float]] = []
+    station_log = rt.log
+
+    def log(line: str) -> None:
+        m = _GROWTH.match(line)
+        if m:
+            growth.append((m[1], float(m[2])))
+        m = _TRIP.match(line)
+        if m:
+            trips.append((m[1], float(m[2])))
+        station_log(line)
+
+    def stop_if(h: dict[str, np.ndarray]) -> str | None:
+        cmd, force = h["command"], h["force"]
+        if not len(cmd):
+            return None
+        for j, name in enumerate(names[: cmd.shape[1]]):
+            t = float(h["time"][-1])
+            if not verdict.check_trial(t, [float(np.max(np.abs(cmd[-1:, j])))],
+                                       [bounds[name]]) or \
+                    not verdict.check_force(t, [float(force[-1, j])]):
+                return verdict.reason
+        return None
+
+    recorder = None
+    if record:
+        recorder = station.start_recording(record, on_full="wait", command_line=command_line)
+    trips0 = rt.trip_count
+    cpu0 = time.process_time()
+    rt.log = log  # the loop's growth watch is made with the station's log (api.run_loop)
+    try:
+        run = run_client(station, command, clock=clock, strategy=strategy, stall_s=stall_s,
+                         connect_timeout_s=connect_timeout_s, stop_if=stop_if,
+                         log=station_log)
+    finally:
+        rt.log = station_log
+        recording_error = station.stop_recording() if recorder is not None else None
+    cpu = time.process_time() - cpu0
+    h = run.history
+    k = len(run.dof_names)
+    verdict.channels = list(run.dof_names) or names
+    for name, t_station in growth:
+        if name in verdict.channels and len(h["time"]):
+            t_model = float(np.interp(t_station, h["station_time"], h["time"]))
+            verdict.unstable(t_model, f'growing oscillation of the tracking error on "{name}"',
+                              [name])
+    for what, t_station in trips:
+        if len(h["time"]):
+            t_model = float(np.interp(t_station, h["station_time"], h["time"]))
+            verdict.note_trips(t_model, [what], verdict.channels[:1]
+                               if len(verdict.channels) == 1 else [])
+    if run.cause == "station" and verdict.stable:
+        t_end = float(h["time"][-1]) if len(h["time"]) else 0.0
+        verdict.station_stopped(t_end, f"the station stopped the test: {run.ended}")
+    result = run.result
+    rep = report(rt, clock, result, record, recorder, recording_error)
+    sig = rt.program.signals
+    units = {"model_length": "",
+             "station_length": sig[dofs[0].displacement].unit if dofs else "",
+             "station_force": sig[dofs[0].force].unit if dofs else ""}
+    times = h["time"]
+    dt = float(np.median(np.diff(times))) if len(times) > 1 else None
+    history = {"time": times, "station_time": h["station_time"],
+               "displacement": np.zeros((len(times), 0)), "command": h["command"],
+               "measured": h["measured"], "force": h["force"]}
+    client = {"command": run.command, "ended": run.ended, "cause": run.cause,
+              "returncode": run.returncode, "connected": run.connected,
+              "stderr_tail": run.stderr_tail}
+    summary, lines = make_summary(
+        None, history, verdict, names=list(run.dof_names), units=units, station=rt.name,
+        clock=clock, wall_s=run.wall_s, cpu_s=cpu,
+        late_ticks=(result.lateness or {}).get("late_ticks", 0) if result else 0,
+        limit_trips=rt.trip_count - trips0, ticks_per_step=None, stopped_by=run.ended,
+        station_report=rep.summary, length_factors=run.length_factors or [1.0] * k,
+        force_factors=run.force_factors or [1.0] * k, dt=dt, client=client)
+    return Rehearsal(summary, history, lines, rep.exit_status, list(run.dof_names), units,
+                     verdict, result)

@@ -7,6 +7,8 @@ Three signs of an unstable hybrid test, each with the model time it was first se
   drive: a delay-induced instability shows as a tracking error swinging wider and wider;
 * **divergence**: a trial or a measured force that is not finite, or a trial beyond the
   full scale of its channel's feedback (the station would refuse it);
+* a **limit trip**: any limit detector tripping (an "indicate" one too: the benchmark
+  station's actuator-capacity detector says the force pinned at its saturation);
 * the **station acting**: a limit whose action stops or holds the test, an interlock, or
   the program held or stopped, so that the trial's ramp cannot finish: the rehearsal stops
   there, as an operator would.
@@ -41,7 +43,7 @@ class Verdict:
     signs: list[str] = field(default_factory=list)  # every sign seen, in order
     stop: bool = False  # the rehearsal must end now
 
-    def _unstable(self, t: float, sign: str, dofs: Sequence[str]) -> None:
+    def unstable(self, t: float, sign: str, dofs: Sequence[str]) -> None:
         if self.stable:
             self.stable = False
             self.onset_s = t
@@ -57,7 +59,7 @@ class Verdict:
         new = [c for c in grew if c not in self.unstable_dofs]
         if not new:
             return False
-        self._unstable(t, "growing oscillation of the tracking error on "
+        self.unstable(t, "growing oscillation of the tracking error on "
                        + ", ".join(f'"{c}"' for c in new), new)
         return True
 
@@ -66,7 +68,7 @@ class Verdict:
         for name, x, b in zip(self.channels, trial, bounds, strict=True):
             if not -b <= x <= b:  # NaN fails too
                 what = "not finite" if not math.isfinite(x) else f"beyond the bound {b:g}"
-                self._unstable(t, f'diverged: trial {x:g} for "{name}" is {what}', [name])
+                self.unstable(t, f'diverged: trial {x:g} for "{name}" is {what}', [name])
                 self.stop = True
         return not self.stop
 
@@ -74,13 +76,18 @@ class Verdict:
         """False (and the rehearsal stops) when a measured force is not finite."""
         for name, f in zip(self.channels, force, strict=True):
             if not math.isfinite(f):
-                self._unstable(t, f'diverged: measured force of "{name}" is not finite', [name])
+                self.unstable(t, f'diverged: measured force of "{name}" is not finite', [name])
                 self.stop = True
         return not self.stop
 
+    def note_trips(self, t: float, trips: Sequence[str], dofs: Sequence[str]) -> None:
+        """Limit detectors tripped (``trips``: their descriptions); ``dofs``: the DOFs they
+        concern."""
+        self.unstable(t, "limit tripped: " + "; ".join(trips), dofs)
+
     def station_stopped(self, t: float, why: str) -> None:
         """The station stopped or held the test (limit action, interlock, program state)."""
-        self._unstable(t, why, [])
+        self.unstable(t, why, [])
         self.stop = True
 
     def summary(self) -> dict:
