@@ -164,8 +164,8 @@ def figures(history: Mapping[str, np.ndarray], *,
         hi = float(max(x[finite].max(), y[finite].max())) if finite.any() else 1.0
         if hi <= lo:
             lo, hi = lo - 1.0, hi + 1.0
-        ax.plot([lo, hi], [lo, hi], color="0.5", linewidth=0.8, linestyle="--",
-                label="perfect tracking")
+        ax.plot([lo, hi], [lo, hi], color="0.2", linewidth=0.8, linestyle="--",
+                label="perfect tracking", zorder=3)  # over the data: where it strays shows
         ax.plot(*_xy(x, y), linewidth=0.8, label="measured")
         ax.set_xlabel(f"{names[j]} command{lu}")
         ax.set_ylabel(f"{names[j]} measured{lu}")
@@ -224,8 +224,8 @@ def _reference_figure(new_figure: Any, envelope: Any, t: np.ndarray,
     fig, axes = _time_figure(new_figure, len(panels), prefix + "response against the "
                              "reference")
     for ax, (label, ref_y, y) in zip(axes, panels, strict=True):
-        ax.plot(*envelope(rt, ref_y), linewidth=0.8, color="0.3", linestyle="--",
-                label="reference")
+        ax.plot(*envelope(rt, ref_y), linewidth=0.8, color="0.2", linestyle="--",
+                label="reference", zorder=3)  # over the rehearsal, so both show
         ax.plot(*envelope(t, y), linewidth=0.8, label="rehearsal")
         ax.set_ylabel(label)
         ax.legend(loc="upper right", fontsize="small")
