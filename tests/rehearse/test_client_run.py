@@ -5,19 +5,21 @@ from __future__ import annotations
 
 import json
 import signal
+import subprocess
 
 import numpy as np
 import pytest
 from client_helpers import (
     CONNECT,
+    IDEAL,
     PY,
     RUN_TIMEOUT,
     SDOF,
-    TIGHT_LIMIT,
     group_members,
     ideal,
     pid_alive,
     python_c,
+    tight_limit,
 )
 
 from vcontroller.hybrid.client import ClientError, client_command, run_client
@@ -123,19 +125,23 @@ def test_client_that_never_connects_times_out():
     assert group_members(run.pid) == []
 
 
-def test_limit_trip_stops_the_station_and_ends_the_client(tmp_path):
-    # the El Centro response peaks at 22.7 mm (docs/hybrid.md); a 5 mm "program hold" limit
-    # holds the test, the client waits for its reply for ever: the watchdog ends it
-    run = run_client(ideal(TIGHT_LIMIT), sdof(tmp_path, "--duration", "10"),
+@pytest.mark.parametrize("action", ["program hold", "program stop", "interlock",
+                                    "station power off"])
+def test_limit_trip_stops_the_station_and_ends_the_client(tmp_path, action):
+    # the El Centro response peaks at 22.7 mm (docs/hybrid.md); a 5 mm limit holds or stops
+    # the test, the client waits for its reply for ever: the watchdog ends it
+    run = run_client(ideal(tight_limit(action)), sdof(tmp_path, "--duration", "10"),
                      timeout=RUN_TIMEOUT)
-    assert run.ended == ('station stopped: limit "DOF 1 Displacement" upper 5 -> program hold'
-                         ) or run.ended == ('station stopped: limit "DOF 1 Displacement" '
-                                            'lower -5 -> program hold'), run.ended
+    assert run.ended in (f'station stopped: limit "DOF 1 Displacement" upper 5 -> {action}',
+                         f'station stopped: limit "DOF 1 Displacement" lower -5 -> {action}')
     assert run.cause == "station" and run.returncode == -signal.SIGTERM
     assert group_members(run.pid) == []
     # the trial that crossed the limit was held, never answered: every row is within it,
     # the last ones just below
     assert 4.0 < np.max(np.abs(run.history["measured"])) <= 5.0
+    # the station loop's own account, as `vcontroller run` reports it (a station fault for
+    # the actions that end the test, docs/running.md)
+    assert bool(run.result.stops) == (action != "program hold")
     assert not (tmp_path / "client.json").exists()  # it never got to write its output
 
 
@@ -214,8 +220,6 @@ def test_an_online_verdict_stops_the_station(tmp_path):
 def test_a_port_served_without_the_watchdog_answers_as_before(tmp_path):
     # the reply hook costs nothing and changes nothing when unused: `vcontroller run`'s ports
     # (here Station.serve) answer an openseespy model as they did before it existed
-    import subprocess
-
     out = tmp_path / "plain.json"
     station = ideal()
     with station.serve(port=0) as server:
@@ -228,3 +232,36 @@ def test_a_port_served_without_the_watchdog_answers_as_before(tmp_path):
     own = json.loads((tmp_path / "client.json").read_text())
     assert json.loads(out.read_text()) == own
     assert with_watchdog.ended == "client finished"
+
+
+RUNNER = """
+import sys
+from vcontroller import Station
+from vcontroller.hybrid.client import run_client
+station = Station.from_file(sys.argv[1], ["specimen.stiffness=[[1.19]]"])
+run = run_client(station, sys.argv[2:], stall_s=None, timeout=120.0)
+print(run.pid, run.ended, flush=True)
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_or_sigterm_ends_the_station_and_the_client(sig):
+    # run_client in a process of its own (the signal goes to it alone), its client connected
+    # and waiting for ever; the station log on stderr says when the client is in
+    hang = python_c(CONNECT + "time.sleep(600)")
+    proc = subprocess.Popen([PY, "-c", RUNNER, str(IDEAL), *hang], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        for line in proc.stderr:
+            if " connected" in line:
+                break
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=RUN_TIMEOUT)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    pid, ended = out.split(" ", 1)
+    assert ended.strip() == f"station stopped: {sig.name}"
+    assert group_members(int(pid)) == []
