@@ -229,6 +229,10 @@ def _port_cfg(rt, model: HybridModel):
     if not model.experimental:
         raise RehearsalError("the model has no [[experimental]] DOF: nothing for the station "
                              "to carry")
+    used = [e.port_dof for e in model.experimental]
+    if len(set(used)) != len(used):
+        raise RehearsalError(f"[[experimental]] port_dof values {used} must be distinct: one "
+                             "model DOF per port DOF")
     dofs = []
     for i, e in enumerate(model.experimental):
         if not 0 <= e.port_dof < len(base.dofs):
