@@ -12,9 +12,10 @@ steps) in at most 2 s of wall time.
 * ``parts``: a first run with ``rehearse(profile=True)``, which times each step's three
   parts apart: ``ticks`` (the station's tick function), ``session`` (the genericClient bytes
   encoded, fed to the port session, decoded by the port and the reply decoded again: the
-  coupling, ramp set-up included) and ``integrator`` (the rest: the model's step, the
-  history rows, the verdict's checks).  The timers cost a little themselves, so the parts
-  add up to more than ``wall_s``.
+  coupling, ramp set-up included; ``port`` is the station port's share of it: its session
+  decoding the messages, the trial's ramp set-up, the reply) and ``integrator`` (the rest:
+  the model's step, the history rows, the verdict's checks).  The timers cost a little
+  themselves, so the parts add up to more than ``wall_s``.
 
 The machine may be shared: compare within one run, and prefer ``cpu_s``.
 

@@ -399,6 +399,23 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
     port = HybridPort(hub, rt, pcfg, rt.log, listen=False)
     conn = port.connect_in_process("rehearsal")
     link = _Link(rt, port, conn, advance, held)
+    if profile:  # the port's own share of the session: decoding, ramps, replies
+        timings["port"] = 0.0
+        plain_write, plain_poll = link.write, link.poll
+
+        def timed_write(data: bytes | bytearray) -> None:
+            t0 = time.perf_counter()
+            plain_write(data)
+            timings["port"] += time.perf_counter() - t0
+
+        def timed_poll() -> bool:
+            t0 = time.perf_counter()
+            try:
+                return plain_poll()
+            finally:
+                timings["port"] += time.perf_counter() - t0
+
+        link.write, link.poll = timed_write, timed_poll
     elem = GenericClientElement(k, link.send, link.recv)
 
     nsteps = model.nsteps
