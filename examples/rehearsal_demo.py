@@ -10,6 +10,8 @@
    El Centro x 0.4) against an ideal virtual test system and against the uniaxial station
    before and after the tune, each compared with the elastic reference, so the station's
    delay, friction and noise show.
+6. Rehearse the RTHS benchmark (vcontroller rehearse): its four structures with the sample
+   controller, and case 1 with the PI alone and with the command driving the plant directly.
 
 Everything goes to out/ (recording, plots, hybrid histories), or to the folder named by the
 environment variable VCONTROLLER_OUT.  Exit status 0 when every step worked.
@@ -237,6 +239,68 @@ def rehearsal() -> None:
               "friction's share,\nthe number to take to the real test (or to compensate).")
 
 
+# The RTHS benchmark's configurations (stations/rths-benchmark-2020.toml's comment): the
+# sample controller (lead + PI), the PI alone, and the command driving the plant directly.
+BENCHMARK_RUNS = [
+    ("case 1", "lead + PI", "case1", ["compensator.type=\"benchmark\""]),
+    ("case 2", "lead + PI", "case2", ["compensator.type=\"benchmark\""]),
+    ("case 3", "lead + PI", "case3", ["compensator.type=\"benchmark\""]),
+    ("case 4", "lead + PI", "case4", ["compensator.type=\"benchmark\""]),
+    ("case 1", "PI alone", "case1", []),
+    ("case 1", "direct", "case1", ['channels[0].mode="Direct"']),
+]
+
+
+def _rehearse(case: str, sets: list[str], name: str) -> tuple[dict, str]:
+    summary = OUT / f"benchmark-{name}.json"
+    overrides = [arg for s in sets for arg in ("--set", s)]
+    plots = ["--plots", str(OUT / f"benchmark-{name}")] if name in ("case1-lead-pi",
+                                                                    "case1-direct") else []
+    proc = sh([*VC, "rehearse", "stations/rths-benchmark-2020.toml", "--model",
+               f"examples/rths-benchmark/{case}.toml", *overrides, "--summary", str(summary),
+               *plots, "-q"], capture_output=True, timeout=1200)
+    if proc.returncode:
+        raise SystemExit(f"vcontroller rehearse {case} {' '.join(sets)} failed:\n"
+                         f"{proc.stdout}{proc.stderr}")
+    return json.loads(summary.read_text()), proc.stdout
+
+
+def benchmark() -> None:
+    step("the RTHS benchmark (Silva et al. 2020): El Centro x 0.4 on its four structures "
+         "(vcontroller rehearse)")
+    from concurrent.futures import ThreadPoolExecutor
+
+    jobs = []
+    with ThreadPoolExecutor(max_workers=max(1, min(len(BENCHMARK_RUNS), os.cpu_count() or 1))) \
+            as pool:
+        for label, config, case, sets in BENCHMARK_RUNS:
+            name = f"{case}-{config.replace(' + ', '-').replace(' ', '-').lower()}"
+            jobs.append((label, config, pool.submit(_rehearse, case, sets, name)))
+    rows = [(label, config, job.result()[0]) for label, config, job in jobs]
+    print(f"{'':7s} {'controller':10s} {'verdict':8s} {'J1 ms':>6s} "
+          + " ".join(f"{'J' + str(i) + ' %':>7s}" for i in range(2, 10))
+          + f" {'peak force kN':>13s}")
+
+    def num(v, fmt: str) -> str:
+        return format(v, fmt) if v is not None else "-"
+
+    for label, config, s in rows:
+        verdict = "stable" if s["stable"] else "UNSTABLE"
+        print(f"{label:7s} {config:10s} {verdict:8s} {num(s['J1'], '6.2f')} "
+              + " ".join(f"{num(s['J' + str(i)], '7.2f')}" for i in range(2, 10))
+              + f" {s['peak_force']:13.3f}")
+    by = {(label, config): s for label, config, s in rows}
+    lead, pi, direct = (by[("case 1", c)] for c in ("lead + PI", "PI alone", "direct"))
+    if not (lead["stable"] and pi["stable"]):
+        raise SystemExit("the benchmark's controllers should keep case 1 stable")
+    if direct["stable"]:
+        raise SystemExit("the uncompensated benchmark case should diverge")
+    print(f"\nThe sample controller tracks with a {lead['J1']:.2f} ms delay (J1), the PI alone "
+          f"with {pi['J1']:.2f} ms; driven directly\nthe plant's own lag makes the test "
+          f"diverge (onset {num(direct['onset_s'], '.2f')} s) and the actuator force pins "
+          f"at {direct['peak_force']:.2f} kN, its capacity.")
+
+
 def main() -> int:
     OUT.mkdir(exist_ok=True)
     os.environ.setdefault("MPLBACKEND", "Agg")
@@ -246,6 +310,7 @@ def main() -> int:
     station_run()
     tune()
     rehearsal()
+    benchmark()
     print(f"\nAll done in {time.perf_counter() - t0:.1f} s; results in {OUT}/")
     return 0
 

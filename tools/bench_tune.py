@@ -21,7 +21,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 CASES = [("stations/uniaxial.toml", "Ch 1", "Displacement"),
-         ("stations/uniaxial.toml", "Ch 1", "Force")]
+         ("stations/uniaxial.toml", "Ch 1", "Force"),
+         ("stations/rths-benchmark-2020.toml", "Actuator", "Displacement")]
 TARGET_S = 5.0
 
 
