@@ -70,6 +70,23 @@ def test_the_main_job_runs_and_reports_the_rehearsal(tmp_path: Path) -> None:
     for name, (peak, change) in rows.items():
         assert peak == pytest.approx(table[name][0], rel=0.03), name
         assert abs(change - table[name][1]) <= 3.0, name
+    # the benchmark table: the main job's rows, same verdicts; the figures through the
+    # seeded sensor noise and the plant's RK4, this project's arithmetic throughout, but J4-J9
+    # of the diverging case magnify any difference: 2 % of each figure, 0.05 ms of J1
+    printed = [ln.split() for ln in proc.stdout.splitlines()
+               if re.match(r"^case \d +(lead \+ PI|PI alone|direct) ", ln)]
+    shown = [[c.strip() for c in ln.strip("|").split("|")] for ln in readme.splitlines()
+             if re.match(r"^\| \d \| (lead \+ PI|PI alone|direct) \|", ln)]
+    assert len(printed) == len(shown) == 6, (printed, shown)
+    for got, want in zip(printed, shown, strict=True):
+        case, rest = got[1], " ".join(got[2:])
+        config = "lead + PI" if rest.startswith("lead + PI") else rest.split()[0] + (
+            " alone" if rest.startswith("PI alone") else "")
+        figures = rest.removeprefix(config).split()
+        assert [case, config, figures[0]] == want[:3], (got, want)
+        assert abs(float(figures[1]) - float(want[3])) <= 0.05, (got, want)
+        for a, b in zip(figures[2:], want[4:], strict=True):
+            assert float(a) == pytest.approx(float(b), rel=0.02), (got, want)
 
 
 def test_the_first_try_with_the_ideal_station_ends_by_itself() -> None:

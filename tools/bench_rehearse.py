@@ -17,9 +17,18 @@ steps) in at most 2 s of wall time.
   the model's step, the history rows, the verdict's checks).  The timers cost a little
   themselves, so the parts add up to more than ``wall_s``.
 
+* ``client``: beside it, the same case as an openseespy model over TCP
+  (examples/rths-benchmark/opensees_case.py as ``vcontroller rehearse --client``, the port's
+  ramp set to one tick so each model step takes one tick, as in process) for
+  ``--client-duration`` model seconds (default 15: compare ``us_per_step``), with where its
+  time goes: ``client_cpu_s`` (openseespy), ``station_cpu_s`` (this process: ticks, port,
+  loop) and ``transport_and_waits_s`` (the rest of the wall time: sockets, wake-ups, each
+  side waiting for the other).
+
 The machine may be shared: compare within one run, and prefer ``cpu_s``.
 
     python tools/bench_rehearse.py [--duration S] [--rounds N] [--no-parts]
+                                   [--client-duration S | --no-client]
 """
 
 from __future__ import annotations
@@ -34,6 +43,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 STATION = REPO / "stations" / "rths-benchmark-2020.toml"
 CASE = REPO / "examples" / "rths-benchmark" / "case1.toml"
+CLIENT = REPO / "examples" / "rths-benchmark" / "opensees_case.py"
 TARGET_S = 2.0
 
 
@@ -59,6 +69,30 @@ def one_run(duration: float | None, profile: bool) -> dict:
     return out
 
 
+def client_run(duration: float) -> dict:
+    from vcontroller import Station
+    from vcontroller.hybrid.rehearsal import rehearse_client
+
+    station = Station.from_file(STATION, [f"ports[0].ramp_time={1 / 4096!r}"],
+                                log=lambda line: None)
+    command = [sys.executable, str(CLIENT), "--port", "{port}", "--case", str(CASE),
+               "--duration", repr(duration)]
+    r = rehearse_client(station, command)
+    s, t = r.summary, r.timings
+    wall = t["wall_s"]
+    steps = max(1, s["steps_done"] or 0)
+    return {"command": "vcontroller rehearse --client 'python "
+            f"{CLIENT.relative_to(REPO)} --port {{port}} --duration {duration:g}'",
+            "steps": s["steps_done"], "wall_s": round(wall, 3),
+            "us_per_step": round(1e6 * wall / steps, 2),
+            "client_cpu_s": round(t["client_cpu_s"], 3),
+            "station_cpu_s": round(t["station_cpu_s"], 3),
+            "transport_and_waits_s": round(max(0.0, wall - t["client_cpu_s"]
+                                               - t["station_cpu_s"]), 3),
+            "stable": s["stable"], "ended": s.get("client", {}).get("ended")
+            if isinstance(s.get("client"), dict) else None}
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--duration", type=float, default=None,
@@ -66,6 +100,9 @@ def main() -> int:
     p.add_argument("--no-parts", action="store_true", help="skip the timed run")
     p.add_argument("--rounds", type=int, default=1,
                    help="plain runs; the fastest is reported (default 1)")
+    p.add_argument("--client-duration", type=float, default=15.0,
+                   help="model seconds of the openseespy --client run (default 15)")
+    p.add_argument("--no-client", action="store_true", help="skip the openseespy run")
     args = p.parse_args()
     parts = None if args.no_parts else one_run(args.duration, profile=True)["parts"]
     plain = min((one_run(args.duration, profile=False) for _ in range(max(1, args.rounds))),
@@ -78,6 +115,10 @@ def main() -> int:
               if args.duration is None else None}
     if parts is not None:
         result["parts"] = parts
+    if not args.no_client:
+        result["client"] = client_run(args.client_duration)
+        result["client_vs_in_process_per_step"] = round(
+            result["client"]["us_per_step"] / plain["us_per_step"], 2)
     print(json.dumps(result, indent=2))
     return 0
 

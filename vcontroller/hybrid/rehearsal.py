@@ -665,4 +665,4 @@ def rehearse_client(station: Station, command: str | Sequence[str], *, clock: st
         force_factors=run.force_factors or [1.0] * k, dt=run.dt, client=client)
     lines = [lines[0], *("  " + line for line in run.lines()), *lines[1:]]
     return Rehearsal(summary, history, lines, rep.exit_status, list(run.dof_names), units,
-                     verdict, result)
+                     verdict, result, timings=dict(run.timings))
