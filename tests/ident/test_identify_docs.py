@@ -67,7 +67,7 @@ def test_every_shell_line_runs_and_the_report_is_the_pages(tmp_path):
     sine = next(p for line, p in outputs.items() if "sine.h5 --input" in line)
     assert "one frequency" not in sine.stderr and "frequency point(s) only (0.5 Hz)" in sine.stderr
     delay = float(re.search(r"delay\s+(\S+) ms", sine.stdout).group(1))
-    assert 10.0 < delay < 25.0  # "about 16 ms"
+    assert 20.0 < delay < 40.0  # "about 29 ms"
     study = next(p for line, p in outputs.items() if "--station-snippet filter.toml" in line)
     printed = study.stdout.splitlines()
     shown = [ln for ln in blocks("text")[0].splitlines() if ln.strip() != "..."]

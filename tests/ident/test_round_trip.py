@@ -125,7 +125,9 @@ def test_round_trip_of_the_uniaxial_station(tmp_path: Path) -> None:
                               fd, 4.0) for fd in f])
     assert np.all(np.abs(np.abs(H) - 1) < 0.02)  # P control of an integrator: DC gain 1
     original = slope_delay(f, H)
-    assert 0.010 < original < 0.025  # the loop's lag (1/35 s less its lead) and its delays
+    # the loop's lag: 1/21 s for the shipped P (velocity constant about 21 1/s), less the
+    # lead of its D, plus the valve's and filter's delays
+    assert 0.015 < original < 0.040
     fitted = slope_delay(f, evaluate(doc, f))
     print(f"equivalent delay: original {original * 1e3:.3f} ms, identified {fitted * 1e3:.3f} ms")
     assert abs(fitted - original) < 0.5e-3, (fitted, original)

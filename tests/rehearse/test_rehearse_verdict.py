@@ -43,16 +43,18 @@ port_dof = 0
 
 # A stiff specimen (50 kN/mm, 2 Hz with m = 0.32) on the uniaxial actuator: its servo lag
 # acts as negative damping, and the oscillation grows until the force limit (450 kN,
-# "station power off") ends the test.
+# "station power off") ends the test.  The error detector (5 mm, program hold) is widened:
+# with the station's tune the error reaches it first, and that limit holds the test instead.
 LAGGING = sdof(0.32, 0.01, 10.0, v0=5.0)
-LAGGING_SETS = ["specimen.stiffness=[[50.0]]"]
+LAGGING_SETS = ["specimen.stiffness=[[50.0]]", "limits[2].lower=-50.0", "limits[2].upper=50.0"]
 
 
 def test_growing_oscillation_is_seen_before_the_station_powers_off(tmp_path: Path) -> None:
     model = tmp_path / "lagging.toml"
     model.write_text(LAGGING)
     cmd = [sys.executable, "-m", "vcontroller", "rehearse", str(UNIAXIAL), "--model",
-           str(model), "--set", LAGGING_SETS[0], "--summary", "s.json", "-q"]
+           str(model), *(a for v in LAGGING_SETS for a in ("--set", v)), "--summary", "s.json",
+           "-q"]
     done = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True,
                           timeout=RUN_TIMEOUT)
     assert done.returncode == 3, done.stderr  # a station fault: the power-off limit
@@ -60,7 +62,9 @@ def test_growing_oscillation_is_seen_before_the_station_powers_off(tmp_path: Pat
     assert s["stable"] is False
     assert s["unstable_dofs"] == ["Ch 1"]
     assert s["instability"].startswith('growing oscillation of the tracking error on "Ch 1"')
-    assert s["stopping_limits"] == ['"Ch 1 Force" upper limit 450 -> station power off']
+    (stop,) = s["stopping_limits"]  # upper or lower: where the growing swing first got to
+    assert stop in ('"Ch 1 Force" upper limit 450 -> station power off',
+                    '"Ch 1 Force" lower limit -450 -> station power off')
     assert s["limit_trips"] >= 1 and s["station_fault"] is True
     stop_time = s["steps_done"] * s["dt"]
     assert 0.0 < s["onset_s"] < stop_time  # seen while it grew, before the limit acted
