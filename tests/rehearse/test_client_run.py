@@ -61,7 +61,9 @@ def test_openseespy_client_finishes_with_its_own_history(tmp_path):
 
 
 def test_port_reaches_the_client_in_its_arguments_and_environment():
-    code = CONNECT + "assert sys.argv[1] == os.environ['VCONTROLLER_PORT']; s.close()"
+    # a moment connected before it exits, so the station accepts it first (the realtime test)
+    code = (CONNECT + "assert sys.argv[1] == os.environ['VCONTROLLER_PORT']; time.sleep(0.5); "
+            "s.close()")
     run = run_client(ideal(), [*python_c(code), "{port}"], timeout=RUN_TIMEOUT)
     assert run.ended == "client finished", run.stderr_tail
     assert run.command[-1] == str(run.port) and run.connected
@@ -156,8 +158,10 @@ def test_duration_counts_the_clients_steps(tmp_path):
 
 
 def test_realtime_clock_serves_a_client():
-    run = run_client(ideal(), python_c(CONNECT + "s.close()"), clock="realtime",
-                     strategy="sleep", timeout=RUN_TIMEOUT)
+    # the client stays connected a moment: one that connects and exits at once may be gone
+    # before the station's loop has accepted it (the watchdog sees the exit first)
+    run = run_client(ideal(), python_c(CONNECT + "time.sleep(0.5); s.close()"),
+                     clock="realtime", strategy="sleep", timeout=RUN_TIMEOUT)
     assert run.ended == "client finished" and run.connected
     assert run.result.ticks > 0
 
