@@ -1,0 +1,349 @@
+"""A hybrid test's delay margin, predicted from its linearised loop (docs/margin.md).
+
+Per experimental DOF the coupled loop is the numerical substructure's receptance H11(ω) at
+that DOF, the experimental substructure's dynamic stiffness g(ω) (the model's
+``[reference]``, else the station's ``[specimen]``) and the station's command -> achieved
+displacement response G(ω), measured here by a short periodic-noise test on the port DOF's
+control channel in the fast clock (the table command source tune and characterize use,
+vcontroller/tune/measure.py).  The loop gain is L = g·H11·G; with an extra pure delay τ the
+characteristic equation is 1 + L(ω)·e^{-iωτ} = 0 on the imaginary axis: |L(ω)| = 1 and
+e^{-iωτ} = -1/L (plant-models.md §5.2, generalised to a measured G).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from vcontroller.api import Station
+    from vcontroller.hybrid.model import HybridModel
+
+__all__ = [
+    "GRID_POINTS",
+    "REPEATS",
+    "REPEAT_S",
+    "DofMargin",
+    "Margin",
+    "MarginError",
+    "Response",
+    "crossings",
+    "experimental_stiffness",
+    "measure_response",
+    "predict_margin",
+    "receptance",
+]
+
+REPEAT_S = 2.0  # one period of the periodic noise: the FRF's resolution is 1 / REPEAT_S Hz
+REPEATS = 4  # the first (transient, fade-in) and the last (fade-out) are not used
+GRID_POINTS = 4000  # log-spaced frequencies the crossings are looked for on
+S_MIN = 0.05  # |g H11| below which no measured G of a servo loop (|G| <~ 3) can cross 1
+F_MIN_HZ = 0.01
+
+
+class MarginError(ValueError):
+    """The model and the station do not make a loop to analyse (bad input: exit status 1)."""
+
+
+@dataclass
+class Response:
+    """The station's command -> achieved displacement FRF at the measured bins."""
+
+    f: np.ndarray  # Hz, from 1 / REPEAT_S up to the band's top
+    G: np.ndarray
+    band_hz: tuple[float, float]
+    amplitude: float
+    source: str
+
+    def phase(self, f: np.ndarray) -> np.ndarray:
+        """The unwrapped phase (rad) at f, 0 at DC: the lowest bin's is a small lag."""
+        phase = np.unwrap(np.angle(self.G))
+        if phase[0] > math.pi / 2:
+            phase -= 2 * math.pi
+        return np.interp(np.asarray(f, float), np.concatenate(([0.0], self.f)),
+                         np.concatenate(([0.0], phase)))
+
+    def at(self, f: np.ndarray) -> np.ndarray:
+        """G at any frequency in [0, band top]: |G| and the unwrapped phase interpolated
+        linearly; below the first bin a constant equivalent delay and |G| of the first bin."""
+        f = np.asarray(f, float)
+        mag = np.interp(f, np.concatenate(([0.0], self.f)),
+                        np.concatenate(([abs(self.G[0])], np.abs(self.G))))
+        return mag * np.exp(1j * self.phase(f))
+
+    def delay(self, f: float) -> float:
+        """The equivalent delay -phase/ω at f (s)."""
+        return float(-self.phase(np.array([f]))[0] / (2 * math.pi * f))
+
+
+@dataclass
+class DofMargin:
+    """One experimental DOF's prediction (None: no crossing, stable for any delay)."""
+
+    name: str  # the port DOF's control channel
+    model_dof: int
+    port_dof: int
+    critical_delay_s: float | None
+    frequency_hz: float | None
+    present_delay_s: float | None  # the station's equivalent delay at that frequency
+    delay_margin_s: float | None
+    crossings: list[dict[str, float]] = field(default_factory=list)
+    peak_loop_gain: float = 0.0  # max |L| over the analysed band
+    band_hz: tuple[float, float] = (0.0, 0.0)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "model_dof": self.model_dof, "port_dof": self.port_dof,
+                "critical_delay_s": self.critical_delay_s, "frequency_hz": self.frequency_hz,
+                "present_delay_s": self.present_delay_s,
+                "delay_margin_s": self.delay_margin_s, "peak_loop_gain": self.peak_loop_gain,
+                "band_hz": list(self.band_hz), "crossings": self.crossings}
+
+
+@dataclass
+class Margin:
+    """Every experimental DOF's prediction, the most critical first."""
+
+    dofs: list[DofMargin]
+    station: str
+    wall_s: float
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def critical(self) -> DofMargin:
+        return self.dofs[0]
+
+    def summary(self) -> dict[str, Any]:
+        c = self.critical
+        return {"critical_delay_s": c.critical_delay_s, "frequency_hz": c.frequency_hz,
+                "delay_margin_s": c.delay_margin_s, "present_delay_s": c.present_delay_s,
+                "critical_dof": c.name, "station": self.station, "wall_s": self.wall_s,
+                "warnings": self.warnings, "dofs": [d.as_dict() for d in self.dofs]}
+
+    def lines(self) -> list[str]:
+        out = [f"delay margin on {self.station}: {len(self.dofs)} experimental DOF(s), "
+               f"{self.wall_s:.1f} s wall"]
+        for d in self.dofs:
+            if d.critical_delay_s is None:
+                out.append(f'  "{d.name}": no crossing (|L| <= {d.peak_loop_gain:.3g} up to '
+                           f"{d.band_hz[1]:g} Hz): stable for any delay")
+                continue
+            out.append(f'  "{d.name}": critical delay {d.critical_delay_s * 1e3:.2f} ms at '
+                       f"{d.frequency_hz:.3f} Hz, present {d.present_delay_s * 1e3:.2f} ms, "
+                       f"margin {d.delay_margin_s * 1e3:.2f} ms")
+        out.extend(f"  warning: {w}" for w in self.warnings)
+        return out
+
+
+def experimental_stiffness(model: HybridModel, rt, dofs) -> Callable[[float], np.ndarray]:
+    """ω -> the experimental substructure's k x k dynamic stiffness K - ω²M + iωC in model
+    units: the model's ``[reference]``, else the station's ``[specimen]`` matrices (station
+    units, converted with each port DOF's length and force factors)."""
+    k = len(model.experimental)
+    if model.reference is not None:
+        ref = model.reference
+        Km, Cm, Mm = (np.asarray(a, float) for a in (ref.stiffness, ref.damping, ref.mass))
+    else:
+        sp = rt.cfg.specimen
+        names = [d.channel for d in dofs]
+        missing = [c for c in names if c not in sp.channels]
+        if sp.stiffness is None or missing:
+            raise MarginError(
+                "the experimental substructure is unknown: the model has no [reference] and "
+                "the station's [specimen] has no stiffness for "
+                + ", ".join(f'"{c}"' for c in (missing or names))
+                + " (give the model a [reference], docs/model-file.md)")
+        ix = [sp.channels.index(c) for c in names]
+        conv = np.array([[dofs[b].length_factor / dofs[a].force_factor for b in range(k)]
+                         for a in range(k)])
+
+        def sub(m) -> np.ndarray:
+            if m is None:
+                return np.zeros((k, k))
+            a = np.asarray(m, float)
+            return a[np.ix_(ix, ix)] * conv
+
+        Km, Cm, Mm = sub(sp.stiffness), sub(sp.damping), sub(sp.mass)
+
+    def at(w: float | np.ndarray) -> np.ndarray:
+        w = np.asarray(w, float)[..., None, None]
+        return Km - w * w * Mm + 1j * w * Cm
+
+    return at
+
+
+def receptance(model: HybridModel, j: int, others: Callable[[np.ndarray], np.ndarray],
+               w: np.ndarray) -> np.ndarray:
+    """H11(ω) of experimental DOF j: the numerical substructure's receptance there, with the
+    other experimental DOFs' dynamic stiffness added (they reach their commands exactly)."""
+    M, C, K = model.mass, model.damping, model.stiffness
+    idx = [e.dof for e in model.experimental]
+    E = others(w)  # (len(w), k, k)
+    E = E.copy()
+    E[:, j, :] = 0.0
+    E[:, :, j] = 0.0
+    out = np.empty(len(w), complex)
+    rhs = np.zeros(model.n)
+    rhs[idx[j]] = 1.0
+    ii = np.ix_(idx, idx)
+    for start in range(0, len(w), 256):
+        ws = w[start:start + 256]
+        Z = K[None] - (ws * ws)[:, None, None] * M[None] + 1j * ws[:, None, None] * C[None]
+        Z = Z.astype(complex)
+        Z[:, ii[0], ii[1]] += E[start:start + 256]
+        h = np.linalg.solve(Z, np.broadcast_to(rhs, (len(ws), model.n))[..., None])[..., 0]
+        out[start:start + 256] = h[:, idx[j]]
+    return out
+
+
+def measure_response(station: Station, channel: str, displacement: str, band_hz: float,
+                     amplitude: float, events: list[str], repeat_s: float = REPEAT_S) -> Response:
+    """Periodic noise from 0 to ``band_hz`` on the channel's command (its table source, as a
+    tune's tests), in the fast clock; G = the period-averaged spectra's ratio, displacement
+    over command, from the repeats between the first and the last."""
+    from vcontroller.ident import characterize as chz
+    from vcontroller.ident.excitation import make_excitation
+    from vcontroller.tune import measure
+
+    rate = station.system_rate
+    ex = make_excitation("noise", rate, amplitude, repeat_s, band=(0.0, band_hz),
+                         repeats=REPEATS)
+    sigs = measure.prepare(station, channel, events)
+    sigs = chz.ChannelSignals(sigs.channel, sigs.command, sigs.output, (displacement,),
+                              sigs.active_mode)
+    cap = measure.play(station, sigs, ex.values, events)
+    if not cap.completed:
+        raise MarginError(f'the response test on "{channel}" stopped: {cap.message}')
+    n = ex.repeat_ticks
+    use = slice(n, (REPEATS - 1) * n)
+    u = (cap.command[use] - cap.center).reshape(REPEATS - 2, n)
+    y = (cap.feedback[use] - cap.center).reshape(REPEATS - 2, n)
+    if not np.all(np.isfinite(y)):
+        raise MarginError(f'the response test on "{channel}": the displacement "{displacement}"'
+                          " is not finite")
+    U = np.fft.rfft(u, axis=1)
+    Y = np.fft.rfft(y, axis=1)
+    f = np.fft.rfftfreq(n, 1.0 / rate)
+    keep = (f > 0) & (f <= band_hz)
+    suu = np.sum(np.abs(U[:, keep]) ** 2, axis=0)
+    G = np.sum(np.conj(U[:, keep]) * Y[:, keep], axis=0) / suu
+    return Response(f[keep], G, (float(f[keep][0]), float(band_hz)), amplitude,
+                    f'periodic noise 0-{band_hz:g} Hz on "{channel}"')
+
+
+def crossings(w: np.ndarray, L: Callable[[np.ndarray], np.ndarray]) -> list[float]:
+    """The frequencies (rad/s) in the grid's span where |L| crosses 1, refined by bisection."""
+    mag = np.log(np.abs(L(w)))
+    out = []
+    for i in np.flatnonzero(np.sign(mag[:-1]) * np.sign(mag[1:]) < 0):
+        a, b = w[i], w[i + 1]
+        fa = mag[i]
+        for _ in range(50):
+            m = 0.5 * (a + b)
+            fm = float(np.log(np.abs(L(np.array([m])))[0]))
+            if (fm < 0) == (fa < 0):
+                a, fa = m, fm
+            else:
+                b = m
+        out.append(0.5 * (a + b))
+    return out
+
+
+def _band(s: np.ndarray, f: np.ndarray, rate: float) -> float:
+    """The top of the band G is measured over: twice the highest frequency where |g H11|
+    reaches S_MIN, at least 10 Hz, at most 0.4 of the system rate."""
+    hit = np.flatnonzero(s >= S_MIN)
+    top = 2.0 * f[hit[-1]] if len(hit) else 10.0
+    return float(min(max(top, 10.0), 0.4 * rate))
+
+
+def predict_margin(station: Station, model: HybridModel, *, amplitude: float | None = None,
+                   response: Response | None = None,
+                   log: Callable[[str], None] | None = None) -> Margin:
+    """Predict each experimental DOF's critical delay, its frequency and the delay margin.
+
+    The station is used for the response test (its channels' commands are taken over); pass
+    ``response`` to analyse a given G instead (one for every DOF).  ``amplitude``: the noise's
+    peak, station length units (default the smaller of 1 and 1 % of the feedback's full
+    scale).  Raises MarginError (the model does not fit the station, an unknown experimental
+    substructure, a test that stopped).
+    """
+    from vcontroller.hybrid.rehearsal import RehearsalError, _port_cfg
+    from vcontroller.ident.characterize import CharacterizeError
+    from vcontroller.station.control import StationError
+
+    wall0 = time.perf_counter()
+    rt = station.runtime
+    try:
+        pcfg = _port_cfg(rt, model)
+    except RehearsalError as exc:
+        raise MarginError(str(exc)) from None
+    n = model.n
+    idx = [e.dof for e in model.experimental]
+    if len(set(idx)) != len(idx) or not all(0 <= i < n for i in idx):
+        raise MarginError(f"[[experimental]] dof values {idx} must be distinct model DOFs "
+                          f"0 to {n - 1}")
+    E = experimental_stiffness(model, rt, pcfg.dofs)
+    rate = float(rt.system_rate)
+    f_grid = np.geomspace(F_MIN_HZ, 0.4 * rate, GRID_POINTS)
+    w_grid = 2 * np.pi * f_grid
+    events: list[str] = []
+    warnings: list[str] = []
+    results = []
+    for j, (e, d) in enumerate(zip(model.experimental, pcfg.dofs, strict=True)):
+        H = receptance(model, j, E, w_grid)
+        g = E(w_grid)[:, j, j]
+        s = np.abs(g * H)
+        top = _band(s, f_grid, rate)
+        resp = response
+        if resp is None:
+            lo, hi = rt.full_scale(d.displacement)
+            amp = amplitude
+            if amp is None:
+                span = min(abs(lo), abs(hi))
+                amp = min(1.0, 0.01 * span) if math.isfinite(span) and span > 0 else 1.0
+            try:
+                resp = measure_response(station, d.channel, d.displacement, top, amp, events)
+            except (CharacterizeError, StationError) as exc:
+                raise MarginError(f'the response test on "{d.channel}": {exc}') from None
+        f_top = float(resp.band_hz[1])
+        sel = f_grid <= f_top
+        w = w_grid[sel]
+
+        def loop(ww: np.ndarray, j=j) -> np.ndarray:
+            gg = E(ww)[:, j, j]
+            return gg * receptance(model, j, E, ww) * resp.at(ww / (2 * np.pi))
+
+        Lw = loop(w)
+        peak = float(np.max(np.abs(Lw)))
+        if abs(Lw[-1]) >= 1.0:
+            warnings.append(f'"{d.channel}": |L| = {abs(Lw[-1]):.3g} at the top of the '
+                            f"measured band ({f_top:g} Hz): a crossing above it is not seen")
+        found = []
+        for wc in crossings(w, loop):
+            wc_ = np.array([wc])
+            z0 = -1.0 / (E(wc_)[0, j, j] * receptance(model, j, E, wc_)[0])
+            total = float((-np.angle(z0)) % (2 * np.pi) / wc)
+            fc = wc / (2 * np.pi)
+            present = resp.delay(fc)
+            found.append({"frequency_hz": fc, "critical_delay_s": total,
+                          "present_delay_s": present, "delay_margin_s": total - present})
+        found.sort(key=lambda c: c["delay_margin_s"])
+        if found:
+            c = found[0]
+            results.append(DofMargin(d.channel, e.dof, e.port_dof, c["critical_delay_s"],
+                                     c["frequency_hz"], c["present_delay_s"],
+                                     c["delay_margin_s"], found, peak, (0.0, f_top)))
+        else:
+            results.append(DofMargin(d.channel, e.dof, e.port_dof, None, None, None, None,
+                                     [], peak, (0.0, f_top)))
+    results.sort(key=lambda r: math.inf if r.delay_margin_s is None else r.delay_margin_s)
+    out = Margin(results, rt.name, time.perf_counter() - wall0, warnings)
+    if log is not None:
+        for line in out.lines():
+            log(line)
+    return out
