@@ -39,6 +39,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "port session (no socket), step by step; print the stability verdict and the "
         "benchmark's J's; docs/rehearsal.md.",
     ),
+    "margin": (
+        "predict a hybrid test's delay margin: critical delay, its frequency, the margin",
+        "Linearise the coupled loop per experimental DOF (the model's receptance, the "
+        "experimental substructure, the station's command -> displacement response measured "
+        "by a short noise test in the fast clock) and print the critical delay, the frequency "
+        "it would go unstable at and the margin over the station's present delay; "
+        "docs/margin.md.",
+    ),
     "keys": (
         "list every key --set accepts on a station, with its value, unit and meaning",
         "Print each settable key of a station file as KEY=VALUE (the by-name form --set "

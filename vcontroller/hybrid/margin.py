@@ -314,7 +314,7 @@ def predict_margin(station: Station, model: HybridModel, *, amplitude: float | N
         sel = f_grid <= f_top
         w = w_grid[sel]
 
-        def loop(ww: np.ndarray, j=j) -> np.ndarray:
+        def loop(ww: np.ndarray, j: int = j, resp: Response = resp) -> np.ndarray:
             gg = E(ww)[:, j, j]
             return gg * receptance(model, j, E, ww) * resp.at(ww / (2 * np.pi))
 
