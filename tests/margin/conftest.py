@@ -1,0 +1,15 @@
+"""Margin tests: the rehearsal tests' helpers (stations, the watchdog) importable; every test
+runs under the process watchdog."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+for path in (HERE, HERE.parent / "rehearse", HERE.parent / "hybrid", HERE.parent / "ports",
+             HERE.parent / "clients"):
+    if str(path) not in sys.path:
+        sys.path.insert(0, str(path))
+
+from hybrid_helpers import watchdog  # noqa: E402, F401  (the autouse watchdog fixture)
