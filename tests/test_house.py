@@ -40,7 +40,9 @@ ALLOWED: dict[str, set[str]] = {
     "calc": SHARED,
     "csi": SHARED,  # the CSI client runs without a station: never ports or station
     "record": SHARED,  # recordings are read without a station: never station or commands
-    "hybrid": SHARED | {"calc", "csi", "station", "loop", "ports", "record", "api"},
+    # hybrid/margin.py measures the station's response with ident's and tune's tests
+    "hybrid": SHARED | {"calc", "csi", "station", "loop", "ports", "record", "api", "ident",
+                        "tune"},
     "station": SHARED | {"calc"},
     "loop": SHARED | {"calc", "station"},
     "ports": SHARED | {"calc", "csi", "station"},

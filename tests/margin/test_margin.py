@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 from margin_helpers import (
     BENCH_STATION,
-    C,
     CASE,
     FULL_SCALE,
     IDEAL,
     K_E,
     K_N,
-    M,
     SDOF,
+    C,
+    M,
     closed_form,
 )
 
@@ -101,7 +101,7 @@ def test_each_dof_on_its_own_the_most_critical_first() -> None:
     m = predict_margin(station(IDEAL, sets), load_model_text(TWO))
     assert [d.name for d in m.dofs] == ["DOF 2", "DOF 1"]
     for d, c in zip(m.dofs, (6000.0, 10000.0), strict=True):
-        tau, f = closed_form(M, c, K_N, K_E)
+        tau, _ = closed_form(M, c, K_N, K_E)
         assert d.critical_delay_s == pytest.approx(tau, rel=0.03)
         assert d.delay_margin_s == pytest.approx(tau - 0.003, abs=0.03 * tau)
     assert m.summary()["critical_delay_s"] == m.dofs[0].critical_delay_s

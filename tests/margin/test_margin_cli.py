@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from margin_helpers import C, IDEAL, K_E, K_N, M, SDOF, closed_form
+from margin_helpers import IDEAL, K_E, K_N, SDOF, C, M, closed_form
 
 TIMEOUT = 120.0
 
