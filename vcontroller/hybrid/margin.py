@@ -52,7 +52,21 @@ class MarginError(ValueError):
 
 @dataclass
 class Response:
-    """The station's command -> achieved displacement FRF at the measured bins."""
+    """The station's command -> achieved displacement FRF at the measured bins.
+
+    Parameters
+    ----------
+    f : numpy.ndarray
+        The bins' frequencies (Hz), increasing, above 0.
+    G : numpy.ndarray
+        The complex response at each, displacement over command (station units).
+    band_hz : tuple of float
+        The band it holds (lowest bin, top), Hz.
+    amplitude : float
+        The test's noise peak (station length units).
+    source : str
+        What the test was.
+    """
 
     f: np.ndarray  # Hz, from 1 / REPEAT_S up to the band's top
     G: np.ndarray
@@ -61,7 +75,18 @@ class Response:
     source: str
 
     def phase(self, f: np.ndarray) -> np.ndarray:
-        """The unwrapped phase (rad) at f, 0 at DC: the lowest bin's is a small lag."""
+        """The unwrapped phase at f, 0 at DC (the lowest bin's is a small lag).
+
+        Parameters
+        ----------
+        f : numpy.ndarray
+            Frequencies, Hz.
+
+        Returns
+        -------
+        numpy.ndarray
+            The phase, rad (interpolated linearly between the bins).
+        """
         phase = np.unwrap(np.angle(self.G))
         if phase[0] > math.pi / 2:
             phase -= 2 * math.pi
@@ -69,21 +94,68 @@ class Response:
                          np.concatenate(([0.0], phase)))
 
     def at(self, f: np.ndarray) -> np.ndarray:
-        """G at any frequency in [0, band top]: |G| and the unwrapped phase interpolated
-        linearly; below the first bin a constant equivalent delay and |G| of the first bin."""
+        """G at any frequency in [0, band top].
+
+        Parameters
+        ----------
+        f : numpy.ndarray
+            Frequencies, Hz.
+
+        Returns
+        -------
+        numpy.ndarray
+            |G| and the unwrapped phase interpolated linearly; below the first bin a
+            constant equivalent delay and the first bin's |G|.
+        """
         f = np.asarray(f, float)
         mag = np.interp(f, np.concatenate(([0.0], self.f)),
                         np.concatenate(([abs(self.G[0])], np.abs(self.G))))
         return mag * np.exp(1j * self.phase(f))
 
     def delay(self, f: float) -> float:
-        """The equivalent delay -phase/ω at f (s)."""
+        """The equivalent delay at a frequency.
+
+        Parameters
+        ----------
+        f : float
+            Hz, above 0.
+
+        Returns
+        -------
+        float
+            -phase / ω, seconds.
+        """
         return float(-self.phase(np.array([f]))[0] / (2 * math.pi * f))
 
 
 @dataclass
 class DofMargin:
-    """One experimental DOF's prediction (None: no crossing, stable for any delay)."""
+    """One experimental DOF's prediction (the figures None: no crossing, stable for any
+    delay).
+
+    Parameters
+    ----------
+    name : str
+        The port DOF's control channel.
+    model_dof : int
+        The model DOF (0-based).
+    port_dof : int
+        The station port's DOF (0-based).
+    critical_delay_s : float or None
+        The total pure delay at which the test turns unstable, s.
+    frequency_hz : float or None
+        The frequency it would, Hz.
+    present_delay_s : float or None
+        The station's equivalent delay there, s.
+    delay_margin_s : float or None
+        critical minus present, s (negative: unstable as it is).
+    crossings : list of dict
+        Every frequency where |L| = 1, with the same four figures, smallest margin first.
+    peak_loop_gain : float
+        The largest |L| over the band.
+    band_hz : tuple of float
+        The band analysed, Hz.
+    """
 
     name: str  # the port DOF's control channel
     model_dof: int
@@ -97,6 +169,7 @@ class DofMargin:
     band_hz: tuple[float, float] = (0.0, 0.0)
 
     def as_dict(self) -> dict[str, Any]:
+        """The ``dofs`` entry of the JSON document (docs/margin.md)."""
         return {"name": self.name, "model_dof": self.model_dof, "port_dof": self.port_dof,
                 "critical_delay_s": self.critical_delay_s, "frequency_hz": self.frequency_hz,
                 "present_delay_s": self.present_delay_s,
@@ -106,7 +179,19 @@ class DofMargin:
 
 @dataclass
 class Margin:
-    """Every experimental DOF's prediction, the most critical first."""
+    """Every experimental DOF's prediction, the most critical first.
+
+    Parameters
+    ----------
+    dofs : list of DofMargin
+        One per experimental DOF, the smallest margin first.
+    station : str
+        The station's name.
+    wall_s : float
+        Wall time of the prediction, s.
+    warnings : list of str
+        What the prediction could not see (a crossing above the band).
+    """
 
     dofs: list[DofMargin]
     station: str
@@ -115,9 +200,11 @@ class Margin:
 
     @property
     def critical(self) -> DofMargin:
+        """The most critical DOF."""
         return self.dofs[0]
 
     def summary(self) -> dict[str, Any]:
+        """The ``--json`` document (docs/margin.md), the model's path aside."""
         c = self.critical
         return {"critical_delay_s": c.critical_delay_s, "frequency_hz": c.frequency_hz,
                 "delay_margin_s": c.delay_margin_s, "present_delay_s": c.present_delay_s,
@@ -125,6 +212,7 @@ class Margin:
                 "warnings": self.warnings, "dofs": [d.as_dict() for d in self.dofs]}
 
     def lines(self) -> list[str]:
+        """The human lines: a header, then one per DOF, the most critical first."""
         out = [f"delay margin on {self.station}: {len(self.dofs)} experimental DOF(s), "
                f"{self.wall_s:.1f} s wall"]
         for d in self.dofs:
@@ -140,9 +228,28 @@ class Margin:
 
 
 def experimental_stiffness(model: HybridModel, rt, dofs) -> Callable[[float], np.ndarray]:
-    """ω -> the experimental substructure's k x k dynamic stiffness K - ω²M + iωC in model
-    units: the model's ``[reference]``, else the station's ``[specimen]`` matrices (station
-    units, converted with each port DOF's length and force factors)."""
+    """The experimental substructure's k x k dynamic stiffness K - ω²M + iωC, model units.
+
+    Parameters
+    ----------
+    model : HybridModel
+        Its ``[reference]`` when it has one.
+    rt : StationRuntime
+        Else the station's ``[specimen]`` matrices (station units, converted with each
+        port DOF's length and force factors).
+    dofs : list
+        The port DOFs, in the model's experimental order (with the model's factors).
+
+    Returns
+    -------
+    callable
+        ω (rad/s, an array) -> the matrices, shape (len(ω), k, k).
+
+    Raises
+    ------
+    MarginError
+        Neither knows the experimental substructure.
+    """
     k = len(model.experimental)
     if model.reference is not None:
         ref = model.reference
@@ -178,8 +285,25 @@ def experimental_stiffness(model: HybridModel, rt, dofs) -> Callable[[float], np
 
 def receptance(model: HybridModel, j: int, others: Callable[[np.ndarray], np.ndarray],
                w: np.ndarray) -> np.ndarray:
-    """H11(ω) of experimental DOF j: the numerical substructure's receptance there, with the
-    other experimental DOFs' dynamic stiffness added (they reach their commands exactly)."""
+    """H11(ω) of experimental DOF j: the numerical substructure's receptance there.
+
+    Parameters
+    ----------
+    model : HybridModel
+        Its mass, damping and stiffness.
+    j : int
+        The experimental DOF (index into ``model.experimental``).
+    others : callable
+        The experimental dynamic stiffness (``experimental_stiffness``): the other DOFs'
+        entries are added (they reach their commands exactly), DOF j's row and column not.
+    w : numpy.ndarray
+        Frequencies, rad/s.
+
+    Returns
+    -------
+    numpy.ndarray
+        The complex receptance, model length per model force.
+    """
     M, C, K = model.mass, model.damping, model.stiffness
     idx = [e.dof for e in model.experimental]
     E = others(w)  # (len(w), k, k)
@@ -202,9 +326,37 @@ def receptance(model: HybridModel, j: int, others: Callable[[np.ndarray], np.nda
 
 def measure_response(station: Station, channel: str, displacement: str, band_hz: float,
                      amplitude: float, events: list[str], repeat_s: float = REPEAT_S) -> Response:
-    """Periodic noise from 0 to ``band_hz`` on the channel's command (its table source, as a
-    tune's tests), in the fast clock; G = the period-averaged spectra's ratio, displacement
-    over command, from the repeats between the first and the last."""
+    """Measure the station's command -> displacement response with periodic noise.
+
+    Parameters
+    ----------
+    station : Station
+        The station (fast clock); the channel's command is taken over.
+    channel : str
+        The control channel the port DOF drives (its table source plays the noise, as a
+        tune's tests).
+    displacement : str
+        The port DOF's displacement signal.
+    band_hz : float
+        The noise's top frequency (from 0), Hz.
+    amplitude : float
+        The noise's peak, station length units.
+    events : list of str
+        Where the station's log lines go.
+    repeat_s : float
+        One period, s (the resolution is its inverse).
+
+    Returns
+    -------
+    Response
+        G from the periods between the first and the last: the ratio of the period-averaged
+        cross and auto spectra.
+
+    Raises
+    ------
+    MarginError
+        The test stopped (a trip) or the displacement is not finite.
+    """
     from vcontroller.ident import characterize as chz
     from vcontroller.ident.excitation import make_excitation
     from vcontroller.tune import measure
@@ -236,7 +388,20 @@ def measure_response(station: Station, channel: str, displacement: str, band_hz:
 
 
 def crossings(w: np.ndarray, L: Callable[[np.ndarray], np.ndarray]) -> list[float]:
-    """The frequencies (rad/s) in the grid's span where |L| crosses 1, refined by bisection."""
+    """Where |L| crosses 1.
+
+    Parameters
+    ----------
+    w : numpy.ndarray
+        An increasing grid, rad/s.
+    L : callable
+        ω array -> the loop gain.
+
+    Returns
+    -------
+    list of float
+        The crossings in the grid's span (rad/s), refined by bisection.
+    """
     mag = np.log(np.abs(L(w)))
     out = []
     for i in np.flatnonzero(np.sign(mag[:-1]) * np.sign(mag[1:]) < 0):
@@ -266,11 +431,30 @@ def predict_margin(station: Station, model: HybridModel, *, amplitude: float | N
                    log: Callable[[str], None] | None = None) -> Margin:
     """Predict each experimental DOF's critical delay, its frequency and the delay margin.
 
-    The station is used for the response test (its channels' commands are taken over); pass
-    ``response`` to analyse a given G instead (one for every DOF).  ``amplitude``: the noise's
-    peak, station length units (default the smaller of 1 and 1 % of the feedback's full
-    scale).  Raises MarginError (the model does not fit the station, an unknown experimental
-    substructure, a test that stopped).
+    Parameters
+    ----------
+    station : Station
+        Used for the response test (its channels' commands are taken over).
+    model : HybridModel
+        The numerical substructure and how it meets the station's port.
+    amplitude : float, optional
+        The noise's peak, station length units (default the smaller of 1 and 1 % of the
+        displacement's full scale).
+    response : Response, optional
+        Analyse this G (for every DOF) instead of measuring one.
+    log : callable, optional
+        Where the human lines go as well.
+
+    Returns
+    -------
+    Margin
+        Every DOF's prediction, the most critical first.
+
+    Raises
+    ------
+    MarginError
+        The model does not fit the station, an unknown experimental substructure, a test
+        that stopped.
     """
     from vcontroller.hybrid.rehearsal import RehearsalError, _port_cfg
     from vcontroller.ident.characterize import CharacterizeError
