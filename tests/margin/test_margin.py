@@ -123,3 +123,20 @@ def test_a_given_response_and_no_crossing() -> None:
     assert none.critical.critical_delay_s is None and none.critical.delay_margin_s is None
     assert none.critical.peak_loop_gain < 1.0
     assert "stable for any delay" in none.lines()[1]
+
+
+@pytest.mark.parametrize("path, sets, model", [
+    (IDEAL, ["actuator.delay=0.004"], SDOF),
+    (BENCH_STATION, [], CASE[0]),
+])
+def test_a_fitted_filter_gives_the_measured_prediction(path, sets, model) -> None:
+    """G as identify's filter plus delay fitted to the measured bins: the same prediction
+    within what the fit's residual moves it (a few per cent of the margin)."""
+    measured = predict_margin(station(path, sets), load_model(model)).critical
+    fitted = predict_margin(station(path, sets), load_model(model), fit=True)
+    assert "fitted:" in fitted.responses[0]
+    f = fitted.critical
+    assert f.critical_delay_s == pytest.approx(measured.critical_delay_s, rel=0.02)
+    assert f.frequency_hz == pytest.approx(measured.frequency_hz, rel=0.02)
+    assert f.delay_margin_s == pytest.approx(measured.delay_margin_s,
+                                             abs=0.03 * measured.critical_delay_s)

@@ -44,6 +44,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--amplitude", type=float, default=None, metavar="A",
                    help="peak of the response test's noise, station length units (default "
                    "the smaller of 1 and 1 %% of the displacement's full scale)")
+    p.add_argument("--fit", action="store_true",
+                   help="use a discrete filter plus a delay fitted to the measured response "
+                   "(identify's fit) instead of the measured bins")
     p.add_argument("--json", metavar="FILE.json", help="write the prediction as JSON")
     p.add_argument("--quiet", "-q", action="store_true",
                    help="no station log lines on stderr (the prediction still goes to stdout)")
@@ -82,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
 
     station.startup()
     try:
-        result = predict_margin(station, model, amplitude=args.amplitude)
+        result = predict_margin(station, model, amplitude=args.amplitude, fit=args.fit)
     except (MarginError, StationError, StationConfigError) as exc:
         sys.stderr.write(f"vcontroller margin: {exc}\n")
         return EXIT_ERROR

@@ -66,6 +66,8 @@ class Response:
         The test's noise peak (station length units).
     source : str
         What the test was.
+    coherence : numpy.ndarray, optional
+        Each bin's coherence over the periods (what a fit weighs it by).
     """
 
     f: np.ndarray  # Hz, from 1 / REPEAT_S up to the band's top
@@ -73,6 +75,7 @@ class Response:
     band_hz: tuple[float, float]
     amplitude: float
     source: str
+    coherence: np.ndarray | None = None
 
     def phase(self, f: np.ndarray) -> np.ndarray:
         """The unwrapped phase at f, 0 at DC (the lowest bin's is a small lag).
@@ -111,6 +114,44 @@ class Response:
         mag = np.interp(f, np.concatenate(([0.0], self.f)),
                         np.concatenate(([abs(self.G[0])], np.abs(self.G))))
         return mag * np.exp(1j * self.phase(f))
+
+    def fitted(self, rate: float) -> Response:
+        """The response of a discrete filter plus a pure delay fitted to this one.
+
+        Parameters
+        ----------
+        rate : float
+            The station's system rate (the filter's sample rate), Hz.
+
+        Returns
+        -------
+        Response
+            The fit's response on a 0.05 Hz grid over the same band (identify's fit:
+            Sanathanan-Koerner, then Levenberg-Marquardt; order by BIC;
+            docs/identification.md).
+
+        Raises
+        ------
+        MarginError
+            No stable fit.
+        """
+        from vcontroller.ident import estimate as est
+        from vcontroller.ident.data import IdentError
+
+        coh = np.minimum(self.coherence, 0.9999) if self.coherence is not None else \
+            np.full(len(self.f), 0.99)
+        frf = est.FRF(self.f, self.G, coh, 2, "periodic noise", round(rate / self.f[0]))
+        try:
+            fit, _ = est.select_order(frf, est.fit_bins(frf, np.ones(len(self.f), bool)),
+                                      rate, None, None)
+        except IdentError as exc:
+            raise MarginError(f"no filter fits the measured response: {exc}") from None
+        step = 0.05
+        f = np.arange(1, int(self.band_hz[1] / step) + 1) * step
+        G = est.model_frf(fit.num, fit.den, fit.delay, f, rate)
+        return Response(f, G, (step, self.band_hz[1]), self.amplitude,
+                        f"{self.source}, fitted: {fit.nb}/{fit.na} filter and a "
+                        f"{fit.delay * 1e3:.3f} ms delay")
 
     def delay(self, f: float) -> float:
         """The equivalent delay at a frequency.
@@ -191,12 +232,15 @@ class Margin:
         Wall time of the prediction, s.
     warnings : list of str
         What the prediction could not see (a crossing above the band).
+    responses : list of str
+        Each DOF's G: the test it came from, and the fit when one was asked.
     """
 
     dofs: list[DofMargin]
     station: str
     wall_s: float
     warnings: list[str] = field(default_factory=list)
+    responses: list[str] = field(default_factory=list)
 
     @property
     def critical(self) -> DofMargin:
@@ -209,7 +253,8 @@ class Margin:
         return {"critical_delay_s": c.critical_delay_s, "frequency_hz": c.frequency_hz,
                 "delay_margin_s": c.delay_margin_s, "present_delay_s": c.present_delay_s,
                 "critical_dof": c.name, "station": self.station, "wall_s": self.wall_s,
-                "warnings": self.warnings, "dofs": [d.as_dict() for d in self.dofs]}
+                "warnings": self.warnings, "responses": self.responses,
+                "dofs": [d.as_dict() for d in self.dofs]}
 
     def lines(self) -> list[str]:
         """The human lines: a header, then one per DOF, the most critical first."""
@@ -382,9 +427,12 @@ def measure_response(station: Station, channel: str, displacement: str, band_hz:
     f = np.fft.rfftfreq(n, 1.0 / rate)
     keep = (f > 0) & (f <= band_hz)
     suu = np.sum(np.abs(U[:, keep]) ** 2, axis=0)
-    G = np.sum(np.conj(U[:, keep]) * Y[:, keep], axis=0) / suu
-    return Response(f[keep], G, (float(f[keep][0]), float(band_hz)), amplitude,
-                    f'periodic noise 0-{band_hz:g} Hz on "{channel}"')
+    suy = np.sum(np.conj(U[:, keep]) * Y[:, keep], axis=0)
+    syy = np.sum(np.abs(Y[:, keep]) ** 2, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        coh = np.nan_to_num(np.abs(suy) ** 2 / (suu * syy), nan=0.0)
+    return Response(f[keep], suy / suu, (float(f[keep][0]), float(band_hz)), amplitude,
+                    f'periodic noise 0-{band_hz:g} Hz on "{channel}"', coh)
 
 
 def crossings(w: np.ndarray, L: Callable[[np.ndarray], np.ndarray]) -> list[float]:
@@ -427,7 +475,7 @@ def _band(s: np.ndarray, f: np.ndarray, rate: float) -> float:
 
 
 def predict_margin(station: Station, model: HybridModel, *, amplitude: float | None = None,
-                   response: Response | None = None,
+                   response: Response | None = None, fit: bool = False,
                    log: Callable[[str], None] | None = None) -> Margin:
     """Predict each experimental DOF's critical delay, its frequency and the delay margin.
 
@@ -442,6 +490,9 @@ def predict_margin(station: Station, model: HybridModel, *, amplitude: float | N
         displacement's full scale).
     response : Response, optional
         Analyse this G (for every DOF) instead of measuring one.
+    fit : bool
+        Use a discrete filter plus a delay fitted to the measured G (``Response.fitted``)
+        rather than the measured bins themselves.
     log : callable, optional
         Where the human lines go as well.
 
@@ -477,6 +528,7 @@ def predict_margin(station: Station, model: HybridModel, *, amplitude: float | N
     w_grid = 2 * np.pi * f_grid
     events: list[str] = []
     warnings: list[str] = []
+    sources: list[str] = []
     results = []
     for j, (e, d) in enumerate(zip(model.experimental, pcfg.dofs, strict=True)):
         H = receptance(model, j, E, w_grid)
@@ -494,6 +546,9 @@ def predict_margin(station: Station, model: HybridModel, *, amplitude: float | N
                 resp = measure_response(station, d.channel, d.displacement, top, amp, events)
             except (CharacterizeError, StationError) as exc:
                 raise MarginError(f'the response test on "{d.channel}": {exc}') from None
+        if fit:
+            resp = resp.fitted(rate)
+        sources.append(f'"{d.channel}": {resp.source}')
         f_top = float(resp.band_hz[1])
         sel = f_grid <= f_top
         w = w_grid[sel]
@@ -526,7 +581,7 @@ def predict_margin(station: Station, model: HybridModel, *, amplitude: float | N
             results.append(DofMargin(d.channel, e.dof, e.port_dof, None, None, None, None,
                                      [], peak, (0.0, f_top)))
     results.sort(key=lambda r: math.inf if r.delay_margin_s is None else r.delay_margin_s)
-    out = Margin(results, rt.name, time.perf_counter() - wall0, warnings)
+    out = Margin(results, rt.name, time.perf_counter() - wall0, warnings, sources)
     if log is not None:
         for line in out.lines():
             log(line)
