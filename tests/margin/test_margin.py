@@ -4,6 +4,8 @@ sides of it, and on the RTHS benchmark's case 1."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from margin_helpers import (
@@ -140,3 +142,43 @@ def test_a_fitted_filter_gives_the_measured_prediction(path, sets, model) -> Non
     assert f.frequency_hz == pytest.approx(measured.frequency_hz, rel=0.02)
     assert f.delay_margin_s == pytest.approx(measured.delay_margin_s,
                                              abs=0.03 * measured.critical_delay_s)
+
+
+def test_the_modal_receptance_is_the_solved_one() -> None:
+    """A 60-storey shear chain (two experimental storeys, one with its own mass and damping):
+    the state-space eigenvector sum, decomposed once, equals the receptance solved at each
+    frequency, to the eigenvectors' rounding."""
+    from vcontroller.hybrid.margin import receptance
+
+    n = 60
+    k = np.full(n, 2.0e6)
+    K = np.diag(k + np.r_[k[1:], 0.0]) - np.diag(k[1:], 1) - np.diag(k[1:], -1)
+    mats = {"mass": np.eye(n) * 1000.0, "stiffness": K, "damping": 2e-3 * K + 0.1 * np.eye(n)}
+    text = "[model]\n" + "".join(
+        f"{name} = {json.dumps(m.tolist())}\n"
+        for name, m in mats.items())
+    text += """[integrator]
+type = "central-difference"
+dt = 0.001
+[excitation]
+duration = 1.0
+[[experimental]]
+dof = 0
+port_dof = 0
+[[experimental]]
+dof = 30
+port_dof = 1
+[reference]
+mass = [[30.0, 0.0], [0.0, 20.0]]
+damping = [[100.0, 0.0], [0.0, 50.0]]
+stiffness = [[1.0e6, -2.0e5], [-2.0e5, 5.0e5]]
+"""
+    model = load_model_text(text)
+    from vcontroller.hybrid.margin import experimental_stiffness
+
+    E = experimental_stiffness(model, None, [])
+    w = 2 * np.pi * np.geomspace(0.05, 50.0, 300)
+    for j in (0, 1):
+        solved = receptance(model, j, E, method="solve")(w)
+        modal = receptance(model, j, E, method="modal")(w)
+        assert np.allclose(modal, solved, rtol=1e-6, atol=1e-6 * np.max(np.abs(solved)))

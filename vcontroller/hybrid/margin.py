@@ -25,6 +25,7 @@ if TYPE_CHECKING:
     from vcontroller.hybrid.model import HybridModel
 
 __all__ = [
+    "DIRECT_MAX",
     "GRID_POINTS",
     "REPEATS",
     "REPEAT_S",
@@ -44,6 +45,7 @@ REPEATS = 4  # the first (transient, fade-in) and the last (fade-out) are not us
 GRID_POINTS = 4000  # log-spaced frequencies the crossings are looked for on
 S_MIN = 0.05  # |g H11| below which no measured G of a servo loop (|G| <~ 3) can cross 1
 F_MIN_HZ = 0.01
+DIRECT_MAX = 40  # model DOFs up to which the receptance is solved at each frequency
 
 
 class MarginError(ValueError):
@@ -329,7 +331,7 @@ def experimental_stiffness(model: HybridModel, rt, dofs) -> Callable[[float], np
 
 
 def receptance(model: HybridModel, j: int, others: Callable[[np.ndarray], np.ndarray],
-               w: np.ndarray) -> np.ndarray:
+               method: str = "auto") -> Callable[[np.ndarray], np.ndarray]:
     """H11(ω) of experimental DOF j: the numerical substructure's receptance there.
 
     Parameters
@@ -341,32 +343,64 @@ def receptance(model: HybridModel, j: int, others: Callable[[np.ndarray], np.nda
     others : callable
         The experimental dynamic stiffness (``experimental_stiffness``): the other DOFs'
         entries are added (they reach their commands exactly), DOF j's row and column not.
-    w : numpy.ndarray
-        Frequencies, rad/s.
+    method : str
+        ``"solve"``: (K - ω²M + iωC)⁻¹ solved at each frequency; ``"modal"``: the
+        state-space eigenvectors, decomposed once (a large model: O(n) per frequency);
+        ``"auto"``: solve up to DIRECT_MAX DOFs.
 
     Returns
     -------
-    numpy.ndarray
-        The complex receptance, model length per model force.
+    callable
+        ω (rad/s, an array) -> the complex receptance, model length per model force.
     """
-    M, C, K = model.mass, model.damping, model.stiffness
     idx = [e.dof for e in model.experimental]
-    E = others(w)  # (len(w), k, k)
-    E = E.copy()
-    E[:, j, :] = 0.0
-    E[:, :, j] = 0.0
-    out = np.empty(len(w), complex)
-    rhs = np.zeros(model.n)
-    rhs[idx[j]] = 1.0
-    ii = np.ix_(idx, idx)
-    for start in range(0, len(w), 256):
-        ws = w[start:start + 256]
-        Z = K[None] - (ws * ws)[:, None, None] * M[None] + 1j * ws[:, None, None] * C[None]
-        Z = Z.astype(complex)
-        Z[:, ii[0], ii[1]] += E[start:start + 256]
-        h = np.linalg.solve(Z, np.broadcast_to(rhs, (len(ws), model.n))[..., None])[..., 0]
-        out[start:start + 256] = h[:, idx[j]]
-    return out
+    n = model.n
+    # the others' K - ω²M + iωC is a quadratic in ω: read its three matrices back
+    e0, e1 = others(np.array([0.0]))[0], others(np.array([1.0]))[0]
+    Ke, Ce, Me = e0.real, e1.imag, e0.real - e1.real
+    mats = []
+    for own, ex in ((model.mass, Me), (model.damping, Ce), (model.stiffness, Ke)):
+        ex = ex.copy()
+        ex[j, :] = 0.0
+        ex[:, j] = 0.0
+        full = np.array(own, dtype=float)
+        full[np.ix_(idx, idx)] += ex
+        mats.append(full)
+    M, C, K = mats
+    dof = idx[j]
+    if method == "auto":
+        method = "solve" if n <= DIRECT_MAX else "modal"
+    if method == "solve":
+        chunk = max(1, 2_000_000 // (n * n))
+        rhs = np.zeros((n, 1))
+        rhs[dof, 0] = 1.0
+
+        def direct(w: np.ndarray) -> np.ndarray:
+            w = np.asarray(w, float)
+            out = np.empty(len(w), complex)
+            for start in range(0, len(w), chunk):
+                ws = w[start:start + chunk]
+                Z = (K[None] - (ws * ws)[:, None, None] * M[None]
+                     + 1j * ws[:, None, None] * C[None])
+                out[start:start + chunk] = np.linalg.solve(
+                    Z, np.broadcast_to(rhs, (len(ws), n, 1)))[:, dof, 0]
+            return out
+
+        return direct
+    if method != "modal":
+        raise ValueError(f'method must be "auto", "solve" or "modal", not "{method}"')
+    Mi_K = np.linalg.solve(M, K)
+    Mi_C = np.linalg.solve(M, C)
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [-Mi_K, -Mi_C]])
+    b = np.concatenate([np.zeros(n), np.linalg.solve(M, np.eye(n)[:, dof])])
+    lam, V = np.linalg.eig(A)
+    residue = V[dof, :] * np.linalg.solve(V, b)
+
+    def modal(w: np.ndarray) -> np.ndarray:
+        w = np.asarray(w, float)
+        return (residue[None, :] / (1j * w[:, None] - lam[None, :])).sum(axis=1)
+
+    return modal
 
 
 def measure_response(station: Station, channel: str, displacement: str, band_hz: float,
@@ -531,7 +565,8 @@ def predict_margin(station: Station, model: HybridModel, *, amplitude: float | N
     sources: list[str] = []
     results = []
     for j, (e, d) in enumerate(zip(model.experimental, pcfg.dofs, strict=True)):
-        H = receptance(model, j, E, w_grid)
+        Hj = receptance(model, j, E)
+        H = Hj(w_grid)
         g = E(w_grid)[:, j, j]
         s = np.abs(g * H)
         top = _band(s, f_grid, rate)
@@ -553,9 +588,9 @@ def predict_margin(station: Station, model: HybridModel, *, amplitude: float | N
         sel = f_grid <= f_top
         w = w_grid[sel]
 
-        def loop(ww: np.ndarray, j: int = j, resp: Response = resp) -> np.ndarray:
-            gg = E(ww)[:, j, j]
-            return gg * receptance(model, j, E, ww) * resp.at(ww / (2 * np.pi))
+        def loop(ww: np.ndarray, j: int = j, resp: Response = resp,
+                 Hj: Callable[[np.ndarray], np.ndarray] = Hj) -> np.ndarray:
+            return E(ww)[:, j, j] * Hj(ww) * resp.at(ww / (2 * np.pi))
 
         Lw = loop(w)
         peak = float(np.max(np.abs(Lw)))
@@ -565,7 +600,7 @@ def predict_margin(station: Station, model: HybridModel, *, amplitude: float | N
         found = []
         for wc in crossings(w, loop):
             wc_ = np.array([wc])
-            z0 = -1.0 / (E(wc_)[0, j, j] * receptance(model, j, E, wc_)[0])
+            z0 = -1.0 / (E(wc_)[0, j, j] * Hj(wc_)[0])
             total = float((-np.angle(z0)) % (2 * np.pi) / wc)
             fc = wc / (2 * np.pi)
             present = resp.delay(fc)
