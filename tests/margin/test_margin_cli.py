@@ -45,6 +45,8 @@ def test_json_has_the_most_critical_dof_and_every_dof(tmp_path: Path) -> None:
     (["--set", "actuator.dlay=1"], "unknown key 'dlay' (did you mean 'delay'?)"),
     (["--model-set", "experimental[0].port_dof=3"], "experimental[0].port_dof = 3"),
     (["--amplitude", "-1"], "--amplitude -1"),
+    (["--amplitude", "1e16"], 'beyond the full scale of "DOF 1 Displacement"'),
+    (["--json", "/nonexistent-folder/m.json"], "cannot write /nonexistent-folder/m.json"),
 ])
 def test_bad_input_is_refused_naming_the_key(args: list[str], says: str) -> None:
     done = margin(str(IDEAL), "--model", str(SDOF), "-q", *args)
