@@ -484,14 +484,16 @@ def crossings(w: np.ndarray, L: Callable[[np.ndarray], np.ndarray]) -> list[floa
     list of float
         The crossings in the grid's span (rad/s), refined by bisection.
     """
-    mag = np.log(np.abs(L(w)))
+    with np.errstate(divide="ignore"):  # |L| = 0 (a g or an H11 zero) is far below 1
+        mag = np.log(np.abs(L(w)))
     out = []
     for i in np.flatnonzero(np.sign(mag[:-1]) * np.sign(mag[1:]) < 0):
         a, b = w[i], w[i + 1]
         fa = mag[i]
         for _ in range(50):
             m = 0.5 * (a + b)
-            fm = float(np.log(np.abs(L(np.array([m])))[0]))
+            with np.errstate(divide="ignore"):
+                fm = float(np.log(np.abs(L(np.array([m])))[0]))
             if (fm < 0) == (fa < 0):
                 a, fa = m, fm
             else:
