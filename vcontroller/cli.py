@@ -39,6 +39,12 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "port session (no socket), step by step; print the stability verdict and the "
         "benchmark's J's; docs/rehearsal.md.",
     ),
+    "sweep": (
+        "a what-if study: rehearsals over a grid or Latin hypercube of values, in parallel",
+        "Rehearse the model on the station once per case of --vary values (station --set "
+        "keys, model.KEY model-file keys) in worker processes; write results.csv case by "
+        "case (resumable), sweep.json and plots; docs/sweeps.md.",
+    ),
     "keys": (
         "list every key --set accepts on a station, with its value, unit and meaning",
         "Print each settable key of a station file as KEY=VALUE (the by-name form --set "
