@@ -38,7 +38,8 @@ from vcontroller.hybrid.sweep_spec import (
 )
 from vcontroller.text import toml_value
 
-__all__ = ["METRICS", "Study", "SweepError", "case_seed", "flatten_summary", "load_study",
+__all__ = ["METRICS", "Study", "SweepError", "case_seed", "envelope_growth", "flatten_summary",
+           "load_study",
            "run_case", "run_sweep", "write_plots"]
 
 # results.csv's metric columns: the scalar entries of the rehearsal's summary
@@ -47,7 +48,7 @@ METRICS = ("stable", "onset_s", "instability", "J1", "J2", "J3", "J4", "J5", "J6
            "J9", "fei_amplitude", "fei_frequency_hz", "fei_phase_rad", "fei_delay_ms",
            "peak_force", "rms_error", "peak_error", "energy_error_J", "energy_error_percent",
            "limit_trips", "late_ticks", "steps", "steps_done", "stopped_by", "exit_status",
-           "wall_s", "cpu_s")
+           "growth_per_s", "wall_s", "cpu_s")
 TIMING = ("wall_s", "cpu_s")  # the only columns that differ between two runs
 ATTEMPTS = 3  # a case whose worker dies this many times is recorded as such
 
@@ -149,6 +150,10 @@ def validate(study: Study, log: Callable[[str], None] | None = None) -> None:
 
 # ------------------------------------------------------------------ the worker's side
 _STARTS: Any = None  # the queue a worker tells the sweep which case it started, and when
+# what every case needs: imported once per worker (scipy.signal alone takes seconds)
+_PRELOAD = ("vcontroller.hybrid.sweep", "vcontroller.api", "vcontroller.hybrid.rehearsal",
+            "vcontroller.hybrid.reference", "vcontroller.hybrid.metrics", "scipy.linalg",
+            "scipy.signal")
 _GENERATION = 0  # which pool the worker belongs to (a replaced pool's news is stale)
 
 
@@ -156,6 +161,10 @@ def _init_worker(starts: Any, generation: int) -> None:
     global _STARTS, _GENERATION
     _STARTS, _GENERATION = starts, generation
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the sweep's to handle
+    import importlib
+
+    for name in _PRELOAD:  # a worker's start-up, not its first case's time
+        importlib.import_module(name)
 
 
 def flatten_summary(summary: dict) -> dict[str, Any]:
@@ -168,6 +177,23 @@ def flatten_summary(summary: dict) -> dict[str, Any]:
     out["energy_error_J"] = energy.get("error_J")
     out["energy_error_percent"] = energy.get("percent")
     return out
+
+
+def envelope_growth(t: Any, x: Any) -> float | None:
+    """ln(peak of the last quarter / peak of the second) per second of the commands: > 0
+    when the response grows.  The verdict's growth watch needs 20 % a half cycle; a loop
+    just past its stability boundary grows far slower (docs/sweeps.md "Boundaries")."""
+    import numpy as np
+
+    n = len(t)
+    if n < 8:
+        return None
+    mag = np.max(np.abs(np.asarray(x, dtype=float)), axis=1) if np.ndim(x) == 2 else np.abs(x)
+    a, b = float(np.max(mag[n // 4: n // 2])), float(np.max(mag[3 * n // 4:]))
+    if not (a > 0 and math.isfinite(a) and math.isfinite(b)):
+        return None
+    span = float(t[3 * n // 4] - t[n // 4])
+    return math.log(b / a) / span if b > 0 and span > 0 else None
 
 
 def _one_line(text: str) -> str:
@@ -204,6 +230,7 @@ def run_case(task: tuple) -> dict[str, Any]:
         result = rehearse(station, model, clock="fast")
         timings["rehearsal_s"] = time.perf_counter() - t2
         row = flatten_summary(result.summary)
+        row["growth_per_s"] = envelope_growth(result.history["time"], result.history["command"])
         row["status"] = "ok"
     except Exception as exc:  # a failed case never stops the sweep: its status says why
         row = {k: None for k in METRICS}
@@ -340,7 +367,7 @@ def _context():
 
     try:
         ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(["vcontroller.hybrid.sweep"])
+        ctx.set_forkserver_preload(list(_PRELOAD))
         return ctx
     except ValueError:
         return multiprocessing.get_context("spawn")
@@ -555,7 +582,8 @@ def write_plots(study: Study, rows: list[dict[str, str]], out_dir: str | Path,
         ax.set_ylabel(metric)
         if any(v.kind == "log" and v.key == key for v in study.varies):
             ax.set_xscale("log")
-        ax.legend()
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend()
         ax.grid(True, alpha=0.3)
         path = out / f"{_file_part(metric)}-vs-{_file_part(key)}.png"
         fig.savefig(path, dpi=90)
@@ -580,7 +608,8 @@ def write_plots(study: Study, rows: list[dict[str, str]], out_dir: str | Path,
         ax.set_xlabel(kx)
         ax.set_ylabel(ky)
         ax.set_title(f"stability map ({metric} as colour)")
-        ax.legend()
+        if sc is not None:
+            ax.legend()
         path = out / "stability-map.png"
         fig.savefig(path, dpi=90)
         plt.close(fig)
