@@ -1,0 +1,54 @@
+"""Running `vcontroller sweep` as a user does: a process of its own (its workers in its
+session, so a test that ends it ends them too), from the repository root, with a timeout."""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+STATION = "stations/ideal.toml"
+MODEL = "examples/models/sdof-delay.toml"
+TIMEOUT = 240.0
+
+
+def sweep_command(*args: str) -> list[str]:
+    return [sys.executable, "-m", "vcontroller", "sweep", STATION, "--model", MODEL, *args]
+
+
+def run_sweep(*args: str, timeout: float = TIMEOUT) -> subprocess.CompletedProcess:
+    """The sweep to its end (killed with its workers when it outlives ``timeout``)."""
+    proc = subprocess.Popen(sweep_command(*args), cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        kill_group(proc)
+        out, err = proc.communicate()
+        raise AssertionError(f"the sweep outlived {timeout} s:\n{err[-3000:]}") from None
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+
+
+def kill_group(proc: subprocess.Popen, sig: int = signal.SIGKILL) -> None:
+    """The sweep and every worker it started (its own session), then reap it."""
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, sig)
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        proc.wait(timeout=30)
+
+
+def rows(out: Path) -> list[dict[str, str]]:
+    with open(out / "results.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def without_timing(text: str) -> list[list[str]]:
+    """results.csv without its wall_s and cpu_s columns: what two runs share exactly."""
+    table = list(csv.reader(text.splitlines()))
+    drop = {table[0].index("wall_s"), table[0].index("cpu_s")}
+    return [[c for i, c in enumerate(r) if i not in drop] for r in table]
