@@ -24,7 +24,7 @@ def test_a_grid_over_two_keys(tmp_path: Path) -> None:
                      "--out", str(out), "--jobs", "2")
     assert done.returncode == 0, done.stderr
     assert done.stdout == (f"sweep: 4 cases in {out}/results.csv: 4 ok (0 unstable), "
-                           "0 failed; 3 plot(s)\n")
+                           "0 failed; 1 plot(s)\n")
     got = rows(out)
     assert list(got[0]) == ["case", "actuator.delay", "model.excitation.initial_displacement",
                             *METRICS, "status"]
@@ -45,9 +45,8 @@ def test_a_grid_over_two_keys(tmp_path: Path) -> None:
     assert definition["cases"] == [[0, [0.005]], [0, [0.01]], [0.004, [0.005]],
                                    [0.004, [0.01]]]
     assert definition["design"] == "grid" and definition["seed"] == 0
-    assert sorted(p.name for p in out.glob("*.png")) == [
-        "J2-vs-actuator.delay.png", "J2-vs-model.excitation.initial_displacement.png",
-        "stability-map.png"]
+    # plots over the numeric keys only (a map needs two of them)
+    assert sorted(p.name for p in out.glob("*.png")) == ["J2-vs-actuator.delay.png"]
     # the same command again: every case is there, nothing runs, the file is unchanged
     before = (out / "results.csv").read_bytes()
     again = run_sweep("--vary", "actuator.delay=0,0.004",
@@ -133,8 +132,8 @@ def test_a_different_sweep_in_the_same_folder_is_refused(tmp_path: Path) -> None
     assert run_sweep("--vary", "actuator.delay=0,0.002", "--out", str(out)).returncode == 0
     other = run_sweep("--vary", "actuator.delay=0,0.003", "--out", str(out))
     assert other.returncode == 1
-    assert other.stderr.startswith(f"vcontroller sweep: {out}: holds a different sweep (the "
-                                   "case table differs")
+    assert other.stderr.startswith(f"vcontroller sweep: {out}: holds a different sweep (its "
+                                   "'vary' differs")
     seeded = run_sweep("--vary", "actuator.delay=0,0.002", "--seed", "1", "--out", str(out))
     assert seeded.returncode == 1 and "its 'seed' differs" in seeded.stderr
 
