@@ -80,5 +80,5 @@ def test_design_problems_name_the_key() -> None:
         case_table([dist], "grid", None, 0)
     with pytest.raises(SpecError, match="--design lhs needs --samples N"):
         case_table([dist], "lhs", None, 0)
-    with pytest.raises(SpecError, match="--vary a.x: given twice"):
+    with pytest.raises(SpecError, match=r"--vary a\.x: given twice"):
         case_table([parse_vary("a.x=1"), parse_vary("a.x=2")], "grid", None, 0)

@@ -53,6 +53,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="worker processes (default: every core)")
     p.add_argument("--timeout", type=float, default=None, metavar="S",
                    help="a case running longer than S seconds is ended (status 'timeout')")
+    p.add_argument("--boundary", metavar="KEY=LO:HI",
+                   help="instead of a sweep: find the value of KEY in [LO, HI] at which the "
+                   "test turns unstable, for every combination of the --vary keys")
+    p.add_argument("--tol", type=float, default=0.01,
+                   help="--boundary's relative tolerance (default 0.01)")
     p.add_argument("--metric", default="J2",
                    help="the metric of the plots (a results.csv column, default J2)")
 
@@ -74,7 +79,9 @@ def run(args: argparse.Namespace) -> int:
         return fail(f"--timeout {args.timeout:g}: a positive number of seconds")
     try:
         study = load_study(args.station, args.model, args.set, args.vary, args.design,
-                           args.samples, args.seed)
+                           args.samples, args.seed, boundary=args.boundary is not None)
+        if args.boundary is not None:
+            return _boundary(args, study)
         validate(study)
     except (SpecError, SweepError) as exc:
         return fail(str(exc))
@@ -92,4 +99,28 @@ def run(args: argparse.Namespace) -> int:
     sys.stdout.write(f"sweep: {len(rows)} cases in {args.out}/results.csv: {ok} ok "
                      f"({unstable} unstable), {len(rows) - ok} failed; "
                      f"{len(plots)} plot(s)\n")
+    return 0
+
+
+def _boundary(args: argparse.Namespace, study) -> int:
+    """--boundary: a search per combination of the --vary keys; boundary.csv, one line each."""
+    from vcontroller.hybrid.sweep import validate
+    from vcontroller.hybrid.sweep_boundary import find_boundaries, parse_boundary
+
+    b = parse_boundary(args.boundary, args.tol)
+    if b.key in study.keys:
+        sys.stderr.write(f"vcontroller sweep: --boundary {b.key}: also a --vary key\n")
+        return EXIT_ERROR
+    validate(study, study.task_for(0, [*study.keys, b.key], (*study.cases[0], b.lo), 0))
+
+    def say(line: str) -> None:
+        sys.stdout.write(line + "\n")
+        sys.stdout.flush()
+
+    try:
+        find_boundaries(study, b, args.out, jobs=args.jobs, timeout=args.timeout, log=say)
+    except OSError as exc:
+        sys.stderr.write(f"vcontroller sweep: cannot write {exc.filename or args.out}: "
+                         f"{exc.strerror}\n")
+        return EXIT_ERROR
     return 0

@@ -90,12 +90,16 @@ class Study:
 
     def task(self, case: int) -> tuple:
         """What a worker needs to run one case (plain data: it is pickled)."""
-        st_sets, mo_sets = case_overrides(self.keys, self.cases[case])
+        return self.task_for(case, self.keys, self.cases[case], case)
+
+    def task_for(self, case: int, keys: list[str], values: tuple, seed_index: int) -> tuple:
+        """A task with any values (a boundary search's trial): seeded by ``seed_index``."""
+        st_sets, mo_sets = case_overrides(keys, values)
         fixed_st = [s for s in self.sets if not s.startswith(MODEL_PREFIX)]
         fixed_mo = [s[len(MODEL_PREFIX):] for s in self.sets if s.startswith(MODEL_PREFIX)]
-        seeded = any(k == "station.seed" for k in self.keys) or any(
+        seeded = "station.seed" in keys or any(
             s.split("=", 1)[0].strip() == "station.seed" for s in fixed_st)
-        seed = None if seeded else case_seed(self.seed, case)
+        seed = None if seeded else case_seed(self.seed, seed_index)
         return (case, self.station, fixed_st + st_sets, self.model, fixed_mo + mo_sets, seed)
 
 
@@ -114,22 +118,25 @@ def case_seed(seed: int, case: int) -> int:
 
 
 def load_study(station: str, model: str, sets: Sequence[str], vary: Sequence[str],
-               design: str = "grid", samples: int | None = None, seed: int = 0) -> Study:
-    """Read the --vary specs and make the case table (SpecError naming the key)."""
-    if not vary:
+               design: str = "grid", samples: int | None = None, seed: int = 0,
+               boundary: bool = False) -> Study:
+    """Read the --vary specs and make the case table (SpecError naming the key); a boundary
+    search may vary nothing else (one combination)."""
+    if not vary and not boundary:
         raise SpecError("give at least one --vary KEY=SPEC")
     varies = [parse_vary(v) for v in vary]
     cases = case_table(varies, design, samples, seed)
     return Study(station, model, list(sets), varies, design, samples, seed, cases)
 
 
-def validate(study: Study, log: Callable[[str], None] | None = None) -> None:
-    """Build the station and the model once with the first case's values: an unknown key or
-    a bad value is found before any case runs (SweepError with the messages)."""
+def validate(study: Study, task: tuple | None = None,
+             log: Callable[[str], None] | None = None) -> None:
+    """Build the station and the model once with the first case's values (or ``task``'s):
+    an unknown key or a bad value is found before any case runs (SweepError)."""
     from vcontroller.api import Station, StationBuildError, StationConfigError
     from vcontroller.hybrid.model import ModelError, load_model
 
-    _, st_sets, model, mo_sets, seed = study.task(0)[1:]
+    _, st_sets, model, mo_sets, seed = (task or study.task(0))[1:]
     problems = []
     try:
         load_model(model, mo_sets)
@@ -489,7 +496,7 @@ def _run_cases(study: Study, todo: list[int], fd: int, jobs: int, timeout: float
                             if now - t > timeout and c in futures.values()]
                     if late:
                         pool.kill()  # the pool is replaced; the others run again
-                        for fut, case in futures.items():
+                        for case in futures.values():
                             if case in late:
                                 _record(study, fd, {"case": case, "status":
                                                     f"timeout after {timeout:g} s"},
