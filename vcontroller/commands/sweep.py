@@ -91,11 +91,11 @@ def run(args: argparse.Namespace) -> int:
         return fail(str(exc))
     except OSError as exc:
         return fail(f"cannot write {exc.filename or args.out}: {exc.strerror}")
-    from vcontroller.hybrid.sweep import write_plots
+    from vcontroller.hybrid.sweep import row_unstable, write_plots
 
     plots = write_plots(study, rows, args.out, args.metric)
     ok = sum(r["status"] == "ok" for r in rows)
-    unstable = sum(r["status"] == "ok" and r["stable"] == "false" for r in rows)
+    unstable = sum(r["status"] == "ok" and row_unstable(r) for r in rows)
     sys.stdout.write(f"sweep: {len(rows)} cases in {args.out}/results.csv: {ok} ok "
                      f"({unstable} unstable), {len(rows) - ok} failed; "
                      f"{len(plots)} plot(s)\n")

@@ -39,7 +39,7 @@ from vcontroller.hybrid.sweep_spec import (
 from vcontroller.text import toml_value
 
 __all__ = ["METRICS", "Study", "SweepError", "case_seed", "envelope_growth", "flatten_summary",
-           "load_study",
+           "load_study", "row_unstable",
            "run_case", "run_sweep", "write_plots"]
 
 # results.csv's metric columns: the scalar entries of the rehearsal's summary
@@ -530,7 +530,9 @@ def _run_cases(study: Study, todo: list[int], fd: int, jobs: int, timeout: float
 
 def _record(study: Study, fd: int, row: dict, progress: _Progress,
             on_row: Callable[[dict], None] | None) -> None:
+    t0 = time.perf_counter()
     _append(fd, _row_line(study, row))
+    row.setdefault("timings", {})["write_s"] = time.perf_counter() - t0
     progress.case(row["case"], row["status"])
     if on_row is not None:
         on_row(row)
@@ -561,6 +563,13 @@ def _file_part(key: str) -> str:
     return "".join(c if c.isalnum() or c in "._-" else "_" for c in key).strip("_")
 
 
+def row_unstable(row: dict[str, str]) -> bool:
+    """A results.csv row's side: the verdict unstable, or its envelope growing (the rule of a
+    boundary search, hybrid/sweep_boundary.py)."""
+    growth = _number(row.get("growth_per_s") or "")
+    return row.get("stable") == "false" or (growth is not None and growth > 0)
+
+
 def write_plots(study: Study, rows: list[dict[str, str]], out_dir: str | Path,
                 metric: str = "J2") -> list[Path]:
     """``METRIC-vs-KEY.png`` per numeric varied key and, with two or more, the stability map
@@ -576,7 +585,7 @@ def write_plots(study: Study, rows: list[dict[str, str]], out_dir: str | Path,
     out = Path(out_dir)
     written = []
     ok = [r for r in rows if r["status"] == "ok"]
-    stable = [r["stable"] == "true" for r in ok]
+    stable = [not row_unstable(r) for r in ok]
     values = [_number(r[metric]) if r[metric] else math.nan for r in ok]
     for key in numeric:
         fig, ax = plt.subplots(figsize=(6, 4))
