@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import select
 import signal
 import subprocess
 import time
@@ -157,3 +158,57 @@ def test_bad_input_is_refused_before_any_case_runs(tmp_path: Path, args: list[st
     assert done.returncode == 1
     assert done.stderr.startswith("vcontroller sweep: ") and message in done.stderr
     assert not os.path.exists(out / "results.csv")
+
+
+def test_ctrl_c_stops_the_sweep_with_130_and_the_same_command_continues(tmp_path: Path
+                                                                        ) -> None:
+    args = ["--vary", "actuator.delay=0:0.006:6", "--jobs", "1"]
+    out = tmp_path / "int"
+    proc = subprocess.Popen(sweep_command(*args, "--out", str(out)), cwd=REPO,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 180
+        while _lines(out / "results.csv") < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        os.kill(proc.pid, signal.SIGINT)  # the sweep's own process, as Ctrl-C reaches it
+        assert proc.wait(timeout=60) == 130
+    finally:
+        kill_group(proc)
+    kept = _lines(out / "results.csv") - 1
+    assert 1 <= kept < 6
+    resumed = run_sweep(*args, "--out", str(out))
+    assert resumed.returncode == 0, resumed.stderr
+    assert [r["case"] for r in rows(out)] == [str(i) for i in range(6)]
+    assert resumed.stderr.count("sweep: case") == 6 - kept
+
+
+def test_on_a_terminal_the_progress_is_a_bar(tmp_path: Path) -> None:
+    import pty
+
+    parent, child = pty.openpty()
+    proc = subprocess.Popen(sweep_command("--vary", "actuator.delay=0,0.002", "--out",
+                                          str(tmp_path / "tty"), "--jobs", "1"),
+                            cwd=REPO, stdout=subprocess.DEVNULL, stderr=child,
+                            start_new_session=True)
+    os.close(child)
+    seen = b""
+    deadline = time.monotonic() + 180
+    try:
+        while time.monotonic() < deadline:
+            if not select.select([parent], [], [], 1.0)[0]:
+                continue
+            try:
+                chunk = os.read(parent, 4096)
+            except OSError:  # EIO: the sweep closed its end
+                break
+            if not chunk:
+                break
+            seen += chunk
+        assert proc.wait(timeout=120) == 0
+    finally:
+        kill_group(proc)
+        os.close(parent)
+    text = seen.decode("utf-8", "replace")
+    assert "2/2" in text and "0 failed" in text and "ETA" in text
+    assert "sweep: case" not in text  # no plain lines on a terminal
