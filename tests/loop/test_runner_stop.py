@@ -63,12 +63,20 @@ class Watched:
 def test_a_stop_set_from_another_thread_ends_the_free_fast_run(process_state):
     rt = runtime(UNIAXIAL)
     stop = threading.Event()
-    timer = threading.Timer(0.2, stop.set)
-    timer.start()
+    quit_ = threading.Event()
+
+    def stopper() -> None:  # once the loop has run (a loaded machine may start it late)
+        while rt.tick == 0 and not quit_.wait(0.01):
+            pass
+        stop.set()
+
+    thread = threading.Thread(target=stopper, daemon=True)
+    thread.start()
     try:
         res = run_fast(rt, None, stop=stop)  # no services, no duration: only stop ends it
     finally:
-        timer.cancel()
+        quit_.set()
+        thread.join(5.0)
     assert res.stopped_by == "stop"
     assert res.ticks == rt.tick > 0 and not res.station_fault
 
