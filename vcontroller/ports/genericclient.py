@@ -8,6 +8,7 @@ vector layout and the stream framing it shares with ShadowSite and GenericTCP li
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Sequence
 
 from vcontroller.ports.base import (
@@ -62,6 +63,10 @@ _QUERY_BY_CODE = {
     GET_DAMP: Query("damp"),
     GET_MASS: Query("mass"),
 }
+# the per-step messages, as the doubles slot 0 carries (GenericClientSession.feed)
+_TRIAL_CODE, _FORCE_CODE, _COMMIT_CODE = float(SET_TRIAL), float(GET_FORCE), float(COMMIT)
+_FORCE = _QUERY_BY_CODE[GET_FORCE]
+_D = struct.Struct("<d")
 _INFO_CODES = {OPEN: "open", SETUP: "setup", EXECUTE: "execute"}
 _MATRIX_KINDS = ("k_init", "k_tangent", "damp", "mass")
 
@@ -93,6 +98,40 @@ class GenericClientSession(StreamSession):
     def data_size(self) -> int | None:
         """Doubles per message once the ID has arrived."""
         return self.layout.data_size if self.layout else None
+
+    def feed(self, data: bytes) -> list[Event]:
+        """Consume stream bytes.  Once the ID is in and nothing is buffered, whole messages
+        are decoded here directly: setTrialResponse, getForce and commitState by their
+        slot-0 double, any other value through the checked path (``_message``)."""
+        layout = self.layout
+        if layout is None or self._buf or self._done:
+            return super().feed(data)
+        nb = layout.nbytes
+        end = len(data)
+        full = end - end % nb
+        events: list[Event] = []
+        append = events.append
+        trial, commit, unpack = layout.trial, layout.commit, _D.unpack_from
+        off = 0
+        while off < full:
+            code = unpack(data, off)[0]
+            if code == _TRIAL_CODE:
+                append(trial(data, off))
+            elif code == _FORCE_CODE:
+                append(_FORCE)
+            elif code == _COMMIT_CODE:
+                append(commit(data, off))
+            else:
+                self._message(layout, data, off, events)
+                if self._done:
+                    off += nb
+                    if off < end:
+                        raise ProtocolError(f"{self.protocol}: {end - off} bytes after DIE")
+                    return events
+            off += nb
+        if off < end:
+            self._buf = bytearray(data[off:])
+        return events
 
     def _unit(self, view: bytes | bytearray | memoryview, off: int) -> int:
         return ID_STRUCT.size if self.layout is None else self.layout.nbytes

@@ -181,20 +181,30 @@ class _Client:
 
     def pump(self) -> bool:
         """Handle queued events in order; returns True while a query waits for a ramp (the
-        port's poll then pumps this client again after every cycle)."""
+        port's poll then pumps this client again after every cycle).
+
+        Readiness is asked once per call, at the first trial or data query: nothing here
+        ticks, and no event changes the HSM or the interlock, so it holds for the rest."""
         port = self.port
-        station = port.station
-        while self.queue and not self.closed:
-            ev = self.queue[0]
-            if (port.gated
-                    and (isinstance(ev, Trial)
-                         or (isinstance(ev, Query) and ev.kind not in MATRIX_KINDS))
-                    and not port.ready(self)):
-                port.waiting[self] = None
-                return True
-            if isinstance(ev, Query):
+        queue = self.queue
+        unchecked = port.gated  # readiness not asked yet in this call
+        while queue and not self.closed:
+            ev = queue[0]
+            if isinstance(ev, Trial):  # the per-step events first
+                if unchecked:
+                    if not port.ready(self):
+                        port.waiting[self] = None
+                        return True
+                    unchecked = False
+                self.trial(ev)
+            elif isinstance(ev, Query):
+                if unchecked and ev.kind not in MATRIX_KINDS:
+                    if not port.ready(self):
+                        port.waiting[self] = None
+                        return True
+                    unchecked = False
                 if self.ramp is not None:
-                    if not station.ramp_done(self.ramp):
+                    if not port.station.ramp_done(self.ramp):
                         port.waiting[self] = None
                         return True
                     self.ramp = None  # done (or superseded): later queries need not ask
@@ -204,15 +214,13 @@ class _Client:
                     self.close(f"cannot answer {ev.kind}: {exc}")
                     return False
                 self.send(out)
-            elif isinstance(ev, Trial):
-                self.trial(ev)
+            elif isinstance(ev, Commit):
+                port.commits += 1
             elif isinstance(ev, Send):
                 self.send(ev.data)
             elif isinstance(ev, Setup):
                 if not self.setup(ev):
                     return False
-            elif isinstance(ev, Commit):
-                port.commits += 1
             elif isinstance(ev, Info):
                 self.notice(ev.text)
             elif isinstance(ev, Die):
@@ -220,13 +228,14 @@ class _Client:
                     port.log(f"{port.label}: {self.peer} ended the session (DIE)")
                 self.died = True
                 if port.cfg.udp:  # a UDP peer has no connection to close: forget it now
-                    self.queue.popleft()
+                    queue.popleft()
                     self.close("ended the session (DIE)")
                     return False
             if self.closed:  # the event closed the connection (and cleared the queue)
                 return False
-            self.queue.popleft()
-        port.waiting.pop(self, None)
+            queue.popleft()
+        if port.waiting:
+            port.waiting.pop(self, None)
         return False
 
     def notice(self, text: str) -> None:
@@ -299,16 +308,18 @@ class _Client:
             self.close(f'trial refused: displacement {target!r} for "{channel}" is not a '
                        "finite number")
             return
-        state = self.port.station.program_state()
-        if state != "run" and self.port.held_warning != state:
-            self.port.held_warning = state
-            self.port.log(f"{self.port.label}: {self.peer}: trial waits: the program is {state} "
-                          "(reset and run to go on)")
-        elif state == "run":
-            self.port.held_warning = ""  # the next hold is logged again
-        station = self.port.station
+        port = self.port
+        station = port.station
+        state = station.program_state()
+        if state != "run":
+            if port.held_warning != state:
+                port.held_warning = state
+                port.log(f"{port.label}: {self.peer}: trial waits: the program is {state} "
+                         "(reset and run to go on)")
+        elif port.held_warning:
+            port.held_warning = ""  # the next hold is logged again
         try:
-            ramp = station.ramp(targets, self.port.cfg.ramp_time)
+            ramp = station.ramp(targets, port.cfg.ramp_time)
         except StationError as exc:
             self.close(f"trial refused: {exc}")
             return

@@ -14,6 +14,7 @@ import time as _time
 import traceback
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from operator import itemgetter
 
 from vcontroller.log import log_stderr
 from vcontroller.station import layout as L
@@ -55,6 +56,7 @@ INVALID_FEEDBACK_MESSAGE = ("Cannot turn on hydraulic power because one or more 
 # a gain): the full scale stations/ideal.toml gives its signals, far beyond any test and small
 # enough that gain x error in the tick cannot overflow to inf (and inf - inf to NaN).
 LARGEST = 1e15
+_STATE_NAMES = {RUN: "run", HOLD: "hold", STOP: "stop"}
 # The longest ramp or setpoint change, in ticks: a double counts ticks exactly up to 2**53.
 MAX_TICKS = float(2**53)
 
@@ -148,6 +150,7 @@ class StationRuntime:
         self._ramp_end = -1  # tick by which every ramp started so far is done (if running)
         self._sp_end = -1  # tick by which every setpoint change has arrived
         self._h_ix = tuple(self.ix[k] for k in L.HSM_SLOTS)
+        self._state_ix = self.ix[L.PROGRAM_STATE]
         # per channel: the S index of its active mode, and each mode's feedback full scale (the
         # range a command in that mode may ask for)
         self._mode_ix = {c.cfg.name: self.ix[c.prefix + L.CH_MODE] for c in program.channels}
@@ -476,7 +479,7 @@ class StationRuntime:
         return remaining
 
     def program_state(self) -> str:
-        return {RUN: "run", HOLD: "hold", STOP: "stop"}[self.get(L.PROGRAM_STATE)]
+        return _STATE_NAMES[self.S[self._state_ix]]  # asked on every hybrid trial
 
     def set_program_state(self, state: str) -> None:
         code = {"run": RUN, "hold": HOLD, "stop": STOP}.get(state)
@@ -549,7 +552,10 @@ class StationRuntime:
         """A fast reader of fixed signals (for a port's replies): no lookups per call."""
         idx = [self.ix[self._signal_ident[n]] for n in names]
         S = self.S  # mutated in place by the tick function, never replaced
-        return lambda: [S[i] for i in idx]
+        if len(idx) < 2:  # itemgetter of one index gives the value, not a tuple
+            return lambda: [S[i] for i in idx]
+        get = itemgetter(*idx)  # one C call, not a Python loop: read on every reply
+        return lambda: list(get(S))
 
     def ramping(self) -> bool:
         S = self.S
