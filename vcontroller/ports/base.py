@@ -20,6 +20,7 @@ import struct
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from operator import itemgetter
 
 __all__ = [
     "COMMIT",
@@ -215,6 +216,7 @@ MAX_DATA_SIZE = 1 << 20  # doubles; anything larger is a desynchronised or hosti
 
 ID_STRUCT = struct.Struct("<11i")  # [sizeCtrl(5), sizeDaq(5), dataSize]
 _D = struct.Struct("<d")
+_NONE = (None,)
 
 # RemoteTest_* / OF_RemoteTest_* command codes (GenericClient.h, FrescoGlobals.h).
 OPEN, SETUP, SET_TRIAL, EXECUTE, COMMIT, GET_DAQ = 1, 2, 3, 4, 5, 6
@@ -284,6 +286,7 @@ class VectorLayout:
     __slots__ = (
         "_ctrl_blocks",
         "_ctrl_struct",
+        "_ctrl_take",
         "_daq_blocks",
         "_daq_offsets",
         "_packers",
@@ -310,6 +313,12 @@ class VectorLayout:
                 slot += size
         self._ctrl_blocks = tuple(blocks)
         self._ctrl_struct = struct.Struct(f"<{slot}d")  # cmd + every ctrl block
+        # the Trial's five fields from the unpacked tuple with a None appended, in one C call
+        # (an omitted block takes the None): trial() is on every step's path
+        parts: list[slice | int] = [slot] * 5
+        for i, start, stop in blocks:
+            parts[i] = start if i == 4 else slice(start, stop)
+        self._ctrl_take = itemgetter(*parts)
         self._time_slot = (
             1 + sum(sizes.ctrl[:4]) if sizes.ctrl[4] else None
         )  # where Commit finds its time
@@ -332,11 +341,7 @@ class VectorLayout:
 
     def trial(self, buf: bytes | bytearray | memoryview, off: int) -> Trial:
         """Decode the ctrl blocks of the message at ``off`` (only the slots that matter)."""
-        values = self._ctrl_struct.unpack_from(buf, off)
-        fields: list[tuple[float, ...] | float | None] = [None] * 5
-        for i, start, stop in self._ctrl_blocks:
-            fields[i] = values[start] if i == 4 else values[start:stop]
-        return Trial(*fields)  # type: ignore[arg-type]
+        return Trial(*self._ctrl_take(self._ctrl_struct.unpack_from(buf, off) + _NONE))
 
     def commit(self, buf: bytes | bytearray | memoryview, off: int) -> Commit:
         """A Commit with the time the message carries at the ctrl-time slot, if it has one."""

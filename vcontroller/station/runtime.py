@@ -156,6 +156,9 @@ class StationRuntime:
         self._mode_ix = {c.cfg.name: self.ix[c.prefix + L.CH_MODE] for c in program.channels}
         self._command_range = {c.cfg.name: tuple(self.full_scale(m.feedback) for m in c.cfg.modes)
                                for c in program.channels}
+        # per channel in one look-up for ramp(): (ramp fields, mode index, command ranges)
+        self._ramp_info = {name: (ix, self._mode_ix[name], self._command_range[name])
+                           for name, ix in self._ramp_ix.items()}
         self._listeners: list[Callable[[str], None]] = []
         self._max_ramp_time = MAX_TICKS / self.system_rate
 
@@ -505,12 +508,14 @@ class StationRuntime:
         n = float(max(1, round(ramp_time * self.system_rate)))
         rid = self._ramp_seq + 1
         plan = []
+        info = self._ramp_info
         for name, target in targets.items():
-            ix = self._ramp_ix.get(name)
-            if ix is None:
+            ch = info.get(name)
+            if ch is None:
                 self._ch(name)  # raises with the list of channels
+            ix, mode_ix, ranges = ch
             target = float(target)
-            lo, hi = self._command_range[name][S[self._mode_ix[name]]]
+            lo, hi = ranges[S[mode_ix]]
             if not lo <= target <= hi:  # NaN and inf fail here too
                 self._check_command(name, target, "ramp target")
             plan.append((ix, target))
