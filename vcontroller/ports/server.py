@@ -161,20 +161,21 @@ class _Client:
         self.heard = time.monotonic()  # last datagram (UDP peers expire when idle)
 
     def feed(self, data: bytes) -> None:
+        session, queue = self.session, self.queue
         try:
-            events = self.session.feed(data)
+            events = session.feed(data)
         except ProtocolError as exc:
             self.close(f"protocol error: {exc}")
             return
         except Exception as exc:  # a session bug must not take the station down
             self.close(f"internal error decoding the message: {exc!r}")
             return
-        if self.session.buffered > MAX_BUFFERED_IN:
-            self.close(f"too much unparsed data ({self.session.buffered} bytes)")
+        if session.buffered > MAX_BUFFERED_IN:
+            self.close(f"too much unparsed data ({session.buffered} bytes)")
             return
-        self.queue.extend(events)
+        queue.extend(events)
         self.messages += len(events)
-        if len(self.queue) > MAX_QUEUED_EVENTS:
+        if len(queue) > MAX_QUEUED_EVENTS:
             self.close("too many requests waiting for the station")
             return
         self.pump()
