@@ -32,6 +32,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from operator import mul, truediv
 
 from vcontroller.ports.base import (
     Commit,
@@ -299,9 +300,9 @@ class _Client:
             return
         if self.unit:
             targets = dict(zip(self.channels, disp, strict=False))
-        else:
-            targets = {c: v * f for c, v, f in zip(self.channels, disp, self.length_factors,
-                                                   strict=False)}
+        else:  # map, not a comprehension: no function object per trial
+            targets = dict(zip(self.channels, map(mul, disp, self.length_factors),
+                               strict=False))
         if not all(map(math.isfinite, targets.values())):
             # an infinite command is a valid double on the wire, but the ramp away from it
             # goes through inf - inf = NaN: INVALID feedback, interlock, every client stuck
@@ -329,6 +330,11 @@ class _Client:
             station.ramp_done(old)
 
     def answer(self, q: Query) -> bytes:
+        if q.kind == "force" and self.force_pack is not None:  # the per-step reply, first
+            forces = self.read()[len(self.channels):]  # type: ignore[misc]
+            if self.unit:
+                return self.force_pack(*forces)
+            return self.force_pack(*map(truediv, forces, self.force_factors))
         station = self.port.station
         if q.kind in MATRIX_KINDS:
             cached = self.matrices.get(q.kind)
@@ -341,13 +347,8 @@ class _Client:
                         for i, row in enumerate(mats)]
             out = self.matrices[q.kind] = self.session.answer(q, matrix=mats)
             return out
-        values = self.read()
+        values = self.read()  # type: ignore[misc]
         n = len(self.channels)
-        if q.kind == "force" and self.force_pack is not None:  # the per-step reply, fast
-            if self.unit:
-                return self.force_pack(*values[n:])
-            return self.force_pack(*[v / f for v, f in zip(values[n:], self.force_factors,
-                                                           strict=True)])
         if self.unit:
             disp, force = values[:n], values[n:]
         else:

@@ -161,6 +161,7 @@ class StationRuntime:
                            for name, ix in self._ramp_ix.items()}
         self._listeners: list[Callable[[str], None]] = []
         self._max_ramp_time = MAX_TICKS / self.system_rate
+        self._last_ramp = (math.nan, 1.0)  # (ramp time, its ticks) of the last ramp()
 
     # ----- state access
     def get(self, ident: str):
@@ -502,12 +503,17 @@ class StationRuntime:
         Every target must be finite and within its active mode's feedback full scale; a
         refusal changes nothing.  On every hybrid trial's path: one comparison per target.
         """
-        if not 0.0 <= ramp_time <= self._max_ramp_time:
-            _duration(ramp_time, "ramp time", self.system_rate)  # raises with the reason
+        if ramp_time == self._last_ramp[0]:  # a port ramps every trial over the same time
+            n = self._last_ramp[1]
+        else:
+            if not 0.0 <= ramp_time <= self._max_ramp_time:
+                _duration(ramp_time, "ramp time", self.system_rate)  # raises with the reason
+            n = float(max(1, round(ramp_time * self.system_rate)))
+            self._last_ramp = (ramp_time, n)
         S = self.S
-        n = float(max(1, round(ramp_time * self.system_rate)))
         rid = self._ramp_seq + 1
         plan = []
+        chans = []
         info = self._ramp_info
         for name, target in targets.items():
             ch = info.get(name)
@@ -519,6 +525,7 @@ class StationRuntime:
             if not lo <= target <= hi:  # NaN and inf fail here too
                 self._check_command(name, target, "ramp target")
             plan.append((ix, target))
+            chans.append(ix)
         self._ramp_seq = rid
         for (prog, spt, r0, rt, rd, rn, ri, rid_ix, src, _done), target in plan:
             start = S[prog]
@@ -530,8 +537,10 @@ class StationRuntime:
             S[ri] = 0.0
             S[rid_ix] = rid
             S[src] = SRC_RAMP
-        self._ramps[rid] = [ix for ix, _ in plan]
-        self._ramp_end = max(self._ramp_end, self.tick + int(n))
+        self._ramps[rid] = chans
+        end = self.tick + int(n)
+        if end > self._ramp_end:
+            self._ramp_end = end
         return rid
 
     def ramp_done(self, ramp_id: int) -> bool:
