@@ -32,6 +32,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from operator import mul, truediv
 
 from vcontroller.ports.base import (
     Commit,
@@ -161,40 +162,51 @@ class _Client:
         self.heard = time.monotonic()  # last datagram (UDP peers expire when idle)
 
     def feed(self, data: bytes) -> None:
+        session, queue = self.session, self.queue
         try:
-            events = self.session.feed(data)
+            events = session.feed(data)
         except ProtocolError as exc:
             self.close(f"protocol error: {exc}")
             return
         except Exception as exc:  # a session bug must not take the station down
             self.close(f"internal error decoding the message: {exc!r}")
             return
-        if self.session.buffered > MAX_BUFFERED_IN:
-            self.close(f"too much unparsed data ({self.session.buffered} bytes)")
+        if session.buffered > MAX_BUFFERED_IN:
+            self.close(f"too much unparsed data ({session.buffered} bytes)")
             return
-        self.queue.extend(events)
+        queue.extend(events)
         self.messages += len(events)
-        if len(self.queue) > MAX_QUEUED_EVENTS:
+        if len(queue) > MAX_QUEUED_EVENTS:
             self.close("too many requests waiting for the station")
             return
         self.pump()
 
     def pump(self) -> bool:
         """Handle queued events in order; returns True while a query waits for a ramp (the
-        port's poll then pumps this client again after every cycle)."""
+        port's poll then pumps this client again after every cycle).
+
+        Readiness is asked once per call, at the first trial or data query: nothing here
+        ticks, and no event changes the HSM or the interlock, so it holds for the rest."""
         port = self.port
-        station = port.station
-        while self.queue and not self.closed:
-            ev = self.queue[0]
-            if (port.gated
-                    and (isinstance(ev, Trial)
-                         or (isinstance(ev, Query) and ev.kind not in MATRIX_KINDS))
-                    and not port.ready(self)):
-                port.waiting[self] = None
-                return True
-            if isinstance(ev, Query):
+        queue = self.queue
+        unchecked = port.gated  # readiness not asked yet in this call
+        while queue and not self.closed:
+            ev = queue[0]
+            if isinstance(ev, Trial):  # the per-step events first
+                if unchecked:
+                    if not port.ready(self):
+                        port.waiting[self] = None
+                        return True
+                    unchecked = False
+                self.trial(ev)
+            elif isinstance(ev, Query):
+                if unchecked and ev.kind not in MATRIX_KINDS:
+                    if not port.ready(self):
+                        port.waiting[self] = None
+                        return True
+                    unchecked = False
                 if self.ramp is not None:
-                    if not station.ramp_done(self.ramp):
+                    if not port.station.ramp_done(self.ramp):
                         port.waiting[self] = None
                         return True
                     self.ramp = None  # done (or superseded): later queries need not ask
@@ -204,15 +216,13 @@ class _Client:
                     self.close(f"cannot answer {ev.kind}: {exc}")
                     return False
                 self.send(out)
-            elif isinstance(ev, Trial):
-                self.trial(ev)
+            elif isinstance(ev, Commit):
+                port.commits += 1
             elif isinstance(ev, Send):
                 self.send(ev.data)
             elif isinstance(ev, Setup):
                 if not self.setup(ev):
                     return False
-            elif isinstance(ev, Commit):
-                port.commits += 1
             elif isinstance(ev, Info):
                 self.notice(ev.text)
             elif isinstance(ev, Die):
@@ -220,13 +230,14 @@ class _Client:
                     port.log(f"{port.label}: {self.peer} ended the session (DIE)")
                 self.died = True
                 if port.cfg.udp:  # a UDP peer has no connection to close: forget it now
-                    self.queue.popleft()
+                    queue.popleft()
                     self.close("ended the session (DIE)")
                     return False
             if self.closed:  # the event closed the connection (and cleared the queue)
                 return False
-            self.queue.popleft()
-        port.waiting.pop(self, None)
+            queue.popleft()
+        if port.waiting:
+            port.waiting.pop(self, None)
         return False
 
     def notice(self, text: str) -> None:
@@ -289,9 +300,9 @@ class _Client:
             return
         if self.unit:
             targets = dict(zip(self.channels, disp, strict=False))
-        else:
-            targets = {c: v * f for c, v, f in zip(self.channels, disp, self.length_factors,
-                                                   strict=False)}
+        else:  # map, not a comprehension: no function object per trial
+            targets = dict(zip(self.channels, map(mul, disp, self.length_factors),
+                               strict=False))
         if not all(map(math.isfinite, targets.values())):
             # an infinite command is a valid double on the wire, but the ramp away from it
             # goes through inf - inf = NaN: INVALID feedback, interlock, every client stuck
@@ -299,16 +310,18 @@ class _Client:
             self.close(f'trial refused: displacement {target!r} for "{channel}" is not a '
                        "finite number")
             return
-        state = self.port.station.program_state()
-        if state != "run" and self.port.held_warning != state:
-            self.port.held_warning = state
-            self.port.log(f"{self.port.label}: {self.peer}: trial waits: the program is {state} "
-                          "(reset and run to go on)")
-        elif state == "run":
-            self.port.held_warning = ""  # the next hold is logged again
-        station = self.port.station
+        port = self.port
+        station = port.station
+        state = station.program_state()
+        if state != "run":
+            if port.held_warning != state:
+                port.held_warning = state
+                port.log(f"{port.label}: {self.peer}: trial waits: the program is {state} "
+                         "(reset and run to go on)")
+        elif port.held_warning:
+            port.held_warning = ""  # the next hold is logged again
         try:
-            ramp = station.ramp(targets, self.port.cfg.ramp_time)
+            ramp = station.ramp(targets, port.cfg.ramp_time)
         except StationError as exc:
             self.close(f"trial refused: {exc}")
             return
@@ -317,6 +330,11 @@ class _Client:
             station.ramp_done(old)
 
     def answer(self, q: Query) -> bytes:
+        if q.kind == "force" and self.force_pack is not None:  # the per-step reply, first
+            forces = self.read()[len(self.channels):]  # type: ignore[misc]
+            if self.unit:
+                return self.force_pack(*forces)
+            return self.force_pack(*map(truediv, forces, self.force_factors))
         station = self.port.station
         if q.kind in MATRIX_KINDS:
             cached = self.matrices.get(q.kind)
@@ -329,13 +347,8 @@ class _Client:
                         for i, row in enumerate(mats)]
             out = self.matrices[q.kind] = self.session.answer(q, matrix=mats)
             return out
-        values = self.read()
+        values = self.read()  # type: ignore[misc]
         n = len(self.channels)
-        if q.kind == "force" and self.force_pack is not None:  # the per-step reply, fast
-            if self.unit:
-                return self.force_pack(*values[n:])
-            return self.force_pack(*[v / f for v, f in zip(values[n:], self.force_factors,
-                                                           strict=True)])
         if self.unit:
             disp, force = values[:n], values[n:]
         else:

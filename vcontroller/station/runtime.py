@@ -14,6 +14,7 @@ import time as _time
 import traceback
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from operator import itemgetter
 
 from vcontroller.log import log_stderr
 from vcontroller.station import layout as L
@@ -55,6 +56,7 @@ INVALID_FEEDBACK_MESSAGE = ("Cannot turn on hydraulic power because one or more 
 # a gain): the full scale stations/ideal.toml gives its signals, far beyond any test and small
 # enough that gain x error in the tick cannot overflow to inf (and inf - inf to NaN).
 LARGEST = 1e15
+_STATE_NAMES = {RUN: "run", HOLD: "hold", STOP: "stop"}
 # The longest ramp or setpoint change, in ticks: a double counts ticks exactly up to 2**53.
 MAX_TICKS = float(2**53)
 
@@ -148,13 +150,18 @@ class StationRuntime:
         self._ramp_end = -1  # tick by which every ramp started so far is done (if running)
         self._sp_end = -1  # tick by which every setpoint change has arrived
         self._h_ix = tuple(self.ix[k] for k in L.HSM_SLOTS)
+        self._state_ix = self.ix[L.PROGRAM_STATE]
         # per channel: the S index of its active mode, and each mode's feedback full scale (the
         # range a command in that mode may ask for)
         self._mode_ix = {c.cfg.name: self.ix[c.prefix + L.CH_MODE] for c in program.channels}
         self._command_range = {c.cfg.name: tuple(self.full_scale(m.feedback) for m in c.cfg.modes)
                                for c in program.channels}
+        # per channel in one look-up for ramp(): (ramp fields, mode index, command ranges)
+        self._ramp_info = {name: (ix, self._mode_ix[name], self._command_range[name])
+                           for name, ix in self._ramp_ix.items()}
         self._listeners: list[Callable[[str], None]] = []
         self._max_ramp_time = MAX_TICKS / self.system_rate
+        self._last_ramp = (math.nan, 1.0)  # (ramp time, its ticks) of the last ramp()
 
     # ----- state access
     def get(self, ident: str):
@@ -476,7 +483,7 @@ class StationRuntime:
         return remaining
 
     def program_state(self) -> str:
-        return {RUN: "run", HOLD: "hold", STOP: "stop"}[self.get(L.PROGRAM_STATE)]
+        return _STATE_NAMES[self.S[self._state_ix]]  # asked on every hybrid trial
 
     def set_program_state(self, state: str) -> None:
         code = {"run": RUN, "hold": HOLD, "stop": STOP}.get(state)
@@ -496,21 +503,29 @@ class StationRuntime:
         Every target must be finite and within its active mode's feedback full scale; a
         refusal changes nothing.  On every hybrid trial's path: one comparison per target.
         """
-        if not 0.0 <= ramp_time <= self._max_ramp_time:
-            _duration(ramp_time, "ramp time", self.system_rate)  # raises with the reason
+        if ramp_time == self._last_ramp[0]:  # a port ramps every trial over the same time
+            n = self._last_ramp[1]
+        else:
+            if not 0.0 <= ramp_time <= self._max_ramp_time:
+                _duration(ramp_time, "ramp time", self.system_rate)  # raises with the reason
+            n = float(max(1, round(ramp_time * self.system_rate)))
+            self._last_ramp = (ramp_time, n)
         S = self.S
-        n = float(max(1, round(ramp_time * self.system_rate)))
         rid = self._ramp_seq + 1
         plan = []
+        chans = []
+        info = self._ramp_info
         for name, target in targets.items():
-            ix = self._ramp_ix.get(name)
-            if ix is None:
+            ch = info.get(name)
+            if ch is None:
                 self._ch(name)  # raises with the list of channels
+            ix, mode_ix, ranges = ch
             target = float(target)
-            lo, hi = self._command_range[name][S[self._mode_ix[name]]]
+            lo, hi = ranges[S[mode_ix]]
             if not lo <= target <= hi:  # NaN and inf fail here too
                 self._check_command(name, target, "ramp target")
             plan.append((ix, target))
+            chans.append(ix)
         self._ramp_seq = rid
         for (prog, spt, r0, rt, rd, rn, ri, rid_ix, src, _done), target in plan:
             start = S[prog]
@@ -522,8 +537,10 @@ class StationRuntime:
             S[ri] = 0.0
             S[rid_ix] = rid
             S[src] = SRC_RAMP
-        self._ramps[rid] = [ix for ix, _ in plan]
-        self._ramp_end = max(self._ramp_end, self.tick + int(n))
+        self._ramps[rid] = chans
+        end = self.tick + int(n)
+        if end > self._ramp_end:
+            self._ramp_end = end
         return rid
 
     def ramp_done(self, ramp_id: int) -> bool:
@@ -549,7 +566,10 @@ class StationRuntime:
         """A fast reader of fixed signals (for a port's replies): no lookups per call."""
         idx = [self.ix[self._signal_ident[n]] for n in names]
         S = self.S  # mutated in place by the tick function, never replaced
-        return lambda: [S[i] for i in idx]
+        if len(idx) < 2:  # itemgetter of one index gives the value, not a tuple
+            return lambda: [S[i] for i in idx]
+        get = itemgetter(*idx)  # one C call, not a Python loop: read on every reply
+        return lambda: list(get(S))
 
     def ramping(self) -> bool:
         S = self.S
