@@ -8,11 +8,10 @@ from __future__ import annotations
 
 import ast
 import json
-import os
-import subprocess
 import sys
 from pathlib import Path
 
+from doc_helpers import repo_view, venv_shell
 from rehearse_helpers import REPO
 
 from vcontroller import Station
@@ -28,12 +27,7 @@ def test_the_docstring_command_runs(tmp_path: Path) -> None:
     lines = [ln.strip() for ln in doc.splitlines() if ln.startswith("    ")]
     command = " ".join(ln.rstrip("\\").strip() for ln in lines)
     assert command.startswith("vcontroller rehearse stations/rths-benchmark-2020.toml --client")
-    for name in ("stations", "calcs", "examples"):
-        (tmp_path / name).symlink_to(REPO / name)
-    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}"
-           f"{os.environ.get('PATH', '')}"}
-    proc = subprocess.run(["bash", "-c", command + " -q"], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=300)
+    proc = venv_shell(command + " -q", repo_view(tmp_path))
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "client finished" in proc.stdout and ": stable" in proc.stdout
 

@@ -7,13 +7,13 @@ checked for what the page says of them."""
 from __future__ import annotations
 
 import json
-import os
 import re
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from doc_helpers import doc_blocks, repo_view, venv_shell
 from rehearse_helpers import REPO
 
 DOC = REPO / "docs" / "rehearsal.md"
@@ -21,22 +21,16 @@ TIMEOUT = 300.0
 
 
 def blocks(lang: str) -> list[str]:
-    found = re.findall(r"^```(\w+)\n(.*?)^```$", DOC.read_text(), flags=re.S | re.M)
-    return [body for kind, body in found if kind == lang]
+    return doc_blocks(DOC, lang)
 
 
 @pytest.fixture
 def folder(tmp_path: Path) -> Path:
-    for name in ("stations", "calcs", "examples"):
-        (tmp_path / name).symlink_to(REPO / name)
-    return tmp_path
+    return repo_view(tmp_path)
 
 
 def shell(line: str, cwd: Path) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}"
-           f"{os.environ.get('PATH', '')}"}
-    return subprocess.run(["bash", "-c", line], cwd=cwd, env=env, capture_output=True,
-                          text=True, timeout=TIMEOUT)
+    return venv_shell(line, cwd, TIMEOUT)
 
 
 def test_every_shell_line_runs(folder: Path) -> None:

@@ -1,4 +1,4 @@
-"""Sweep tests: the helpers importable (sweep_helpers.py)."""
+"""Sweep tests: the helpers importable (sweep_helpers.py, tests/rehearse/doc_helpers.py)."""
 
 from __future__ import annotations
 
@@ -6,5 +6,6 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-if str(HERE) not in sys.path:
-    sys.path.insert(0, str(HERE))
+for path in (HERE, HERE.parent / "rehearse"):  # doc_helpers.py
+    if str(path) not in sys.path:
+        sys.path.insert(0, str(path))

@@ -17,6 +17,7 @@ import tomllib
 from dataclasses import dataclass
 from typing import Any
 
+from vcontroller.station.overrides import split_assignment
 from vcontroller.text import toml_value
 
 __all__ = ["MODEL_PREFIX", "SpecError", "Vary", "case_overrides", "case_table", "parse_vary",
@@ -52,26 +53,14 @@ class Vary:
 
 
 def split_key_value(text: str, option: str = "--vary") -> tuple[str, str]:
-    """KEY=SPEC at the first ``=`` outside quotes (a name in the key may hold one)."""
-    quote = ""
-    i = 0
-    while i < len(text):
-        ch = text[i]
-        if quote:
-            if ch == "\\" and quote == '"':
-                i += 1
-            elif ch == quote:
-                quote = ""
-        elif ch in "\"'":
-            quote = ch
-        elif ch == "=":
-            key, spec = text[:i].strip(), text[i + 1:].strip()
-            if not key:
-                break
+    """KEY=SPEC at the first ``=`` outside quotes, as ``--set`` splits KEY=VALUE."""
+    split = split_assignment(text)
+    if split is not None:
+        key, spec = split[0].strip(), split[1].strip()
+        if key:
             if not spec:
                 raise SpecError(f"{option} {key}: no values after '='")
             return key, spec
-        i += 1
     raise SpecError(f"{option} {text!r}: expected KEY=SPEC")
 
 

@@ -28,6 +28,7 @@ __all__ = [
     "parse_key",
     "parse_override",
     "resolve_key",
+    "split_assignment",
 ]
 
 
@@ -143,7 +144,7 @@ def entry_name(kind: str, entry: dict) -> str | None:
     return value if isinstance(value, str) else None
 
 
-def _split(text: str) -> tuple[str, str] | None:
+def split_assignment(text: str) -> tuple[str, str] | None:
     """KEY=VALUE at the first ``=`` outside quotes (a name may hold one)."""
     quote = ""
     i = 0
@@ -163,7 +164,7 @@ def _split(text: str) -> tuple[str, str] | None:
 
 
 def parse_override(text: str) -> tuple[list[str | int], Any]:
-    split = _split(text)
+    split = split_assignment(text)
     if split is None or not split[0].strip():
         raise ValueError(f"--set {text!r}: expected KEY=VALUE")
     key, value = split

@@ -54,9 +54,12 @@ def indirect_frf(runs: list[tuple[np.ndarray, np.ndarray, np.ndarray]], rate: fl
     return est.FRF(f[1:], H[1:], coh[1:], count, "welch (through the command)", nperseg)
 
 
-def _fit(frf: est.FRF, band: tuple[float, float], rate: float,
-         integrating: bool) -> tuple[Plant, np.ndarray]:
-    usable = (frf.coh >= est.COHERENCE_MIN) & (frf.f >= band[0]) & (frf.f <= band[1])
+def _usable(frf: est.FRF, band: tuple[float, float]) -> np.ndarray:
+    return (frf.coh >= est.COHERENCE_MIN) & (frf.f >= band[0]) & (frf.f <= band[1])
+
+
+def _fit(frf: est.FRF, band: tuple[float, float], rate: float, integrating: bool) -> Plant:
+    usable = _usable(frf, band)
     if usable.sum() < 6:
         k = int(np.argmax(frf.coh))
         raise IdentError(f"the feedback hardly follows the command: coherence >= "
@@ -76,7 +79,7 @@ def _fit(frf: est.FRF, band: tuple[float, float], rate: float,
     den = np.asarray(fit.den, float)
     if integrating:
         den = np.convolve(den, [1.0, -1.0])
-    return Plant(num, den, d, rate), usable
+    return Plant(num, den, d, rate)
 
 
 def integrates(frf: est.FRF, usable: np.ndarray) -> bool:
@@ -106,11 +109,9 @@ def fit_plant(runs: list[tuple[np.ndarray, np.ndarray, np.ndarray]], rate: float
     direct = indirect_frf(runs, rate, nperseg)
     diffed = indirect_frf([(r, u, np.diff(y, prepend=y[0])) for r, u, y in runs], rate,
                           nperseg)
-    usable = ((direct.coh >= est.COHERENCE_MIN) & (direct.f >= band[0])
-              & (direct.f <= band[1]))
+    usable = _usable(direct, band)
     integrating = integrates(direct, usable)
-    plant, _ = _fit(diffed if integrating else direct, band, rate, integrating)
-    return plant, direct, usable
+    return _fit(diffed if integrating else direct, band, rate, integrating), direct, usable
 
 
 __all__ = ["Run", "fit_plant", "indirect_frf"]
