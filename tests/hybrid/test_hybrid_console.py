@@ -141,7 +141,9 @@ def test_pty_console_commands_act_on_the_station(pty_station: Station, pty: Cons
     pty.ok('setpoint "Ch 1" 2.0 1.0')
     pty.wait_read("Ch 1 Command", lambda c: c == 2.0)  # exactly: setpoint + held ramp (0)
     pty.wait_read("Ch 1 Displacement", lambda x: abs(x - 2.0) < 0.05)  # the servo follows
-    assert abs(pty.read("Ch 1 Error")[0]) < 0.05
+    # and its error settles (read a moment later, it may still be on the way: the shipped
+    # tune approaches with about 0.06 mm of lag and settles within 0.01 mm)
+    pty.wait_read("Ch 1 Error", lambda e: abs(e) < 0.05)
     # half a second of station time for the servo and the swivel to settle, so the readings
     # below are taken at rest
     arrived = pty.read("Time")[0]
