@@ -231,8 +231,10 @@ def rehearsal() -> None:
               f"is read: the friction feeds\nenergy into the model and the peak changes by "
               f"{change['untuned']:+.1f} %.")
     if "tuned" in change:
-        print(f"Tuned, the friction opposes the motion as on the rig and damps it: the peak "
-              f"changes by {change['tuned']:+.1f} %.")
+        damps = "frictionless" in change and change["tuned"] < change["frictionless"]
+        how = ("the friction opposes the motion as on the rig and damps it" if damps else
+               "its overshoot is small but the swivel friction still feeds some energy in")
+        print(f"Tuned, {how}: the peak changes by {change['tuned']:+.1f} %.")
     if "frictionless" in change:
         print(f"Without the friction the tuned station changes it by "
               f"{change['frictionless']:+.1f} % (its lag and noise): the rest is the swivel "

@@ -39,11 +39,10 @@ def test_tuned_loop_against_prediction(uniaxial_tune):
         assert key in res
     meas, pred = res["measured"], res["predicted"]
     assert meas["overshoot_pct"] <= TARGET and meas["ramp_overshoot_pct"] <= TARGET
-    for key in ("bandwidth_hz", "gain_margin_db", "phase_margin_deg"):
+    # the tuned loop on the station against python-control's prediction for the fitted
+    # plant: step overshoot (the square wave's edges averaged), bandwidth and margins, 20 %
+    for key in ("overshoot_pct", "bandwidth_hz", "gain_margin_db", "phase_margin_deg"):
         assert meas[key] == pytest.approx(pred[key], rel=0.2), key
-    # overshoot: a few per cent of 1 mm, read through a 16-bit LVDT (7.6 um, 0.76 % a count)
-    # and 5 um noise: compared in percentage points, four counts
-    assert abs(meas["overshoot_pct"] - pred["overshoot_pct"]) <= 3.0
     assert abs(meas["delay_ms"] - pred["delay_ms"]) <= 0.2 * pred["delay_ms"]
     # P = 1.5 alone overshoots far more (the 44 % step, 19 % ramp)
     assert res["before"]["overshoot_pct"] > 30 and res["before"]["ramp_overshoot_pct"] > 15

@@ -3,7 +3,8 @@
 1. Measure (fast clock), as the 793's tuning panel does: a square wave (the step response a
    technician reads) and a sine sweep through the channel's table command source.  If the loop
    is unstable with its gains (it trips or diverges), P is halved until it holds.
-2. Fit the plant valve Output -> feedback (vcontroller/tune/plantfit.py).
+2. Fit the plant valve Output -> feedback (vcontroller/tune/plantfit.py): from the sweep's
+   FRF, then refined until the loop model replays the measured square wave, ramp and sweep.
 3. Design P, I, D and the forward-loop filter on the exact discrete loop
    (vcontroller/tune/loop.py): the widest bandwidth whose step and 0.05 s ramp overshoot stay
    at the target and whose margins hold (python-control checks the one chosen).  F stays 0: a
@@ -29,7 +30,7 @@ from vcontroller.ident.excitation import make_excitation
 from vcontroller.station.control import StationError
 from vcontroller.tune import loop as lp
 from vcontroller.tune import measure
-from vcontroller.tune.plantfit import fit_plant, indirect_frf
+from vcontroller.tune.plantfit import fit_plant, indirect_frf, refine_in_loop
 
 __all__ = [
     "FREQS_HZ", "FULL_SCALE_SHARE", "MIN_GM_DB", "MIN_PM_DEG", "SMOOTH_TICKS", "SQUARE_HZ",
@@ -43,6 +44,7 @@ SQUARE_HZ = 2.0
 MIN_GM_DB = 6.0  # the least gain margin a design may have
 MIN_PM_DEG = 30.0  # ... and phase margin, unless --phase-margin asks for more
 VERIFY_ITERS = 6
+RAMP_REPEATS = 4  # verification ramps averaged
 FULL_SCALE_SHARE = 0.002  # default test amplitude: 0.2 % of the feedback's full-scale span
 
 
@@ -203,7 +205,8 @@ def _measure_station(rig: _Rig, extra: list[str], g: lp.Gains, amp: float,
         sigs = measure.prepare(st, rig.channel, rig.events)
         caps = []
         for x, post in ((square, 0), (ramp, 0), (sweep, 256)):
-            c = measure.play(st, sigs, x, rig.events, post=post)
+            c = (_play_ramps(st, sigs, x, rig.events) if x is ramp
+                 else measure.play(st, sigs, x, rig.events, post=post))
             if _diverged(c, amp) if x is square else not c.completed:
                 return None
             caps.append(c)
@@ -216,6 +219,40 @@ def _measure_station(rig: _Rig, extra: list[str], g: lp.Gains, amp: float,
 
 FREQS_HZ = np.geomspace(0.05, 511.0, 700)  # the design's grid (scaled to the rate)
 SMOOTH_TICKS = 9  # centred moving average over the sensor noise before reading a peak
+
+
+def _square_step(sq: measure.Capture, amp: float, rate: float) -> lp.StepMetrics:
+    """The square wave's step response as the tuning display averages it: each edge's
+    response normalised by its step (the first from the held command, amp; the others from
+    the level before, 2 amp) and the edges averaged, the peak read after the moving average
+    (the sensor noise of one edge moves a few per cent of overshoot by a few tenths)."""
+    half = round(rate / SQUARE_HZ / 2)
+    edges = []
+    for k in range(len(sq.command) // half):
+        sign = 1.0 if k % 2 == 0 else -1.0
+        start = sq.center if k == 0 else sq.center - sign * amp
+        size = amp if k == 0 else 2.0 * amp
+        edges.append(sign * (sq.feedback[k * half:(k + 1) * half] - start) / size)
+    mean = np.mean(edges, axis=0)
+    return lp.step_metrics(np.ones(half), _smooth(mean), rate, 1.0)
+
+
+def _play_ramps(st: Station, sigs, ramp: np.ndarray, events: list[str]) -> measure.Capture:
+    """The verification ramp played RAMP_REPEATS times, the feedback averaged (as a lab reads
+    a repeated ramp on the tuning display); incomplete as soon as one play is."""
+    caps = []
+    for _ in range(RAMP_REPEATS):
+        c = measure.play(st, sigs, ramp, events)
+        caps.append(c)
+        if not c.completed:
+            return c
+    fb = np.mean([c.feedback for c in caps], axis=0)
+    return measure.Capture(caps[-1].command, caps[-1].output, fb, True, "", caps[-1].center)
+
+
+def _records(g: lp.Gains, caps) -> list[tuple[lp.Gains, np.ndarray, np.ndarray]]:
+    """(gains, command, feedback) about the held command of each test measured with g."""
+    return [(g, c.command - c.center, c.feedback - c.center) for c in caps if c is not None]
 
 
 def _smooth(y: np.ndarray) -> np.ndarray:
@@ -250,11 +287,9 @@ class _Verifier:
             if _diverged(sq, self.amp):
                 self.st = None
                 return None, None
-            rp = measure.play(self.st, self.sigs, ramp, rig.events)
+            rp = _play_ramps(self.st, self.sigs, ramp, rig.events)
             rate = self.st.system_rate
-            half = round(rate / SQUARE_HZ / 2)
-            over = max(lp.step_metrics(sq.command[:half], _smooth(sq.feedback[:half]), rate,
-                                       self.amp, sq.center).overshoot_pct,
+            over = max(_square_step(sq, self.amp, rate).overshoot_pct,
                        lp.step_metrics(rp.command, _smooth(rp.feedback), rate, self.amp,
                                        rp.center).overshoot_pct)
             if over > limit:
@@ -271,8 +306,7 @@ class _Verifier:
 def _figures_measured(caps, g: lp.Gains, plant: lp.Plant | None, amp: float, rate: float,
                       polarity: float) -> Figures:
     sq, rp, sw = caps
-    half = round(rate / SQUARE_HZ / 2)
-    s = lp.step_metrics(sq.command[:half], _smooth(sq.feedback[:half]), rate, amp, sq.center)
+    s = _square_step(sq, amp, rate)
     r = lp.step_metrics(rp.command, _smooth(rp.feedback), rate, amp, rp.center)
     # the closed loop command -> feedback through the sweep; the loop gain from the measured
     # plant and the exact controller
@@ -476,18 +510,23 @@ def tune(path: str | Path, channel: str, *, mode: str | None = None,
         raise TuneError(f'"{m.feedback}" does not move when the command does: no feedback')
     # 2. fit
     try:
-        plant, _, _ = fit_plant([(sw.command, sw.output, sw.feedback)], float(rate),
-                                SWEEP_BAND)
+        plant, _, _, integrating = fit_plant([(sw.command, sw.output, sw.feedback)],
+                                             float(rate), SWEEP_BAND)
     except IdentError as exc:
         raise TuneError(f"the plant cannot be identified: {exc}") from None
     g_meas = lp.Gains(before.P * scale, before.I, before.D, before.F, before.lowpass)
+    say("refining the plant in the loop")
+    records = _records(g_meas, caps)
+    plant = refine_in_loop(plant, polarity, records, integrating)
     measured_before = _figures_measured(caps, g_meas, plant, amp, rate, polarity)
     if scale != 1.0:
         measured_before = predict(plant, before, polarity)
     # 3. design
     say("designing")
     g = _round(design(plant, target, polarity, before.I > 0, before.P))
-    # 4. verify, lowering P while the station overshoots more than the target
+    # 4. verify; where the station overshoots more than the model, the model learns from
+    # that loop's square wave and ramp and the design is redone (P lowered if it comes out
+    # no lower); an unstable copy: every gain lowered
     after = None
     ver = _Verifier(rig, amp)
     limit = target.overshoot_pct + 1e-9
@@ -501,14 +540,21 @@ def tune(path: str | Path, channel: str, *, mode: str | None = None,
         if over <= limit:
             after = _figures_measured(caps_after, g, plant, amp, rate, polarity)
             break
-        g = _round(lp.Gains(g.P * 0.9, g.I * 0.9, g.D * 0.9, g.F, g.lowpass))
+        records += _records(g, caps_after)
+        plant = refine_in_loop(plant, polarity, records, integrating)
+        lower = _round(lp.Gains(g.P * 0.9, g.I * 0.9, g.D * 0.9, g.F, g.lowpass))
+        try:
+            again = _round(design(plant, target, polarity, before.I > 0, before.P))
+        except TuneError:
+            again = lower
+        g = again if again.P < g.P * 0.999 else lower
     if after is None:
         raise TuneError("the station does not meet the target with the designed gains after "
                         f"{VERIFY_ITERS} tries (last P = {g.P:.4g})")
     predicted = predict(plant, g, polarity, with_control=True)
     if it > 1:
-        notes.append(f"the station overshot more than the model: P lowered over {it} "
-                     "verifications")
+        notes.append("the station overshot more than the model: the plant refined from its "
+                     f"loop and the gains lowered over {it} verifications")
     half = round(rate / SQUARE_HZ / 2) * 2
     return TuneResult(channel, name, unit, before, g, plant, measured_before, predicted, after,
                       amp, it, before.P * scale, notes,

@@ -11,6 +11,13 @@ G(z) = z^-d num/den / (1 - z^-1); a plant with a loop of its own inside (the RTH
 benchmark's), flat at low frequency, is fitted as it is.  The fit itself is identify's
 (Sanathanan-Koerner, then Levenberg-Marquardt on delay and coefficients; order by BIC;
 docs/identification.md).
+
+That fit weighs each frequency bin by its coherence, and the sweep's few seconds give the bins
+near the crossover no more weight than the rest: fits of equal cost predicted a tuned step's
+overshoot anywhere from 0 to 3 %.  So the fit is then refined in the loop (`refine_in_loop`):
+its coefficients adjusted, output error, until the loop model with the station's exact PIDF
+replays the measured square wave, ramp and sweep, which weighs the band the overshoot is made
+of as the station itself does.
 """
 
 from __future__ import annotations
@@ -19,7 +26,7 @@ import numpy as np
 
 from vcontroller.ident import estimate as est
 from vcontroller.ident.data import IdentError, Run
-from vcontroller.tune.loop import Plant
+from vcontroller.tune.loop import Gains, Loop, Plant
 
 
 def indirect_frf(runs: list[tuple[np.ndarray, np.ndarray, np.ndarray]], rate: float,
@@ -96,14 +103,59 @@ def integrates(frf: est.FRF, usable: np.ndarray) -> bool:
     return bool(slope < -0.5)
 
 
+def refine_in_loop(plant: Plant, polarity: float,
+                   records: list[tuple[Gains, np.ndarray, np.ndarray]],
+                   integrating: bool) -> Plant:
+    """The plant whose loops best replay ``records``: (gains measured with, command, feedback
+    about the held command) triples, least squares on the feedback's time error, each record
+    scaled by its own spread, from the frequency-domain fit and the pure delays one tick
+    either side of it.  The fit as it was where nothing improves on it."""
+    from scipy.optimize import least_squares
+
+    den_d = np.asarray(plant.den, float)
+    if integrating:  # the integrator stays exact: refine the rest
+        den_d, rem = np.polynomial.polynomial.polydiv(den_d, [1.0, -1.0])
+        if np.max(np.abs(rem)) > 1e-9 * np.max(np.abs(den_d)):
+            return plant
+    recs = [(g, r, y, 1.0 / max(float(np.std(y)), 1e-12)) for g, r, y in records if len(r) > 8]
+    if not recs:
+        return plant
+    nb = len(plant.num)
+    tail = [1.0, -1.0] if integrating else [1.0]
+
+    def make(x: np.ndarray, d: int) -> Plant:
+        return Plant(x[:nb], np.convolve(np.concatenate(([1.0], x[nb:])), tail), d, plant.rate)
+
+    def resid(x: np.ndarray, d: int) -> np.ndarray:
+        p = make(x, d)
+        with np.errstate(all="ignore"):
+            e = np.concatenate([(Loop(p, g, polarity).response(r) - y) * w
+                                for g, r, y, w in recs])
+        return e if np.all(np.isfinite(e)) and np.max(np.abs(e)) < 1e6 else np.full_like(e, 1e3)
+
+    x0 = np.concatenate([plant.num, den_d[1:]])
+    best = (0.5 * float(np.sum(resid(x0, plant.delay_ticks) ** 2)), x0, plant.delay_ticks)
+    for d in range(max(plant.delay_ticks - 1, 0), plant.delay_ticks + 2):
+        try:
+            sol = least_squares(resid, x0, args=(d,), method="lm", x_scale="jac")
+        except (ValueError, np.linalg.LinAlgError):
+            continue
+        if np.isfinite(sol.cost) and sol.cost < best[0]:
+            best = (float(sol.cost), sol.x, d)
+    refined = make(best[1], best[2])
+    held = all(Loop(refined, g, polarity).stable() for g in {rec[0] for rec in recs})
+    return refined if held else plant
+
+
 def fit_plant(runs: list[tuple[np.ndarray, np.ndarray, np.ndarray]], rate: float,
-              band: tuple[float, float]) -> tuple[Plant, est.FRF, np.ndarray]:
+              band: tuple[float, float]) -> tuple[Plant, est.FRF, np.ndarray, bool]:
     """The plant valve Output -> feedback from closed-loop (command, Output, feedback) runs.
 
     The plant either integrates (a valve driving an actuator's flow: the feedback differenced,
     the integrator put back) or not (a drive with a loop of its own inside, as the RTHS
     benchmark plant), told apart by the measured FRF's
-    slope at its lowest frequencies.  Returns the plant, the measured FRF and its usable bins.
+    slope at its lowest frequencies.  Returns the plant, the measured FRF, its usable bins and
+    whether the plant integrates.
     """
     nperseg = 512 if rate <= 2048 else 1024
     direct = indirect_frf(runs, rate, nperseg)
@@ -111,7 +163,8 @@ def fit_plant(runs: list[tuple[np.ndarray, np.ndarray, np.ndarray]], rate: float
                           nperseg)
     usable = _usable(direct, band)
     integrating = integrates(direct, usable)
-    return _fit(diffed if integrating else direct, band, rate, integrating), direct, usable
+    plant = _fit(diffed if integrating else direct, band, rate, integrating)
+    return plant, direct, usable, integrating
 
 
-__all__ = ["Run", "fit_plant", "indirect_frf"]
+__all__ = ["Run", "fit_plant", "indirect_frf", "refine_in_loop"]
