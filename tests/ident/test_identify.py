@@ -67,6 +67,28 @@ def test_second_order_plant_gives_back_delay_and_frf(plant_csv, tmp_path):
     assert doc["validation"] and doc["estimation"] != doc["validation"]
 
 
+def test_step_info_is_the_true_plants(plant_csv, tmp_path):
+    """python-control's step info of the fitted model against the true plant's step
+    (ζ = 0.7: 4.60 % overshoot, 22.56 ms 10-90 % rise, from scipy on a fine grid): read on the
+    tick grid (0.98 ms) of a fit within 3 % and 3° of the plant, so two ticks of rise time
+    and one point of overshoot."""
+    from scipy.signal import step
+
+    wn = 2 * math.pi * FN
+    t = np.linspace(0.0, 0.5, 200001)
+    _, y = step(([wn**2], [1.0, 2 * ZETA * wn, wn**2]), T=t)
+    overshoot = (y.max() - 1.0) * 100
+    rise = t[np.argmax(y >= 0.9)] - t[np.argmax(y >= 0.1)]
+    doc = identify_json(tmp_path, [plant_csv])
+    got = doc["step"]
+    assert abs(got["overshoot_pct"] - overshoot) < 1.0, (got, overshoot)
+    assert abs(got["rise_time_s"] - rise) < 2.0 / RATE, (got, rise)
+    assert got["settling_time_s"] > got["rise_time_s"]
+    # the peak is the overshoot over the model's own final value, its DC gain
+    assert got["peak"] == pytest.approx((1.0 + got["overshoot_pct"] / 100) * doc["dc_gain"],
+                                        rel=1e-6)
+
+
 def test_json_convention_is_the_models_own_frf(plant_csv, tmp_path):
     """The JSON's num/den/delay, evaluated by the documented formula, are the fitted model:
     the report's FRF error recomputed from them agrees with what the command reports."""

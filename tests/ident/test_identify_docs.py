@@ -81,3 +81,7 @@ def test_every_shell_line_runs_and_the_report_is_the_pages(tmp_path):
     ratio = evaluate(doc, f) / true_frf(f, 15.0, 0.7, 7.3e-3)
     assert np.max(np.abs(np.abs(ratio) - 1)) < 0.005
     assert np.max(np.abs(np.degrees(np.angle(ratio)))) < 0.5
+    # and its step as python-control reads it: the true plant's 4.60 % and 22.56 ms (one
+    # point of overshoot, two ticks of rise, as tests/ident/test_identify.py holds it)
+    assert abs(doc["step"]["overshoot_pct"] - 4.60) < 1.0
+    assert abs(doc["step"]["rise_time_s"] - 22.56e-3) < 2.0 / 1024

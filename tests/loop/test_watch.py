@@ -17,9 +17,15 @@ def growing(log) -> list[str]:
     return log.having("oscillation growing")
 
 
+D = "channels[0].modes[0].D"
+
+
 @pytest.mark.parametrize("gain", [4.5, 6.0, 15.0])
 def test_a_gain_far_too_high_logs_one_growing_oscillation(gain):
-    rt = runtime(UNIAXIAL, [f"{P}={gain}"])
+    # P alone (with the shipped tune's rate gain the loop at P = 6 swings out past the error
+    # detector at once, a program hold before four swings are seen): unstable above about
+    # 2.5 V/mm (the P = 1.5 loop's gain margin is 4.4 dB, docs/tuning.md)
+    rt = runtime(UNIAXIAL, [f"{P}={gain}", f"{D}=0.0"])
     watch = GrowthWatch(rt, rt.log)
     res = run_fast(rt, 5.0, watch=watch)
     (line,) = growing(rt.log)  # once per episode: the saturated oscillation goes on

@@ -407,7 +407,8 @@ def test_a_recording_keeps_its_provenance_and_reruns_from_it(tmp_path):
 def test_an_unstable_loop_gets_a_log_line_and_a_stable_one_none(tmp_path):
     js = tmp_path / "u.json"
     proc = run_cli("run", UNIAXIAL, "--clock", "fast", "--no-ports", "--duration", "4", "-q",
-                   "--set", "channels[0].modes[0].P=6", "--summary-json", js)
+                   "--set", "channels[0].modes[0].P=6", "--set", "channels[0].modes[0].D=0",
+                   "--summary-json", js)  # P alone, far above its stability limit
     assert proc.returncode == 0, proc.stderr  # a warning, not a fault (the error detector
     lines = [x for x in proc.stderr.splitlines() if "oscillation growing" in x]  # holds it)
     assert len(lines) == 1 and lines[0].startswith('vcontroller: control channel "Ch 1"')

@@ -95,6 +95,11 @@ def _report(ident, out) -> None:
     w(f"  DC gain      {ident.dc_gain:.6g}{unit}\n")
     w(f"  bandwidth    {bw:.4g} Hz (-3 dB)\n" if bw is not None else
       "  bandwidth    none below Nyquist (-3 dB never reached)\n")
+    step = ident.step_info()
+    if step is not None:
+        w(f"  step         overshoot {step['overshoot_pct']:.3g} %, rise "
+          f"{step['rise_time_s'] * 1e3:.4g} ms (10-90 %), settling "
+          f"{step['settling_time_s'] * 1e3:.4g} ms (2 %; python-control)\n")
     w(f"  usable band  {lo:.3g}-{hi:.3g} Hz ({int(ident.band.sum())} bin(s) with coherence "
       f">= {COHERENCE_MIN})\n")
     val = q["nrmse_heldout"]

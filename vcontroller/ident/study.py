@@ -79,6 +79,29 @@ class Identification:
         f0, f1, m0, m1 = f[k - 1], f[k], m[k - 1], m[k]
         return float(f0 + (m0 - 1 / math.sqrt(2)) * (f1 - f0) / (m0 - m1))
 
+    def step_info(self) -> dict[str, float] | None:
+        """The fitted model's unit-step response as python-control reads it (overshoot, 10-90 %
+        rise, 2 % settling, peak): what the plant does to a step command, the way a lab
+        judges a loop (the delay to the nearest tick; rise and settling are measured from
+        the step, so they include it).  None for a model that does not settle."""
+        import control
+
+        d = round(self.delay * self.rate)
+        num = np.concatenate([np.zeros(d), np.asarray(self.num, float)])
+        den = np.asarray(self.den, float)
+        n = max(len(num), len(den))
+        if len(den) > 1 and np.max(np.abs(np.roots(den))) >= 1.0 - 1e-9:
+            return None
+        if not math.isfinite(self.dc_gain) or self.dc_gain == 0:
+            return None
+        sys = control.tf(np.pad(num, (0, n - len(num))), np.pad(den, (0, n - len(den))),
+                         1.0 / self.rate)
+        ticks = est.settle_samples(self.num, self.den, self.rate, self.delay)
+        T = np.arange(max(4 * ticks, 64)) / self.rate
+        info = control.step_info(sys, T=T)
+        return {"overshoot_pct": float(info["Overshoot"]), "rise_time_s": float(info["RiseTime"]),
+                "settling_time_s": float(info["SettlingTime"]), "peak": float(info["Peak"])}
+
     def band_edges(self) -> tuple[float, float]:
         f = self.frf.f[self.band]
         return float(f.min()), float(f.max())
@@ -98,6 +121,7 @@ class Identification:
                       "chosen_by": "given" if self.order_given else "BIC"},
             "dc_gain": self.dc_gain,
             "bandwidth_hz": bw,
+            "step": self.step_info(),
             "input": {"name": self.input_name, "unit": self.input_unit},
             "output": {"name": self.output_name, "unit": self.output_unit},
             "frf": {"method": self.frf.method, "averages": self.frf.averages,
