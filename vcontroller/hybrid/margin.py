@@ -33,6 +33,7 @@ __all__ = [
     "Margin",
     "MarginError",
     "Response",
+    "check_with_python_control",
     "crossings",
     "experimental_stiffness",
     "measure_response",
@@ -198,6 +199,10 @@ class DofMargin:
         The largest |L| over the band.
     band_hz : tuple of float
         The band analysed, Hz.
+    python_control : dict or None
+        python-control's reading of the same loop gain (`check_with_python_control`):
+        ``phase_margin_deg``, ``crossover_hz`` and ``delay_margin_s`` (PM / ω at the
+        crossing with the least), None without a crossing.
     """
 
     name: str  # the port DOF's control channel
@@ -210,6 +215,7 @@ class DofMargin:
     crossings: list[dict[str, float]] = field(default_factory=list)
     peak_loop_gain: float = 0.0  # max |L| over the analysed band
     band_hz: tuple[float, float] = (0.0, 0.0)
+    python_control: dict[str, float] | None = None  # the same loop's margins, its check
 
     def as_dict(self) -> dict[str, Any]:
         """The ``dofs`` entry of the JSON document (docs/margin.md)."""
@@ -217,7 +223,8 @@ class DofMargin:
                 "critical_delay_s": self.critical_delay_s, "frequency_hz": self.frequency_hz,
                 "present_delay_s": self.present_delay_s,
                 "delay_margin_s": self.delay_margin_s, "peak_loop_gain": self.peak_loop_gain,
-                "band_hz": list(self.band_hz), "crossings": self.crossings}
+                "band_hz": list(self.band_hz), "crossings": self.crossings,
+                "python_control": self.python_control}
 
 
 @dataclass
@@ -502,6 +509,39 @@ def crossings(w: np.ndarray, L: Callable[[np.ndarray], np.ndarray]) -> list[floa
     return out
 
 
+def check_with_python_control(w: np.ndarray, Lw: np.ndarray) -> dict[str, float] | None:
+    """The loop's delay margin as python-control reads it, a check on `crossings`.
+
+    Parameters
+    ----------
+    w : numpy.ndarray
+        An increasing grid, rad/s.
+    Lw : numpy.ndarray
+        The loop gain on it (1 + L = 0 on the stability boundary, as python-control's
+        negative feedback).
+
+    Returns
+    -------
+    dict or None
+        ``phase_margin_deg``, ``crossover_hz`` and ``delay_margin_s`` = PM / ω at the gain
+        crossing where that is least (python-control's ``stability_margins`` of the loop as a
+        frequency-response data model, every crossing); None where |L| never crosses 1.
+        The same figure as the prediction's critical minus present delay, the present delay
+        being -phase(G) / ω.
+    """
+    import control
+
+    _, pm, _, _, wgc, _ = control.stability_margins(control.frd(Lw, w), returnall=True)
+    pm, wgc = np.atleast_1d(pm), np.atleast_1d(wgc)
+    ok = np.isfinite(pm) & np.isfinite(wgc) & (wgc > 0)
+    if not ok.any():
+        return None
+    dm = np.radians(pm[ok]) / wgc[ok]
+    k = int(np.argmin(dm))
+    return {"phase_margin_deg": float(pm[ok][k]), "crossover_hz": float(wgc[ok][k] / (2 * np.pi)),
+            "delay_margin_s": float(dm[k])}
+
+
 def _band(s: np.ndarray, f: np.ndarray, rate: float) -> float:
     """The top of the band G is measured over: twice the highest frequency where |g H11|
     reaches S_MIN, at least 10 Hz, at most 0.4 of the system rate."""
@@ -613,7 +653,8 @@ def predict_margin(station: Station, model: HybridModel, *, amplitude: float | N
             c = found[0]
             results.append(DofMargin(d.channel, e.dof, e.port_dof, c["critical_delay_s"],
                                      c["frequency_hz"], c["present_delay_s"],
-                                     c["delay_margin_s"], found, peak, (0.0, f_top)))
+                                     c["delay_margin_s"], found, peak, (0.0, f_top),
+                                     check_with_python_control(w, Lw)))
         else:
             results.append(DofMargin(d.channel, e.dof, e.port_dof, None, None, None, None,
                                      [], peak, (0.0, f_top)))
