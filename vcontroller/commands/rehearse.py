@@ -23,7 +23,8 @@ exit status:
   3  a station fault: a calculation's run-time fault, an interlock, or a limit whose action
      is "interlock", "station power off" or "program stop" (the rehearsal stops there)
   4  the --record file was lost (its writer died); the rehearsal itself went on
-See docs/rehearsal.md.
+See docs/rehearsal.md; --rt-priority, --cpu and --require-rt (with --clock realtime) as
+vcontroller run's, docs/realtime.md.
 """
 
 
@@ -55,15 +56,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="write the rehearsal's plots (PNG) into DIR")
     p.add_argument("--quiet", "-q", action="store_true",
                    help="no station log lines on stderr (the summary still goes to stdout)")
+    from vcontroller.commands.run import add_realtime_arguments
+
+    add_realtime_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:
-    from vcontroller.commands.run import command_line, load_station
+    from vcontroller.commands.run import command_line, configure_realtime, load_station
     from vcontroller.hybrid.model import ModelError, load_model
+    from vcontroller.loop import realtime
 
     if (args.model is None) == (args.client is None):
         sys.stderr.write("vcontroller rehearse: give --model MODEL.toml (rehearsed in "
                          "process) or --client COMMAND (an external model), one of them\n")
+        return EXIT_ERROR
+    if not configure_realtime(args, "rehearse"):
         return EXIT_ERROR
     model = None
     if args.model is not None:
@@ -88,9 +95,16 @@ def run(args: argparse.Namespace) -> int:
             result = rehearse_client(station, args.client, clock=args.clock,
                                      record=args.record, strategy=args.strategy,
                                      command_line=command_line())
-    except (RehearsalError, StationError, StationConfigError, ClientError) as exc:
+    except (RehearsalError, StationError, StationConfigError, ClientError,
+            realtime.RealtimeRefused) as exc:
         sys.stderr.write(f"vcontroller rehearse: {exc}\n")
         return EXIT_ERROR
+    finally:
+        realtime.release()  # the in-process rehearsal's clock engaged it in this thread
+    sched = realtime.last_engaged() if args.clock == "realtime" else None
+    if sched is not None:
+        result.summary["scheduling"] = sched.as_dict()
+        result.lines.append(f"  scheduling: {realtime.describe(sched.as_dict())}")
     sys.stdout.write("\n".join(result.lines) + "\n")
     sys.stdout.flush()
     try:

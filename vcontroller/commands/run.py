@@ -42,6 +42,12 @@ exit status:
   4  the recording was lost (its writer process died); the file keeps the rows written
      before, and the run itself went on to its end
   A station fault (3) takes precedence over a lost recording (4).  See docs/running.md.
+
+real-time scheduling (docs/realtime.md):
+  --rt-priority N runs the real-time loop's thread under SCHED_FIFO at priority N (1-99) with
+  its memory locked; --cpu N pins it to CPU N.  What the system refuses is said in one line
+  (and how to allow it) and the run goes on with normal scheduling; --require-rt makes that
+  exit status 1 instead.
 """
 
 
@@ -79,6 +85,43 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="serve the console: tcp:PORT, pty, or a pyserial URL")
     p.add_argument("--summary-json", metavar="FILE",
                    help="write the run summary (ticks, lateness, faults) as JSON")
+    add_realtime_arguments(p)
+
+
+def add_realtime_arguments(p: argparse.ArgumentParser) -> None:
+    """--rt-priority, --cpu, --require-rt (vcontroller.loop.realtime; docs/realtime.md)."""
+    g = p.add_argument_group("real-time scheduling (docs/realtime.md)")
+    g.add_argument("--rt-priority", metavar="N", default=None,
+                   help="run the real-time loop under SCHED_FIFO at priority N (1-99), memory "
+                   "locked; not with --strategy spin")
+    g.add_argument("--cpu", metavar="N", default=None,
+                   help="pin the real-time loop to CPU N")
+    g.add_argument("--require-rt", action="store_true",
+                   help="stop (exit status 1) if the system refuses --rt-priority or --cpu, "
+                   "instead of going on with normal scheduling")
+
+
+def configure_realtime(args: argparse.Namespace, command: str) -> bool:
+    """Check and configure the scheduling options; False (message written): exit status 1.
+
+    With --require-rt the request is tried at once (and undone), so a refusal stops the
+    command before it opens anything; otherwise the loop says what was refused when it starts.
+    """
+    from vcontroller.loop import realtime
+
+    try:
+        request = realtime.parse_request(args.rt_priority, args.cpu, args.require_rt,
+                                         args.strategy, args.clock)
+    except ValueError as exc:
+        sys.stderr.write(f"vcontroller {command}: {exc}\n")
+        return False
+    refused = realtime.probe(request) if request.require else []
+    if refused:
+        sys.stderr.write(f"vcontroller {command}: {realtime.refusal_line(refused, True)}\n")
+        return False
+    realtime.configure(request, lambda line: sys.stderr.write(f"vcontroller {command}: "
+                                                              f"{line}\n"))
+    return True
 
 
 def effective_overrides(overrides: list[str], seed: int | None) -> list[str]:
@@ -154,6 +197,8 @@ def run(args: argparse.Namespace) -> int:
     from vcontroller.api import StationConfigError, StationError, report
     from vcontroller.loop.runner import StatusLine
 
+    if not configure_realtime(args, "run"):
+        return EXIT_ERROR
     sets = list(args.set)
     if any(v is not None for v in (args.port, args.protocol, args.bind)) or args.udp:
         sets += port_overrides(args, args.station)
@@ -187,17 +232,25 @@ def run(args: argparse.Namespace) -> int:
             return EXIT_ERROR
     status = None if args.quiet else StatusLine(runtime)
     station.startup()
+    from vcontroller.loop.realtime import RealtimeRefused, describe
+
     try:
         if server is not None:
             result = server.run(args.duration, status=status, until_done=args.until_done)
         else:
             result = station.run_loop(args.clock, args.duration, strategy=args.strategy,
                                       status=status)
+    except RealtimeRefused as exc:  # refused between the check and the loop's start
+        sys.stderr.write(f"vcontroller run: {exc}\n")
+        return EXIT_ERROR
     finally:
         if server is not None:
             server.stop()
         recording_error = station.stop_recording()
     rep = report(runtime, args.clock, result, args.record, recorder, recording_error)
+    sched = (result.lateness or {}).get("scheduling")
+    if sched:  # beside the late-tick figures
+        rep.lines.insert(2 if len(rep.lines) > 1 else 1, f"  scheduling: {describe(sched)}")
     sys.stderr.write("\n".join(rep.lines) + "\n")
     if args.summary_json:
         Path(args.summary_json).write_text(json.dumps(rep.summary, indent=2) + "\n")

@@ -4,7 +4,10 @@
 ``sleep-spin`` sleeps until a margin before the deadline and spins the rest (on time, about
 40-60 % of a core); ``spin`` busy-waits (most precise on an idle core, 100 % of it).  Deadlines
 are absolute (t0 + k·period), so a late tick never shifts the ones after it; ticks whose
-deadline has passed run back to back to catch up and are counted late.
+deadline has passed run back to back to catch up and are counted late.  ``start`` engages the
+scheduling this process was configured with (vcontroller.loop.realtime: SCHED_FIFO, a pinned
+CPU, locked memory; nothing unless configured) in the thread that will wait, and under FIFO
+the spin window is the shorter one its smaller sleep overshoot allows (docs/realtime.md).
 """
 
 from __future__ import annotations
@@ -83,10 +86,17 @@ class RealtimeClock:
         self.period_ns = round(1e9 / rate)
         self.stats = Lateness(self.period_ns)
         self.t0 = 0
+        self.margin_ns = SPIN_MARGIN_NS
+        self.scheduling: dict | None = None  # what start() found in force
         if strategy != "spin":
             set_timer_slack(1)
 
     def start(self, now_ns: int | None = None) -> None:
+        from vcontroller.loop.realtime import FIFO_SPIN_MARGIN_NS, engage
+
+        sched = engage()
+        self.scheduling = sched.as_dict()
+        self.margin_ns = FIFO_SPIN_MARGIN_NS if sched.fifo else SPIN_MARGIN_NS
         self.t0 = time.perf_counter_ns() if now_ns is None else now_ns
 
     def deadline(self, k: int) -> int:
@@ -107,7 +117,7 @@ class RealtimeClock:
             time.sleep((deadline_ns - now) / 1e9)
             return clock()
         # sleep-spin
-        rest = deadline_ns - now - SPIN_MARGIN_NS
+        rest = deadline_ns - now - self.margin_ns
         if rest > 0:
             time.sleep(rest / 1e9)
         now = clock()

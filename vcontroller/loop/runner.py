@@ -29,6 +29,7 @@ from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
 from typing import Protocol
 
+from vcontroller.loop import realtime
 from vcontroller.loop.clocks import RealtimeClock
 from vcontroller.loop.watch import GrowthWatch
 from vcontroller.station.control import StationControl
@@ -187,7 +188,8 @@ class StatusLine:
         if clock is not None:
             st = clock.stats
             rate = max(0, st.count - 1) / max(1e-9, (now_ns - clock.t0) / 1e9)  # tick 0 at t0
-            line = f"{rate:7.1f} Hz  late {st.late}  " + line
+            sched = f"{realtime.compact(clock.scheduling)}  " if clock.scheduling else ""
+            line = f"{rate:7.1f} Hz  late {st.late}  {sched}" + line
         if self.extra is not None:
             line += "  " + self.extra()
         if self.tty:
@@ -341,8 +343,11 @@ def run_realtime(
     """Pace ticks by the wall clock with absolute deadlines; service ports between ticks.
 
     ``stop``, ``turn``, ``clients``, ``until_done`` and ``engaged`` as for ``run_fast``; the
-    wait for a deadline is outside the turn.
+    wait for a deadline is outside the turn.  The scheduling configured for this process
+    (vcontroller.loop.realtime) is engaged in this thread first, before tick 0, and undone at
+    the end; RealtimeRefused when a required part of it is refused.
     """
+    realtime.engage()
     done_watch = _ClientsDone(clients, engaged) if until_done else None
     flag = _StopFlag()
     previous = _install_stop_handlers(flag)
@@ -396,10 +401,12 @@ def run_realtime(
         for sig, handler in previous:
             signal.signal(sig, handler)
         gc.unfreeze()
+        realtime.release()
         if status is not None:
             status.done()
     wall = time.perf_counter() - t0
     lat = clock.stats.summary()
     lat["strategy"] = strategy
     lat["system_rate"] = rate
+    lat["scheduling"] = clock.scheduling
     return drive.result(runtime.tick - start_tick, wall, flag.reason, lat)
