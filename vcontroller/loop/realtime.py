@@ -273,20 +273,14 @@ def _apply(request: Request) -> tuple[list[str], dict]:
     """Apply the request to the calling thread; the refusals and what to restore."""
     before = {"policy": os.sched_getscheduler(0), "param": os.sched_getparam(0),
               "cpus": os.sched_getaffinity(0), "locked": False, "gc": False}
-    refused = []
+    # pinned, then locked, then FIFO: once the thread is FIFO, the rest is in force
+    cpu = _set_cpu(request.cpu) if request.cpu is not None else None
+    lock = fifo = None
     if request.priority is not None:
-        why = _set_fifo(request.priority)
-        if why:
-            refused.append(why)
-        why = _lock_memory()
-        if why:
-            refused.append(why)
-        else:
-            before["locked"] = True
-    if request.cpu is not None:
-        why = _set_cpu(request.cpu)
-        if why:
-            refused.append(why)
+        lock = _lock_memory()
+        before["locked"] = lock is None
+        fifo = _set_fifo(request.priority)
+    refused = [why for why in (fifo, lock, cpu) if why]
     return refused, before
 
 
