@@ -2,28 +2,31 @@
 """Real-time scheduling side by side; prints one JSON document (docs/realtime.md).
 
 ``table``        the real-time loop of ``vcontroller run --clock realtime --duration S
-                 --summary-json`` for each configuration, one after the other in this one
-                 invocation so they see the same machine: stations/uniaxial.toml at 1024 Hz
-                 with normal scheduling and with ``--rt-priority 50`` (sleep-spin), and spin
-                 under FIFO: refused by the command (its message is reported) unless
-                 ``--fifo-spin`` measures it the way the issue did, ``chrt -f 50`` around
+                 --summary-json`` for each configuration, side by side in this one
+                 invocation: ``--rounds`` runs of each, interleaved, so every configuration
+                 sees each stretch of the machine's load (ticks and late ticks summed, p50
+                 and p99 the median of the rounds', max the largest).  stations/uniaxial.toml
+                 at 1024 Hz: normal scheduling, ``--rt-priority 50`` (sleep-spin), and spin
+                 under FIFO, which the command refuses (its message is reported) unless
+                 ``--fifo-spin`` measures it as the issue did, ``chrt -f 50`` around
                  ``--strategy spin`` (this benchmark only: it stalls a core for ~50 ms every
-                 second); stations/rths-benchmark-2020.toml at 4096 Hz normal, FIFO, and
+                 second); stations/rths-benchmark-2020.toml at 4096 Hz: normal, FIFO, and
                  FIFO pinned to the last CPU.  Per row: ticks, late ticks, the late fraction,
                  lateness p50/p99/max (µs), the scheduling the run reported, the process's CPU
-                 share, and the VM's steal time meanwhile (/proc/stat).  Targets (the issue's):
-                 0 late ticks at 1024 Hz under FIFO; at 4096 Hz a late fraction <= 1e-4 and
-                 at least 5x fewer late ticks than normal scheduling in the same invocation.
+                 share (start-up included), and the VM's steal time meanwhile (/proc/stat).
+                 Targets (the issue's): 0 late ticks at 1024 Hz under FIFO; at 4096 Hz a late
+                 fraction <= 1e-4 and at least 5x fewer late ticks than normal scheduling.
 ``spin_window``  what the FIFO spin window (vcontroller.loop.realtime.FIFO_SPIN_MARGIN_NS) is
                  chosen from: the overshoot of ``time.sleep`` (a 200 µs sleep, timer slack 1
                  ns) under normal scheduling and under SCHED_FIFO 50, p50/p90/p99/p99.9/max;
-                 and the 4096 Hz station under FIFO with windows of 50, 100 and 150 µs.
+                 and the 4096 Hz station under FIFO with windows of 50, 100 and 150 µs,
+                 interleaved in one process.
 
 ``--seconds`` per configuration (default 30, the issue's); ``--quick`` is a short check (1 s
-each, no margin sweep).  A shared or virtual machine's figures are what it gave at that
-time: its stalls (steal time, host preemption) set the floor no scheduling removes.
+each, one round, no window sweep).  A shared or virtual machine's figures are what it gave at
+that time: its stalls (steal time, host preemption) set the floor no scheduling removes.
 
-Usage: ``python tools/bench_realtime.py [--seconds 30] [--quick] [--fifo-spin]``
+Usage: ``python tools/bench_realtime.py [--seconds 30] [--rounds 5] [--quick] [--fifo-spin]``
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ import json
 import os
 import platform
 import resource
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -70,12 +74,19 @@ MARGIN = r"""
 import json, sys
 from vcontroller import Station
 from vcontroller.loop import realtime
-station_file, seconds, margin_us = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
-realtime.FIFO_SPIN_MARGIN_NS = int(margin_us * 1000)
+station_file, seconds, rounds = sys.argv[1], float(sys.argv[2]), int(sys.argv[3])
+margins = [float(m) for m in sys.argv[4].split(",")]
 realtime.configure(realtime.Request(priority=50))
 st = Station.from_file(station_file, log=lambda m: None)
-result = st.run_loop("realtime", seconds, strategy="sleep-spin")
-print(json.dumps(result.lateness))
+out = {m: [] for m in margins}
+for _ in range(rounds):  # interleaved in one process: every window sees the same load
+    for m in margins:
+        realtime.FIFO_SPIN_MARGIN_NS = int(m * 1000)
+        steal0 = int(open("/proc/stat").readline().split()[8])
+        lat = st.run_loop("realtime", seconds / rounds, strategy="sleep-spin").lateness
+        lat["steal_ticks"] = int(open("/proc/stat").readline().split()[8]) - steal0
+        out[m].append(lat)
+print(json.dumps({str(m): v for m, v in out.items()}))
 """
 
 
@@ -114,7 +125,7 @@ def _measure(argv: list[str], summary: Path | None, timeout: float) -> dict:
     return row
 
 
-def table(seconds: float, fifo_spin: bool, out: Path) -> list[dict]:
+def table(seconds: float, rounds: int, fifo_spin: bool, out: Path) -> list[dict]:
     cpu = str(max(os.sched_getaffinity(0)))
     rows = [
         ("uniaxial", 1024, "normal", "sleep-spin", []),
@@ -130,19 +141,44 @@ def table(seconds: float, fifo_spin: bool, out: Path) -> list[dict]:
     for i, (name, rate, sched, strategy, extra) in enumerate(rows):
         station = UNIAXIAL if name == "uniaxial" else BENCHMARK
         summary = out / f"row{i}.json"
-        argv = [*VC, "run", str(station), "--duration", str(seconds), "--no-ports", "-q",
-                "--strategy", strategy, "--summary-json", str(summary), *extra]
+        argv = [*VC, "run", str(station), "--duration", str(seconds / rounds), "--no-ports",
+                "-q", "--strategy", strategy, "--summary-json", str(summary), *extra]
         how = "vcontroller run --rt-priority" if extra else "vcontroller run"
         if strategy == "spin" and extra and fifo_spin:  # the issue's way, benchmark only
             argv = ["chrt", "-f", PRIORITY, *[a for a in argv if a not in extra]]
             how = "chrt -f 50 (outside the command, which refuses it)"
-        row = {"station": name, "rate_hz": rate, "configuration": sched, "strategy": strategy,
-               "how": how, **_measure(argv, summary, timeout=seconds * 3 + 120)}
-        results.append(row)
-    return results
+        results.append({"station": name, "rate_hz": rate, "configuration": sched,
+                        "strategy": strategy, "how": how, "argv": argv, "summary": summary,
+                        "rounds": []})
+    for _ in range(rounds):  # interleaved: every configuration sees each stretch of load
+        for row in results:
+            row["rounds"].append(_measure(row["argv"], row["summary"],
+                                          timeout=seconds * 3 + 120))
+    return [_combine(row) for row in results]
 
 
-def spin_window(seconds: float, margins: list[float], out: Path) -> dict:
+def _combine(row: dict) -> dict:
+    """The rounds of one configuration as one row: ticks and late ticks summed, p50/p99 the
+    median of the rounds', max the largest, steal and CPU share summed and averaged."""
+    rounds = row.pop("rounds")
+    del row["argv"], row["summary"]
+    done = [r for r in rounds if "late_ticks" in r]
+    if not done:
+        return {**row, **rounds[0]}
+    ticks = sum(r["ticks"] for r in done)
+    late = sum(r["late_ticks"] for r in done)
+    return {**row, "ticks": ticks, "late_ticks": late, "late_fraction": late / ticks,
+            "lateness_p50_us": statistics.median(r["lateness_p50_us"] for r in done),
+            "lateness_p99_us": statistics.median(r["lateness_p99_us"] for r in done),
+            "lateness_max_us": max(r["lateness_max_us"] for r in done),
+            "steal_ms": sum(r["steal_ms"] for r in done),
+            "cpu_share": round(statistics.mean(r["cpu_share"] for r in done), 3),
+            "scheduling": done[-1]["scheduling"],
+            "rounds": [{k: r[k] for k in ("late_ticks", "lateness_p99_us", "lateness_max_us",
+                                         "steal_ms")} for r in done]}
+
+
+def spin_window(seconds: float, rounds: int, margins: list[float]) -> dict:
     result: dict = {"sleep_overshoot_200us": {}}
     for mode in ("normal", "fifo"):
         proc = subprocess.run([sys.executable, "-c", OVERSHOOT, str(seconds), mode],
@@ -150,9 +186,22 @@ def spin_window(seconds: float, margins: list[float], out: Path) -> dict:
         result["sleep_overshoot_200us"][mode] = (json.loads(proc.stdout) if proc.returncode == 0
                                                  else {"error": proc.stderr.strip()[-300:]})
     rows = []
-    for m in margins:
-        argv = [sys.executable, "-c", MARGIN, str(BENCHMARK), str(seconds), str(m)]
-        rows.append({"spin_margin_us": m, **_measure(argv, None, timeout=seconds * 3 + 120)})
+    if margins:
+        proc = subprocess.run([sys.executable, "-c", MARGIN, str(BENCHMARK), str(seconds),
+                               str(rounds), ",".join(str(m) for m in margins)],
+                              capture_output=True, text=True, timeout=seconds * 4 + 120)
+        if proc.returncode != 0:
+            return {**result, "benchmark_4096hz_fifo": {"error": proc.stderr[-500:]}}
+        hz = os.sysconf("SC_CLK_TCK")
+        for m, chunks in json.loads(proc.stdout).items():
+            ticks = sum(c["ticks"] for c in chunks)
+            late = sum(c["late_ticks"] for c in chunks)
+            rows.append({"spin_margin_us": float(m), "ticks": ticks, "late_ticks": late,
+                         "late_fraction": late / ticks,
+                         "lateness_p99_us": statistics.median(c["lateness_p99_us"]
+                                                              for c in chunks),
+                         "lateness_max_us": max(c["lateness_max_us"] for c in chunks),
+                         "steal_ms": sum(c["steal_ticks"] for c in chunks) * 1000 // hz})
     result["benchmark_4096hz_fifo"] = rows
     return result
 
@@ -178,12 +227,16 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=30.0,
                     help="real-time seconds per configuration (default 30)")
+    ap.add_argument("--rounds", type=int, default=5,
+                    help="split each configuration's seconds into this many runs, "
+                    "interleaved with the other configurations' (default 5)")
     ap.add_argument("--quick", action="store_true",
                     help="a short check: 1 s per configuration, no spin-window sweep")
     ap.add_argument("--fifo-spin", action="store_true",
                     help="measure spin under FIFO with chrt -f 50 (the command refuses it)")
     args = ap.parse_args()
     seconds = 1.0 if args.quick else args.seconds
+    rounds = 1 if args.quick else max(1, args.rounds)
     with open("/proc/sys/kernel/sched_rt_runtime_us") as f:
         rt_runtime = int(f.read())
     doc: dict = {
@@ -191,13 +244,12 @@ def main() -> None:
                     "kernel": platform.release(), "kernel_version": platform.version(),
                     "sched_rt_runtime_us": rt_runtime, "euid": os.geteuid(),
                     "loadavg_before": os.getloadavg()},
-        "seconds_per_configuration": seconds,
+        "seconds_per_configuration": seconds, "rounds": rounds,
     }
     with tempfile.TemporaryDirectory() as tmp:
-        doc["table"] = table(seconds, args.fifo_spin, Path(tmp))
+        doc["table"] = table(seconds, rounds, args.fifo_spin, Path(tmp))
         doc["targets"] = targets(doc["table"])
-        doc["spin_window"] = spin_window(seconds, [] if args.quick else [50, 100, 150],
-                                         Path(tmp))
+        doc["spin_window"] = spin_window(seconds, rounds, [] if args.quick else [50, 100, 150])
     doc["machine"]["loadavg_after"] = os.getloadavg()
     print(json.dumps(doc, indent=2))
 
