@@ -36,7 +36,8 @@ how a run ends:
 
 exit status:
   0  the run ended as asked (--duration, Ctrl-C, SIGTERM) without a station fault
-  1  the station file, the ports or the recording could not be set up
+  1  the station file, the ports or the recording could not be set up (or, with
+     --require-rt, the real-time scheduling)
   3  a station fault: a calculation's run-time fault, an interlock, or a limit whose action
      is "interlock", "station power off" or "program stop" tripped during the run
   4  the recording was lost (its writer process died); the file keeps the rows written
