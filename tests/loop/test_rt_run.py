@@ -59,11 +59,11 @@ def test_rehearse_runs_its_clock_fifo_and_says_so(tmp_path: Path) -> None:
     cpu = loop_cpu()
     summary = tmp_path / "rehearsal.json"
     run = Watched("rehearse", str(IDEAL), "--model", str(SDOF), "--model-set",
-                  "excitation.duration=1", "--clock", "realtime", "--rt-priority", "20",
+                  "excitation.duration=2", "--clock", "realtime", "--rt-priority", "20",
                   "--cpu", str(cpu), "--summary", str(summary), "-q")
     code, out, err = run.watch()
     assert code == 0, err
-    assert {s["priority"] for s in run.fifo_samples()} == {20}
+    assert {s["priority"] for s in run.fifo_samples()} == {20}, (len(run.seen), run.seen[-2:])
     sched = json.loads(summary.read_text())["scheduling"]
     assert (sched["policy"], sched["priority"], sched["cpus"]) == ("SCHED_FIFO", 20, [cpu])
     assert sched["memory_locked"] and sched["refused"] == []
