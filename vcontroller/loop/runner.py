@@ -344,10 +344,10 @@ def run_realtime(
 
     ``stop``, ``turn``, ``clients``, ``until_done`` and ``engaged`` as for ``run_fast``; the
     wait for a deadline is outside the turn.  The scheduling configured for this process
-    (vcontroller.loop.realtime) is engaged in this thread first, before tick 0, and undone at
-    the end; RealtimeRefused when a required part of it is refused.
+    (vcontroller.loop.realtime) is engaged in this thread as the clock starts (after tick 0,
+    which is not paced) and undone at the end; RealtimeRefused when a required part of it is
+    refused.
     """
-    realtime.engage()
     done_watch = _ClientsDone(clients, engaged) if until_done else None
     flag = _StopFlag()
     previous = _install_stop_handlers(flag)
