@@ -111,3 +111,12 @@ def test_the_setcap_line_lets_an_ordinary_user_take_fifo() -> None:
         assert sched["refused"] == []
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
+
+
+def test_the_python_snippet(folder: Path) -> None:
+    (snippet,) = doc_blocks(DOC, "python")
+    (folder / "snippet.py").write_text(snippet)
+    done = venv_shell("python snippet.py", folder, 120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("SCHED_FIFO priority 50, CPU")
+    assert done.stdout.rstrip().endswith(", memory locked")

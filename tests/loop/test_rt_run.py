@@ -68,3 +68,17 @@ def test_rehearse_runs_its_clock_fifo_and_says_so(tmp_path: Path) -> None:
     assert (sched["policy"], sched["priority"], sched["cpus"]) == ("SCHED_FIFO", 20, [cpu])
     assert sched["memory_locked"] and sched["refused"] == []
     assert f"  scheduling: SCHED_FIFO priority 20, CPU {cpu}, memory locked" in out
+
+
+def test_spin_under_a_fifo_priority_from_outside_is_warned_about() -> None:
+    """chrt makes the whole command FIFO, which --rt-priority would have refused for spin:
+    the loop says so in one line and runs (the summary shows the stalls)."""
+    proc = vc("run", str(UNIAXIAL), "--duration", "0.3", "--no-ports", "-q", "--strategy",
+              "spin", prefix=["chrt", "-f", "10"])
+    assert proc.returncode == 0, proc.stderr
+    (line,) = lines_with(proc.stderr, "vcontroller run: real time: ")
+    assert line.startswith("vcontroller run: real time: this thread already runs under "
+                           "SCHED_FIFO (chrt?) and the strategy is spin")
+    (summary,) = lines_with(proc.stderr, "  scheduling: ")
+    assert summary.startswith("  scheduling: SCHED_FIFO priority 10, CPU")
+    assert summary.endswith(", memory not locked")  # chrt sets the policy only

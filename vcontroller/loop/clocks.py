@@ -92,9 +92,11 @@ class RealtimeClock:
             set_timer_slack(1)
 
     def start(self, now_ns: int | None = None) -> None:
-        from vcontroller.loop.realtime import FIFO_SPIN_MARGIN_NS, engage
+        from vcontroller.loop.realtime import FIFO_SPIN_MARGIN_NS, SPIN_UNDER_FIFO, engage, say
 
         sched = engage()
+        if sched.fifo and self.strategy == "spin":  # FIFO from outside: --rt-priority refuses it
+            say(SPIN_UNDER_FIFO.format(policy=sched.policy))
         self.scheduling = sched.as_dict()
         self.margin_ns = FIFO_SPIN_MARGIN_NS if sched.fifo else SPIN_MARGIN_NS
         self.t0 = time.perf_counter_ns() if now_ns is None else now_ns

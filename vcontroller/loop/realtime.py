@@ -30,7 +30,7 @@ from vcontroller.loop.clocks import SPIN_MARGIN_NS
 
 __all__ = ["FIFO_SPIN_MARGIN_NS", "RealtimeRefused", "Request", "Scheduling", "compact",
            "configure", "configured", "describe", "engage", "last_engaged", "parse_request",
-           "probe", "refusal_line", "release"]
+           "probe", "refusal_line", "release", "say"]
 
 # sleep-spin's spin window under SCHED_FIFO: a FIFO thread has no timer slack and preempts
 # normal threads when its timer fires, so its sleep overshoots by p50 21-35 us, p99 50-77 us
@@ -42,6 +42,11 @@ FIFO_SPIN_MARGIN_NS = 100_000
 MCL_CURRENT, MCL_FUTURE = 1, 2
 CAP_IPC_LOCK, CAP_SYS_NICE = 14, 23
 SETCAP = "sudo setcap cap_sys_nice,cap_ipc_lock+ep $(readlink -f .venv/bin/python)"
+SPIN_UNDER_FIFO = (
+    "real time: this thread already runs under {policy} (chrt?) and the strategy is spin: the "
+    "kernel's real-time throttling (/proc/sys/kernel/sched_rt_runtime_us) will stall it for "
+    "tens of ms every second; use --strategy sleep-spin"
+)
 STRATEGY_REFUSED = (
     "--rt-priority with --strategy spin is refused: a SCHED_FIFO thread that never sleeps is "
     "throttled by the kernel's real-time bandwidth limit (/proc/sys/kernel/sched_rt_runtime_us"
@@ -182,6 +187,11 @@ def configure(request: Request, say: Callable[[str], None] | None = None) -> Non
 
 def configured() -> Request:
     return _request
+
+
+def say(line: str) -> None:
+    """A line for the user: to the configured ``say``, or stderr."""
+    (_say or (lambda text: sys.stderr.write(text + "\n")))(line)
 
 
 def _caps() -> int:
@@ -334,7 +344,7 @@ def engage(request: Request | None = None) -> Scheduling:
             _restore(before)
             raise RealtimeRefused(refusal_line(refused, True))
         if refused:
-            (_say or (lambda line: sys.stderr.write(line + "\n")))(refusal_line(refused, False))
+            say(refusal_line(refused, False))
         frozen = False
         if request.priority is not None and before is not None:
             gc.collect()
