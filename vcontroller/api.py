@@ -989,6 +989,13 @@ class Server:
         rt = self.station.runtime
         hub = Hub(log=rt.log)
         try:
+            if rt.cfg.specimen.adapter:  # its poller first: a reply carries its force
+                from vcontroller.ports.adapter_link import AdapterLink
+
+                link = AdapterLink(rt, rt.log)
+                link.connect()
+                hub.pollers.append(link.poll)
+                hub.closers.append(link.close)
             opened = open_ports(hub, rt, self._port_cfgs, rt.log)
             if self._console_spec:
                 con = Console(hub, rt, self._console_spec, bind=self._bind, log=rt.log)

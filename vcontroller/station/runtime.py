@@ -439,6 +439,28 @@ class StationRuntime:
             self.set(L.HSM_GOAL, goal)
             self.set(L.HSM_STEP, (1.0 - low) / ticks)
 
+    def trip_interlock(self, cause: str) -> None:
+        """Latch the interlock from outside the tick (the specimen adapter link, between
+        ticks): as a limit's "interlock" action does within it -- program stopped, HSM off,
+        the command held -- with ``cause`` logged in one line and listed by ``interlocks``."""
+        S, ix, sg = self.S, self.ix, self._signal_ident
+        S[self._state_ix] = STOP
+        for name in ("Run/Stop", "Hold", "HSM Pressure", "HSM On", "HSM High"):
+            S[ix[sg[name]]] = 0.0
+        for k in (L.HSM_PRESSURE, L.HSM_GOAL, L.HSM_NEXT):
+            S[ix[k]] = 0.0
+        S[ix[L.INTERLOCKED]] = True
+        S[ix[sg["Interlock"]]] = 1.0
+        self._causes.append(cause)
+        text = f"interlock: {cause} at tick {self.tick} (t = {self.time():.6f} s); HSM off"
+        self.log(text)
+        self.notify(text)
+
+    @property
+    def ramps_started(self) -> int:
+        """How many ramps ports have started (each hybrid trial is one)."""
+        return self._ramp_seq
+
     def interlocks(self) -> list[str]:
         return list(self._causes) if self.get(L.INTERLOCKED) else []
 

@@ -31,6 +31,7 @@ __all__ = [
     "NO_DEFAULT",
     "PROTOCOLS",
     "SCHEMA",
+    "SPECIMEN_TYPES",
     "WAVEFORMS",
     "Key",
     "StationConfigError",
@@ -46,6 +47,7 @@ COMMAND_TYPES = ("none", "ramp", "cyclic", "segments", "profile", "external")
 WAVEFORMS = ("sine", "triangle", "square")
 HSM_STATES = ("off", "low", "high")
 PROTOCOLS = ("genericclient", "shadowsite", "generictcp", "csi")
+SPECIMEN_TYPES = ("calculated", "adapter")
 
 MAX_NAME = 255  # characters in a name (a signal, a channel, a station): one line of a display
 MAX_PATH = 4095  # characters in a path (Linux PATH_MAX less its NUL); 255 per component
@@ -214,6 +216,23 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "damping": Key("matrix", doc="damping matrix"),
         "mass": Key("matrix", doc="mass matrix"),
         "channels": Key("strlist", doc="the control channels of its DOFs, in order"),
+        # an external finite-element specimen (docs/methods/fe-adapter.md)
+        "type": Key("str", default="calculated",
+                    doc='calculated (the station\'s "Specimen" calculation) | adapter (an '
+                    "OpenSees adapter element the station connects to)"),
+        "address": Key("str", doc='adapter: "HOST:PORT" of the adapter element (its ipPort)'),
+        "dofs": Key("intlist", doc="adapter: the specimen DOFs (1-based) it carries, in the "
+                    "adapter element's order (default: all)"),
+        "penalty": Key("num", doc="adapter: the adapter element's -stif, in the stiffness's "
+                       "units (checked at start: 2-3 orders above the specimen stiffness)"),
+        "timeout": Key("num", default=5.0, unit="s",
+                       doc="adapter: the longest wait for one reply before the interlock trips"),
+        "connect_timeout": Key("num", default=10.0, unit="s",
+                               doc="adapter: how long to retry connecting at start"),
+        "displacements": Key("strlist", doc='adapter: the signal sent per carried DOF '
+                             '(default: the "Specimen" calculation\'s length inputs)'),
+        "forces": Key("strlist", doc='adapter: the signal its force is held in per carried '
+                      'DOF (default: the "Specimen" calculation\'s outputs)'),
     },
     "record": {
         "signals": Key("strlist", doc="what --record writes (default: every signal)"),
@@ -422,6 +441,10 @@ class Validator:
                 if len(bad) > 5:
                     self.error(path, f"and {len(bad) - 5} more strings that cannot be names")
                 return not bad
+        elif typ == "intlist":
+            ok = isinstance(v, list) and all(isinstance(x, int) and not isinstance(x, bool)
+                                             for x in v)
+            want = "an array of integers"
         elif typ == "pair":
             ok = isinstance(v, list) and len(v) == 2 and all(is_num(x) for x in v)
             want = "[low, high]"

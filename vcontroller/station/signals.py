@@ -21,6 +21,8 @@ from vcontroller.station.layout import STATION_SIGNALS, VALVE_LIMIT, channel_pre
 from vcontroller.text import did_you_mean
 
 __all__ = [
+    "ADAPTER_PRODUCER",
+    "ADAPTER_REPLACES",
     "ChannelInfo",
     "Signal",
     "SignalCollector",
@@ -29,6 +31,12 @@ __all__ = [
     "dimension_of",
     "resolve_reference",
 ]
+
+
+# An adapter specimen (docs/methods/fe-adapter.md) replaces the calculation of this name, and
+# its force signals are produced by the link, between ticks.
+ADAPTER_REPLACES = "Specimen"
+ADAPTER_PRODUCER = "the specimen adapter"
 
 
 class StationBuildError(Exception):
@@ -226,6 +234,8 @@ class SignalCollector:
                 self.problems.append(f'{self.where(f"{lim.key}.signal")}: no signal "{lim.signal}"'
                                      f"{self.hint(lim.signal)}")
         sp = cfg.specimen
+        if sp.adapter:
+            self.check_adapter_signals()
         for j, name in enumerate(sp.channels):
             if name not in [c.name for c in cfg.channels]:
                 self.problems.append(f'{self.where(f"specimen.channels[{j}]")}: no control '
@@ -324,6 +334,7 @@ class SignalCollector:
             if text is None:
                 self.bags.append(bag)
                 self.problems.append(f"{self.where(f'{c.key}.script')}: {c.script} cannot be read")
+        adapter = self.adapter_unit()  # the calculation an adapter specimen replaces
         # pass 1: what does each script write? (any name allowed)
         writes_by_unit: list[list[str]] = []
         docs_by_unit: list[list] = []
@@ -347,6 +358,8 @@ class SignalCollector:
                                    rate=cfg.system_rate, prefix=unit_prefix(j))
             writes_by_unit.append(list(first.unit.writes) if first.unit else [])
             docs_by_unit.append([d for d in first.pragmas.signals if d.direction == "output"])
+            if j == adapter:
+                self.adapter_signals(c, first.pragmas.signals)
             if first.unit is None:
                 self.bags.append(first.bag)
                 self.problems.append(f"{self.where(f'{c.key}')}: {c.script.name} has errors")
@@ -363,15 +376,16 @@ class SignalCollector:
                 if c.outputs is not None and station_name not in c.outputs:
                     continue  # reported by the compiler in pass 2
                 existed = station_name in self.signals
-                sig = self.add_signal(station_name, f'calculated signal "{c.name}"',
-                                      f"{c.key}.script")
+                producer = (ADAPTER_PRODUCER if j == adapter else
+                            f'calculated signal "{c.name}"')
+                sig = self.add_signal(station_name, producer, f"{c.key}.script")
                 doc = docs.get(w)
                 if not existed and doc is not None and doc.unit:  # the script's @output unit
                     sig.unit = doc.unit
                     sig.dimension = dimension_of(doc.unit)
         # pass 2: compile against the station's signals
         for j, c in enumerate(cfg.calculated):
-            if texts[j] is None:
+            if texts[j] is None or j == adapter:
                 continue
             bind = dict(c.bind)
             script_names: dict[str, str] = {}
@@ -418,6 +432,57 @@ class SignalCollector:
             units.append(UnitInfo(j, c.name, c.key, result, reads, writes,
                                   unit_prefix(j)))
         return units
+
+    def adapter_unit(self) -> int | None:
+        """With ``[specimen] type = "adapter"``, the index of the ``[[calculated]]`` entry
+        named "Specimen": it is compiled once, to learn its signals, and not run; the adapter
+        link (vcontroller.station.adapter) holds its outputs between ticks instead."""
+        sp = self.cfg.specimen
+        if not sp.adapter:
+            return None
+        for j, c in enumerate(self.cfg.calculated):
+            if c.name == ADAPTER_REPLACES:
+                return j
+        if not (sp.displacements and sp.forces):
+            self.problems.append(
+                f'{self.where("specimen.type")}: an adapter specimen replaces the '
+                f'[[calculated]] entry named "{ADAPTER_REPLACES}" (or give '
+                "specimen.displacements and specimen.forces), and this station has none")
+        return None
+
+    def check_adapter_signals(self) -> None:
+        """The adapter's signals exist; its forces are held by the link, not produced."""
+        sp = self.cfg.specimen
+        for what in ("displacements", "forces"):
+            for k, name in enumerate(getattr(sp, what)):
+                sig = self.signals.get(name)
+                if sig is None:
+                    self.problems.append(f'{self.where(f"specimen.{what}[{k}]")}: no signal '
+                                         f'"{name}"{self.hint(name)}')
+                elif what == "forces" and sig.producer not in ("", ADAPTER_PRODUCER):
+                    self.problems.append(f'{self.where(f"specimen.{what}[{k}]")}: "{name}" is '
+                                         f"produced by {sig.producer}; the adapter's force "
+                                         "needs a signal of its own")
+                elif what == "forces":
+                    sig.producer = ADAPTER_PRODUCER
+
+    def adapter_signals(self, c, docs) -> None:
+        """Default specimen.displacements/forces: per carried DOF k, the k-th length input
+        and the k-th output the "Specimen" script declares (``// @input``/``@output``)."""
+        sp = self.cfg.specimen
+        lengths = [c.bind.get(d.name, d.name) for d in docs
+                   if d.direction == "input" and dimension_of(d.unit) == "Length"]
+        outputs = [c.bind.get(d.name, d.name) for d in docs if d.direction == "output"]
+        for what, found in (("displacements", lengths), ("forces", outputs)):
+            if getattr(sp, what):
+                continue
+            if len(found) < max(sp.dofs, default=0) or not all(
+                    isinstance(found[k - 1], str) for k in sp.dofs):
+                self.problems.append(
+                    f"{self.where('specimen.type')}: cannot tell the adapter's {what} from "
+                    f'{c.script.name}\'s declarations; give specimen.{what}')
+                continue
+            setattr(sp, what, [found[k - 1] for k in sp.dofs])
 
     def dependency_order(self) -> list[tuple[str, int]]:
         """Sensors and calculations so that each runs after what it reads (file order when

@@ -24,6 +24,7 @@ from vcontroller.station.schema import (
     HSM_STATES,
     MODE_TYPES,
     PROTOCOLS,
+    SPECIMEN_TYPES,
     WAVEFORMS,
     Validator,
     is_num,
@@ -165,10 +166,28 @@ class SpecimenCfg:
     damping: list[list[float]] | None = None
     mass: list[list[float]] | None = None
     channels: list[str] = field(default_factory=list)
+    # type "adapter": an OpenSees adapter element holds the specimen (docs/methods/fe-adapter.md)
+    type: str = "calculated"
+    host: str = ""
+    port: int = 0
+    dofs: list[int] = field(default_factory=list)  # 1-based, in the adapter element's order
+    penalty: float | None = None
+    timeout: float = 5.0
+    connect_timeout: float = 10.0
+    displacements: list[str] = field(default_factory=list)  # filled in by the build if empty
+    forces: list[str] = field(default_factory=list)
 
     @property
     def ndof(self) -> int:
         return len(self.stiffness) if self.stiffness else len(self.channels)
+
+    @property
+    def adapter(self) -> bool:
+        return self.type == "adapter"
+
+    @property
+    def address(self) -> str:
+        return f"{self.host}:{self.port}"
 
 
 @dataclass(slots=True)
@@ -419,6 +438,9 @@ def build_config(raw: dict, path: Path, text: str, v: Validator) -> StationConfi
         v.error("specimen.channels", f"the {n}x{n} stiffness needs {n} control channels, "
                 f"{len(cfg.specimen.channels)} listed")
 
+    if any(k in sp for k in ("type", "address", "dofs", "penalty", "displacements", "forces")):
+        _adapter_specimen(cfg.specimen, sp, v)
+
     r = raw.get("record", {})
     cfg.record = RecordCfg(r.get("signals"), r.get("decimation", 1))
     if cfg.record.decimation < 1:
@@ -563,6 +585,61 @@ def _model_factor(d: dict, what: str, key: str, v: Validator) -> float:
     v.error(f"{key}.{what}_unit", f'"{unit}" is not a unit of {dims} (units: '
             f'{", ".join(units.units(_MODEL_DIMENSIONS[what][0]))}, ...)')
     return 1.0
+
+
+def _adapter_specimen(spec: SpecimenCfg, sp: dict, v: Validator) -> None:
+    """The [specimen] keys of an adapter specimen (docs/methods/fe-adapter.md), checked."""
+    spec.type = sp.get("type", "calculated")
+    if spec.type not in SPECIMEN_TYPES:
+        v.error("specimen.type", f'unknown specimen type "{spec.type}"; types: '
+                + ", ".join(SPECIMEN_TYPES))
+        return
+    if not spec.adapter:
+        extra = [k for k in ("address", "dofs", "penalty", "displacements", "forces") if k in sp]
+        if extra:
+                v.error(f"specimen.{extra[0]}", 'is for specimen.type = "adapter" only')
+        return
+    n = spec.ndof
+    if n < 1:
+        v.error("specimen.type", "an adapter specimen needs the specimen's DOFs: give "
+                "specimen.stiffness or specimen.channels")
+        return
+    address = sp.get("address")
+    if address is None:
+        v.error("specimen.address", 'an adapter specimen needs address = "HOST:PORT" (the '
+                "adapter element's host and ipPort)")
+    else:
+        host, sep, port = address.rpartition(":")
+        if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+            v.error("specimen.address", f'expected "HOST:PORT" with a port 1-65535, got '
+                    f'"{address}"')
+        else:
+            spec.host, spec.port = host.strip("[]"), int(port)
+    spec.dofs = list(sp.get("dofs", range(1, n + 1)))
+    if not spec.dofs:
+        v.error("specimen.dofs", "an adapter carries at least one DOF")
+    for i, d in enumerate(spec.dofs):
+        if not 1 <= d <= n:
+            v.error(f"specimen.dofs[{i}]", f"a specimen DOF is 1 to {n}, got {d}")
+    if len(set(spec.dofs)) != len(spec.dofs):
+        v.error("specimen.dofs", f"lists a DOF twice: {spec.dofs}")
+    penalty = sp.get("penalty")
+    if penalty is not None:
+        if penalty <= 0:
+            v.error("specimen.penalty", f"must be a positive stiffness, got {penalty:g}")
+        spec.penalty = float(penalty)
+    for k in ("timeout", "connect_timeout"):
+        t = _get(sp, k, getattr(spec, k))
+        if not 0 < t <= 3600:
+            v.error(f"specimen.{k}", f"must be more than 0 s and at most 3600 s, got {t:g}")
+        setattr(spec, k, float(t))
+    for k in ("displacements", "forces"):
+        names = sp.get(k)
+        if names is not None:
+            if len(names) != len(spec.dofs):
+                v.error(f"specimen.{k}", f"needs one signal per carried DOF ({len(spec.dofs)}), "
+                        f"{len(names)} listed")
+            setattr(spec, k, list(names))
 
 
 def _specimen_dofs(sp: dict) -> int | None:
