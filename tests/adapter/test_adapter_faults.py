@@ -1,0 +1,164 @@
+"""An adapter that answers garbage, nothing listening, and the [specimen] keys' checks.
+
+The garbage comes from a scripted adapter server (a socket in a thread of this process,
+speaking the adapter element's side of wire-protocols.md §3 byte for byte); the station is
+the facade in process, its client a Python genericClient (tests/hybrid's GcClient)."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import socket
+import struct
+import subprocess
+import threading
+import time
+
+import pytest
+from adapter_helpers import adapter_sets, free_port
+from hybrid_helpers import IDEAL, PY, REPO, GcClient, recv_exact
+
+from vcontroller.api import Station, StationConfigError
+
+NBYTES = 8 * 256
+
+
+class ScriptedAdapter:
+    """Accepts the station, checks its sizes ID, then per exchange reads ``[3, d]`` and
+    ``[10]`` and answers ``reply(i, d)`` (bytes), or nothing when that returns None."""
+
+    def __init__(self, reply) -> None:
+        self.listener = socket.create_server(("127.0.0.1", 0))
+        self.port = self.listener.getsockname()[1]
+        self.reply = reply
+        self.ids: tuple[int, ...] = ()
+        self.trials: list[float] = []
+        self.conn: socket.socket | None = None
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    def _serve(self) -> None:
+        self.listener.settimeout(30)
+        with contextlib.suppress(OSError):
+            self.conn, _ = self.listener.accept()
+            self.conn.settimeout(30)
+            self.ids = struct.unpack("<11i", recv_exact(self.conn, 44))
+            i = 0
+            while True:
+                trial = struct.unpack("<2d", recv_exact(self.conn, NBYTES)[:16])
+                daq = struct.unpack("<d", recv_exact(self.conn, NBYTES)[:8])
+                assert trial[0] == 3.0 and daq[0] == 10.0
+                self.trials.append(trial[1])
+                out = self.reply(i, trial[1])
+                if out is not None:
+                    self.conn.sendall(out)
+                i += 1
+
+    def close(self) -> None:
+        for s in (self.conn, self.listener):
+            if s is not None:
+                with contextlib.suppress(OSError):
+                    s.close()
+
+
+def good(d: float) -> bytes:
+    return struct.pack("<2d", d, 2.0 * d) + bytes(NBYTES - 16)
+
+
+def _station(adapter: ScriptedAdapter, log: list[str], *extra: str) -> Station:
+    return Station.from_file(IDEAL, adapter_sets(adapter.port, "specimen.timeout=2.0", *extra),
+                             log=log.append)
+
+
+@pytest.mark.parametrize(("bad", "why"), [
+    (struct.pack("<2d", 0.5, math.nan) + bytes(NBYTES - 16), "is not all finite"),
+    (good(0.5) + b"\0" * 8, "bytes more than one 2048-byte reply"),
+])
+def test_garbage_reply_mid_run_interlocks_and_the_client_gets_no_force(bad, why):
+    adapter = ScriptedAdapter(lambda i, d: good(d) if i < 3 else bad)
+    log: list[str] = []
+    try:
+        st = _station(adapter, log)
+        with st.serve(port=0) as server:
+            assert adapter.ids == (1, 0, 0, 0, 0, 1, 0, 0, 1, 0, 256)  # ECSimFEAdapter's
+            gc = GcClient(server.port, 1, timeout=3.0)
+            assert gc.force([0.25]) == [0.5]  # the adapter's force, not the K d of the file
+            assert gc.force([0.5]) == [1.0]
+            gc.trial([0.75])
+            gc.sock.sendall(gc.msg(10.0))
+            with pytest.raises(TimeoutError):  # interlocked: no reply at all
+                recv_exact(gc.sock, 8 * gc.ds)
+            gc.close()
+            trip = [ln for ln in log if ln.startswith("interlock: specimen adapter")]
+            assert len(trip) == 1 and why in trip[0], log
+            assert adapter.trials == [0.0, 0.25, 0.5, 0.75]  # the start, then one per trial
+            assert math.isnan(st.value("DOF 1 Force"))  # INVALID, not a stale force
+            # a reset does not bring a dead link back: the next model step trips again
+            assert st.reset() == []
+            st.set_program_state("run")
+            st.ramp({"DOF 1": 0.1}, 0.0)
+            deadline = time.monotonic() + 10
+            while not st.interlocks and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert "the link is down" in st.interlocks[0]
+        assert server.exit_status == 3
+    finally:
+        adapter.close()
+
+
+def test_garbage_at_the_first_exchange_is_a_start_up_error():
+    adapter = ScriptedAdapter(lambda i, d: struct.pack("<d", math.inf) * 256)
+    log: list[str] = []
+    try:
+        st = _station(adapter, log)
+        with pytest.raises(StationConfigError, match=r"cannot open the ports: specimen adapter "
+                           r"127\.0\.0\.1:\d+: garbage reply: .* is not all finite \(at the "
+                           r"first exchange\)"):
+            st.serve(port=0)
+    finally:
+        adapter.close()
+
+
+def test_nothing_listening_is_a_clear_message_and_exit_status_1():
+    port = free_port()
+    cmd = [PY, "-m", "vcontroller", "run", str(IDEAL), "--clock", "fast", "--port", "0", "-q"]
+    for s in adapter_sets(port, "specimen.connect_timeout=0.5"):
+        cmd += ["--set", s]
+    done = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=60,
+                          stdin=subprocess.DEVNULL)
+    assert done.returncode == 1, done.stderr
+    assert (f"vcontroller run: cannot open the ports: specimen adapter 127.0.0.1:{port}: "
+            "nothing listens there after 0.5 s") in done.stderr
+    assert "start the slave model (its element adapter) first" in done.stderr
+
+
+@pytest.mark.parametrize(("sets", "message"), [
+    (['specimen.type="adaptor"'],
+     'specimen.type: unknown specimen type "adaptor"; types: calculated, adapter'),
+    (['specimen.type="adapter"'], 'specimen.address: an adapter specimen needs address'),
+    (['specimen.type="adapter"', 'specimen.address="127.0.0.1"'],
+     'specimen.address: expected "HOST:PORT" with a port 1-65535, got "127.0.0.1"'),
+    (['specimen.type="adapter"', 'specimen.address="h:1"', "specimen.dofs=[2]"],
+     "specimen.dofs[0]: a specimen DOF is 1 to 1, got 2"),
+    (['specimen.type="adapter"', 'specimen.address="h:1"', "specimen.penalty=-5"],
+     "specimen.penalty: must be a positive stiffness, got -5"),
+    (['specimen.type="adapter"', 'specimen.address="h:1"', "specimen.timeout=0"],
+     "specimen.timeout: must be more than 0 s"),
+    (['specimen.type="adapter"', 'specimen.address="h:1"', 'specimen.forces=["a", "b"]'],
+     "specimen.forces: needs one signal per carried DOF (1), 2 listed"),
+    (['specimen.address="h:1"'], 'specimen.address: is for specimen.type = "adapter" only'),
+    (['specimen.type="adapter"', 'specimen.adress="h:1"'],
+     "unknown key 'adress' (did you mean 'address'?)"),
+])
+def test_specimen_keys_are_checked_with_their_names(sets, message):
+    with pytest.raises(StationConfigError) as err:
+        Station.from_file(IDEAL, sets)
+    assert message in str(err.value)
+
+
+def test_adapter_forces_must_be_a_signal_of_their_own():
+    from vcontroller.api import StationBuildError
+
+    with pytest.raises(StationBuildError, match='specimen.forces\\[0\\]: "DOF 1 Command" is '
+                       "produced by control channel"):
+        Station.from_file(IDEAL, adapter_sets(1, 'specimen.forces=["DOF 1 Command"]'))
