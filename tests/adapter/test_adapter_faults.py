@@ -159,6 +159,6 @@ def test_specimen_keys_are_checked_with_their_names(sets, message):
 def test_adapter_forces_must_be_a_signal_of_their_own():
     from vcontroller.api import StationBuildError
 
-    with pytest.raises(StationBuildError, match='specimen.forces\\[0\\]: "DOF 1 Command" is '
-                       "produced by control channel"):
+    with pytest.raises(StationBuildError, match=r'specimen.forces\[0\]: "DOF 1 Command" is '
+                       r"produced by control channel"):
         Station.from_file(IDEAL, adapter_sets(1, 'specimen.forces=["DOF 1 Command"]'))
