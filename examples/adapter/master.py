@@ -7,8 +7,8 @@ A one-storey model (mass ``--mass`` on node 2, a sine ground motion) whose store
 (examples/adapter/slave.py), so each trial displacement goes on to the slave's model and its
 resisting force comes back.  Explicit integration (NewmarkExplicit, gamma 0.5, Linear: one
 trial per step), as real-time co-simulation needs (docs/methods/fe-adapter.md).
-``--reference K`` replaces the genericClient by a zeroLength Elastic spring of stiffness K:
-the same structure analysed as one model.
+``--reference K`` replaces the genericClient by a zeroLength Elastic spring of stiffness K
+(with ``--steel01 FY B`` a Steel01 one): the same structure analysed as one model.
 
 Units mm, kN, s (stations/ideal.toml).  Each step appends one JSON line
 ``{"step", "time", "disp", "force"}`` to ``--out`` (flushed), so a run that a failing slave
@@ -16,6 +16,7 @@ stops keeps what it received.
 
     python examples/adapter/master.py --port 8090 --out master.jsonl
     python examples/adapter/master.py --reference 1.0 --out reference.jsonl
+    python examples/adapter/master.py --reference 1.0 --steel01 2.0 0.05 --out steel.jsonl
 
 Run it in its own process (openseespy holds the GIL while it waits for the station), and
 with a timeout: a genericClient waits forever for a reply the station does not send.
@@ -51,6 +52,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--port", type=int, help="the station's genericclient port")
     p.add_argument("--reference", type=float, metavar="K",
                    help="one model: a zeroLength Elastic spring of stiffness K instead")
+    p.add_argument("--steel01", type=float, nargs=2, metavar=("FY", "B"),
+                   help="with --reference: the spring is Steel01 (initial stiffness K, yield "
+                   "force FY, hardening ratio B), as examples/adapter/slave.py --steel01")
     p.add_argument("--mass", type=float, default=0.01, help="kN s^2/mm (0.01: 10 rad/s at "
                    "1 kN/mm)")
     p.add_argument("--accel", type=float, default=1000.0, help="ground acceleration "
@@ -71,7 +75,10 @@ def main(argv: list[str] | None = None) -> int:
     ops.fix(1, 1)
     ops.mass(2, args.mass)
     if args.reference is not None:
-        ops.uniaxialMaterial("Elastic", 1, args.reference)
+        if args.steel01:
+            ops.uniaxialMaterial("Steel01", 1, args.steel01[0], args.reference, args.steel01[1])
+        else:
+            ops.uniaxialMaterial("Elastic", 1, args.reference)
         ops.element("zeroLength", 1, 1, 2, "-mat", 1, "-dir", 1)
     else:
         wait_for_station(args.port, 10.0)

@@ -30,9 +30,10 @@ def _max_diff(a: list[dict], b: list[dict], key: str) -> float:
     return max(abs(x[key] - y[key]) for x, y in zip(a, b, strict=True))
 
 
-def test_master_matches_one_model_within_the_penalty_error(tmp_path):
+def cosimulation(tmp_path, *slave_args: str) -> tuple[list[dict], str]:
+    """Slave, station (--until-done), master to the end; the master's steps, station log."""
     slave_port = free_port()
-    slave = start_slave(slave_port, "--stiffness", str(K), "--penalty", str(KB))
+    slave = start_slave(slave_port, "--stiffness", str(K), "--penalty", str(KB), *slave_args)
     with start_station(slave_port, "--until-done",
                        sets=(f"specimen.penalty={KB}",)) as station:
         master = start_master(station.port, tmp_path / "master.jsonl", "--steps", str(STEPS))
@@ -44,6 +45,11 @@ def test_master_matches_one_model_within_the_penalty_error(tmp_path):
     assert "successfully completed" in sout
     got = read_lines(tmp_path / "master.jsonl")
     assert len(got) == STEPS
+    return got, station.log()
+
+
+def test_master_matches_one_model_within_the_penalty_error(tmp_path):
+    got, log = cosimulation(tmp_path)
     one = run_reference(tmp_path / "one.jsonl", "--reference", str(K), "--steps", str(STEPS))
     peak = max(abs(r["disp"]) for r in one)
     assert peak > 1.0  # a response worth comparing (mm)
@@ -60,7 +66,25 @@ def test_master_matches_one_model_within_the_penalty_error(tmp_path):
                         str(STEPS))
     assert _max_diff(got, eff, "disp") <= 1e-9 * peak
     assert _max_diff(got, eff, "force") <= 1e-9 * K * peak
-    assert "penalty 1000 = 1e+03 x the specimen stiffness 1" in station.log()
+    assert "penalty 1000 = 1e+03 x the specimen stiffness 1" in log
+
+
+def test_nonlinear_slave_matches_one_model_within_the_penalty_error(tmp_path):
+    """A Steel01 spring (yield force 2 kN, 5 % hardening) driven far past yield."""
+    steel = ("--steel01", "2.0", "0.05")
+    got, _ = cosimulation(tmp_path, *steel)
+    one = run_reference(tmp_path / "one.jsonl", "--reference", str(K), *steel, "--steps",
+                        str(STEPS))
+    peak = max(abs(r["disp"]) for r in one)
+    fmax = max(abs(r["force"]) for r in one)
+    assert fmax < 0.2 * K * peak  # it yielded: the force is far below K times the peak
+    # The adapter's node stops short of each command by the force over the penalty, at most
+    # fmax / KB; a spring no stiffer than K turns that into at most K fmax / KB of force,
+    # and the response drifts from it as the elastic case's does (omega t / 2).
+    omega, t_end = math.sqrt(K / MASS), STEPS * 0.01
+    bound = fmax / KB * (1.0 + omega * t_end / 2.0)
+    assert _max_diff(got, one, "disp") <= bound
+    assert _max_diff(got, one, "force") <= K * bound
 
 
 def _wait_steps(path, count: int, proc, timeout: float = 30.0) -> int:
