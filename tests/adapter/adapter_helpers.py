@@ -36,8 +36,9 @@ def adapter_sets(port: int, *extra: str) -> list[str]:
     return ['specimen.type="adapter"', f'specimen.address="127.0.0.1:{port}"', *extra]
 
 
-def start_station(port: int, *args: str, sets: tuple[str, ...] = ()) -> Station:
-    return Station(IDEAL, *args, sets=adapter_sets(port, *sets))
+def start_station(port: int, *args: str, sets: tuple[str, ...] = (),
+                  clock: str = "fast") -> Station:
+    return Station(IDEAL, *args, sets=adapter_sets(port, *sets), clock=clock)
 
 
 def start_master(port: int, out: Path, *args: str) -> subprocess.Popen:

@@ -30,12 +30,12 @@ def _max_diff(a: list[dict], b: list[dict], key: str) -> float:
     return max(abs(x[key] - y[key]) for x, y in zip(a, b, strict=True))
 
 
-def cosimulation(tmp_path, *slave_args: str) -> tuple[list[dict], str]:
+def cosimulation(tmp_path, *slave_args: str, clock: str = "fast") -> tuple[list[dict], str]:
     """Slave, station (--until-done), master to the end; the master's steps, station log."""
     slave_port = free_port()
     slave = start_slave(slave_port, "--stiffness", str(K), "--penalty", str(KB), *slave_args)
-    with start_station(slave_port, "--until-done",
-                       sets=(f"specimen.penalty={KB}",)) as station:
+    with start_station(slave_port, "--until-done", sets=(f"specimen.penalty={KB}",),
+                       clock=clock) as station:
         master = start_master(station.port, tmp_path / "master.jsonl", "--steps", str(STEPS))
         rc, out = finish(master)
         assert rc == 0, out + station.describe()
@@ -85,6 +85,16 @@ def test_nonlinear_slave_matches_one_model_within_the_penalty_error(tmp_path):
     bound = fmax / KB * (1.0 + omega * t_end / 2.0)
     assert _max_diff(got, one, "disp") <= bound
     assert _max_diff(got, one, "force") <= K * bound
+
+
+def test_real_time_clock_cosimulation_runs_to_the_end(tmp_path):
+    """With --clock realtime the link runs from the ports' service between ticks; every force
+    the master gets is the slave's K_EFF u (tests/adapter/test_adapter_faults.py checks, trial
+    by trial, that none is a trial old)."""
+    got, log = cosimulation(tmp_path, clock="realtime")
+    assert "interlock" not in log
+    _no_wrong_forces(got)
+    assert sum(1 for r in got if r["disp"] != 0.0) > STEPS // 2
 
 
 def _wait_steps(path, count: int, proc, timeout: float = 30.0) -> int:

@@ -70,6 +70,22 @@ def _station(adapter: ScriptedAdapter, log: list[str], *extra: str) -> Station:
                              log=log.append)
 
 
+@pytest.mark.parametrize("clock", ["fast", "realtime"])
+def test_each_reply_carries_the_force_of_its_own_trial(clock):
+    adapter = ScriptedAdapter(lambda i, d: good(d))  # force = 2 d, unlike the file's K = 1
+    try:
+        st = _station(adapter, [])
+        with st.serve(port=0, clock=clock) as server:
+            gc = GcClient(server.port, 1, timeout=10.0)
+            for d in (0.25, -0.5, 0.75, 0.125, 1.0):
+                assert gc.force([d]) == [2.0 * d]
+            gc.die()
+            gc.close()
+        assert adapter.trials == [0.0, 0.25, -0.5, 0.75, 0.125, 1.0]
+    finally:
+        adapter.close()
+
+
 @pytest.mark.parametrize(("bad", "why"), [
     (struct.pack("<2d", 0.5, math.nan) + bytes(NBYTES - 16), "is not all finite"),
     (good(0.5) + b"\0" * 8, "bytes more than one 2048-byte reply"),
