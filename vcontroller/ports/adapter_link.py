@@ -129,8 +129,8 @@ class AdapterLink:
             self._close_socket()
             raise AdapterError(f"{exc} (at the first exchange)") from None
         self._write(forces)
-        k = max((abs(sp.stiffness[d - 1][d - 1]) for d in sp.dofs), default=0.0) \
-            if sp.stiffness else 0.0
+        k = max((abs(sp.stiffness[d - 1][d - 1]) for d in sp.dofs), default=0.0) if (
+            sp.stiffness) else 0.0
         self.log(f"{self.label}: connected, {n} DOF{'s' if n != 1 else ''} ("
                  + ", ".join(sp.forces) + f"); one exchange per model step, timeout "
                  f"{sp.timeout:g} s; " + penalty_advice(sp.penalty, k))
@@ -155,6 +155,9 @@ class AdapterLink:
             forces = self.exchange(self.read_disp())
         except AdapterError as exc:
             self.fail(str(exc))
+            return
+        except Exception as exc:  # a bug here must not take the station down
+            self.fail(f"{self.label}: internal error in the exchange: {exc!r}")
             return
         self._write(forces)
 
