@@ -178,3 +178,20 @@ def test_adapter_forces_must_be_a_signal_of_their_own():
     with pytest.raises(StationBuildError, match=r'specimen.forces\[0\]: "DOF 1 Command" is '
                        r"produced by control channel"):
         Station.from_file(IDEAL, adapter_sets(1, 'specimen.forces=["DOF 1 Command"]'))
+
+
+@pytest.mark.parametrize(("station", "sets", "disps", "forces"), [
+    (IDEAL, ["specimen.stiffness=[[1.0, 0.0], [0.0, 2.0]]"],
+     ["DOF 1 Displacement", "DOF 2 Displacement"], ["DOF 1 Force", "DOF 2 Force"]),
+    (IDEAL, ["specimen.stiffness=[[1.0, 0.0], [0.0, 2.0]]", "specimen.dofs=[2]"],
+     ["DOF 2 Displacement"], ["DOF 2 Force"]),
+    (REPO / "stations" / "uniaxial.toml", [], ["Actuator Displacement"], ["Specimen Force"]),
+])
+def test_the_specimen_calculations_signals_are_the_adapters(station, sets, disps, forces):
+    """The "Specimen" calculation is not run; its length inputs and outputs, in the order its
+    script declares them, are what the adapter is sent and holds (docs/methods/fe-adapter.md)."""
+    st = Station.from_file(station, adapter_sets(1, *sets))
+    sp = st.runtime.cfg.specimen
+    assert (sp.displacements, sp.forces) == (disps, forces)
+    assert "Specimen" not in [u.name for u in st.runtime.program.units]
+    assert st.runtime.program.signals[forces[0]].producer == "the specimen adapter"
