@@ -195,3 +195,14 @@ def test_the_specimen_calculations_signals_are_the_adapters(station, sets, disps
     assert (sp.displacements, sp.forces) == (disps, forces)
     assert "Specimen" not in [u.name for u in st.runtime.program.units]
     assert st.runtime.program.signals[forces[0]].producer == "the specimen adapter"
+
+
+def test_penalty_advice_warns_outside_two_to_eight_orders():
+    from vcontroller.ports.adapter_link import penalty_advice
+
+    assert "WARNING: below 2 orders" in penalty_advice(10.0, 1.0)
+    assert "falls short of each displacement by 0.0909" in penalty_advice(10.0, 1.0)
+    assert "WARNING" not in penalty_advice(1e3, 1.0)
+    assert "WARNING: above 8 orders of magnitude, kb x (ctrl - db) keeps only about 6 digits" \
+        in penalty_advice(1e10, 1.0)
+    assert "cannot be checked" in penalty_advice(None, 1.0)
