@@ -52,3 +52,39 @@ def without_timing(text: str) -> list[list[str]]:
     table = list(csv.reader(text.splitlines()))
     drop = {table[0].index("wall_s"), table[0].index("cpu_s")}
     return [[c for i, c in enumerate(r) if i not in drop] for r in table]
+
+
+def section(doc: Path, heading: str) -> tuple[str, str]:
+    """A page split at a ``## heading``: the text before it and the section itself."""
+    text = doc.read_text()
+    at = text.index(f"\n## {heading}\n")
+    end = text.find("\n## ", at + 1)
+    return text[:at] + (text[end:] if end >= 0 else ""), text[at:end if end >= 0 else None]
+
+
+def blocks_in(text: str, lang: str) -> list[str]:
+    """The bodies of a text's fenced blocks of one language, in order."""
+    import re
+
+    found = re.findall(r"^```(\w+)\n(.*?)^```$", text, flags=re.S | re.M)
+    return [body for kind, body in found if kind == lang]
+
+
+def start(argv: list[str] | str, cwd: Path, log: Path) -> subprocess.Popen:
+    """A long-running process (a list, or a bash line with the venv first on PATH) in a
+    session of its own, its output to ``log``; end it with ``kill_group``."""
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}"
+           f"{os.environ.get('PATH', '')}"}
+    if isinstance(argv, str):
+        argv = ["bash", "-c", f"exec {argv}"]
+    with open(log, "ab") as out:
+        return subprocess.Popen(argv, cwd=cwd, env=env, stdout=out, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, start_new_session=True)
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]

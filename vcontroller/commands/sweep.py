@@ -3,7 +3,8 @@
 A what-if study: one rehearsal (docs/rehearsal.md) per case of a grid or a Latin hypercube
 of station and model-file values, in parallel worker processes, written case by case to
 DIR/results.csv so an interrupted sweep continues with the same command
-(vcontroller/hybrid/sweep.py; docs/sweeps.md).
+(vcontroller/hybrid/sweep.py; docs/sweeps.md); ``--dask ADDRESS`` runs the cases on a Dask
+cluster's workers instead (hybrid/sweep_dask.py).
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ station, or model.KEY for a model-file key (model.excitation.scale).
 exit status:
   0  every case ran (a failed case is a row with its error in `status`, not an exit status)
   1  bad input: a SPEC, an unknown key or bad value (checked on the first case before any
-     case runs), the station or model file, or DIR holding another sweep
+     case runs), the station or model file, DIR holding another sweep, or no Dask
+     scheduler at --dask ADDRESS
   130  interrupted (Ctrl-C): run the same command again to continue
 See docs/sweeps.md.
 """
@@ -51,6 +53,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "(default 0)")
     p.add_argument("--jobs", type=int, default=None, metavar="N",
                    help="worker processes (default: every core)")
+    p.add_argument("--dask", metavar="ADDRESS",
+                   help="run the cases on the workers of a Dask scheduler "
+                   "(tcp://HOST:8786; needs the dask extra) instead of local processes")
     p.add_argument("--timeout", type=float, default=None, metavar="S",
                    help="a case running longer than S seconds is ended (status 'timeout')")
     p.add_argument("--boundary", metavar="KEY=LO:HI",
@@ -86,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     except (SpecError, SweepError) as exc:
         return fail(str(exc))
     try:
-        rows = run_sweep(study, args.out, jobs=args.jobs, timeout=args.timeout)
+        rows = run_sweep(study, args.out, jobs=args.jobs, timeout=args.timeout, dask=args.dask)
     except SweepError as exc:
         return fail(str(exc))
     except OSError as exc:
@@ -104,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _boundary(args: argparse.Namespace, study) -> int:
     """--boundary: a search per combination of the --vary keys; boundary.csv, one line each."""
-    from vcontroller.hybrid.sweep import validate
+    from vcontroller.hybrid.sweep import SweepError, validate
     from vcontroller.hybrid.sweep_boundary import find_boundaries, parse_boundary
 
     b = parse_boundary(args.boundary, args.tol)
@@ -118,7 +123,11 @@ def _boundary(args: argparse.Namespace, study) -> int:
         sys.stdout.flush()
 
     try:
-        find_boundaries(study, b, args.out, jobs=args.jobs, timeout=args.timeout, log=say)
+        find_boundaries(study, b, args.out, jobs=args.jobs, timeout=args.timeout, log=say,
+                        dask=args.dask)
+    except SweepError as exc:
+        sys.stderr.write(f"vcontroller sweep: {exc}\n")
+        return EXIT_ERROR
     except OSError as exc:
         sys.stderr.write(f"vcontroller sweep: cannot write {exc.filename or args.out}: "
                          f"{exc.strerror}\n")

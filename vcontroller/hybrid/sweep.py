@@ -1,13 +1,14 @@
 """What-if sweeps: many rehearsals of one station and model, in parallel (docs/sweeps.md).
 
 Each case is a full in-process rehearsal (hybrid/rehearsal.py) in the fast clock with the
-case's values as ``--set`` overrides of the station and the model file, run in a worker
-process of a ``ProcessPoolExecutor`` (forkserver, else spawn: no state shared with this
-process).  A finished case is appended to ``results.csv`` at once, one complete line in one
-``os.write`` and fsynced, so an interrupted sweep continues with the same command: the cases
-already written are not run again and a partial last line is dropped.  Every case's station
-seed is fixed by its index and ``--seed``, so the final (sorted) ``results.csv`` is the one
-an uninterrupted sweep writes, its timing columns ``wall_s``/``cpu_s`` aside.
+case's values as ``--set`` overrides of the station and the model file, run by a worker
+(hybrid/sweep_workers.py): a local process (forkserver, else spawn: no state shared with
+this process) or, with ``--dask``, a worker of a Dask cluster.  A finished case is appended
+to ``results.csv`` at once, one complete line in one ``os.write`` and fsynced, so an
+interrupted sweep continues with the same command: the cases already written are not run
+again and a partial last line is dropped.  Every case's station seed is fixed by its index
+and ``--seed``, so the final (sorted) ``results.csv`` is the one an uninterrupted sweep
+writes, its timing columns ``wall_s``/``cpu_s`` aside, wherever its cases ran.
 """
 
 from __future__ import annotations
@@ -18,12 +19,9 @@ import io
 import json
 import math
 import os
-import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -39,7 +37,7 @@ from vcontroller.hybrid.sweep_spec import (
 from vcontroller.text import toml_value
 
 __all__ = ["METRICS", "Study", "SweepError", "case_seed", "envelope_growth", "flatten_summary",
-           "load_study", "row_unstable",
+           "load_study", "one_line", "row_unstable",
            "run_case", "run_sweep", "write_plots"]
 
 # results.csv's metric columns: the scalar entries of the rehearsal's summary
@@ -50,7 +48,6 @@ METRICS = ("stable", "onset_s", "instability", "J1", "J2", "J3", "J4", "J5", "J6
            "limit_trips", "late_ticks", "steps", "steps_done", "stopped_by", "exit_status",
            "growth_per_s", "wall_s", "cpu_s")
 TIMING = ("wall_s", "cpu_s")  # the only columns that differ between two runs
-ATTEMPTS = 3  # a case whose worker dies this many times is recorded as such
 
 
 class SweepError(ValueError):
@@ -156,24 +153,6 @@ def validate(study: Study, task: tuple | None = None,
 
 
 # ------------------------------------------------------------------ the worker's side
-_STARTS: Any = None  # the queue a worker tells the sweep which case it started, and when
-# what every case needs: imported once per worker (scipy.signal alone takes seconds)
-_PRELOAD = ("vcontroller.hybrid.sweep", "vcontroller.api", "vcontroller.hybrid.rehearsal",
-            "vcontroller.hybrid.reference", "vcontroller.hybrid.metrics", "scipy.linalg",
-            "scipy.signal")
-_GENERATION = 0  # which pool the worker belongs to (a replaced pool's news is stale)
-
-
-def _init_worker(starts: Any, generation: int) -> None:
-    global _STARTS, _GENERATION
-    _STARTS, _GENERATION = starts, generation
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the sweep's to handle
-    import importlib
-
-    for name in _PRELOAD:  # a worker's start-up, not its first case's time
-        importlib.import_module(name)
-
-
 def flatten_summary(summary: dict) -> dict[str, Any]:
     """The summary's scalar metrics under METRICS' names."""
     out = {k: summary.get(k) for k in METRICS}
@@ -203,7 +182,7 @@ def envelope_growth(t: Any, x: Any) -> float | None:
     return math.log(b / a) / span if b > 0 and span > 0 else None
 
 
-def _one_line(text: str) -> str:
+def one_line(text: str) -> str:
     return " ".join(text.split())[:500]
 
 
@@ -213,8 +192,6 @@ def run_case(task: tuple) -> dict[str, Any]:
     Any exception becomes the case's status; ``timings`` says where the time went.
     """
     case, station_path, st_sets, model_path, mo_sets, seed = task
-    if _STARTS is not None:
-        _STARTS.put((_GENERATION, case, os.getpid(), time.monotonic()))
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
     try:
@@ -241,7 +218,7 @@ def run_case(task: tuple) -> dict[str, Any]:
         row["status"] = "ok"
     except Exception as exc:  # a failed case never stops the sweep: its status says why
         row = {k: None for k in METRICS}
-        row["status"] = _one_line(f"error: {type(exc).__name__}: {exc}")
+        row["status"] = one_line(f"error: {type(exc).__name__}: {exc}")
     row["case"] = case
     row["timings"] = timings
     return row
@@ -368,74 +345,14 @@ class _Progress:
             self.bar.stop()
 
 
-# ------------------------------------------------------------------ the pool
-def _context():
-    import multiprocessing
-
-    try:
-        ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(list(_PRELOAD))
-        return ctx
-    except ValueError:
-        return multiprocessing.get_context("spawn")
-
-
-class _Pool:
-    """A process pool whose hanging case can be killed: the pool is then replaced and the
-    cases that were in flight on the others are run again (they are deterministic)."""
-
-    def __init__(self, jobs: int) -> None:
-        self.jobs = jobs
-        self.ctx = _context()
-        self.starts = self.ctx.Queue()
-        self.executor: ProcessPoolExecutor | None = None
-        self.running: dict[int, tuple[int, float]] = {}  # case -> (pid, start)
-        self.generation = 0
-
-    def open(self) -> ProcessPoolExecutor:
-        self.generation += 1
-        self.executor = ProcessPoolExecutor(self.jobs, mp_context=self.ctx,
-                                            initializer=_init_worker,
-                                            initargs=(self.starts, self.generation))
-        self.running.clear()
-        return self.executor
-
-    def drain(self) -> None:
-        import queue
-
-        while True:
-            try:
-                generation, case, pid, start = self.starts.get_nowait()
-            except queue.Empty:
-                return
-            if generation == self.generation:
-                self.running[case] = (pid, start)
-
-    def kill(self) -> None:
-        """End every worker now (a hang, Ctrl-C)."""
-        ex = self.executor
-        if ex is None:
-            return
-        procs = list(getattr(ex, "_processes", {}).values())
-        for p in procs:
-            if p.is_alive():
-                p.kill()
-        ex.shutdown(wait=True, cancel_futures=True)
-        self.executor = None
-
-    def close(self) -> None:
-        if self.executor is not None:
-            self.executor.shutdown(wait=True, cancel_futures=True)
-            self.executor = None
-
-
 def run_sweep(study: Study, out_dir: str | Path, *, jobs: int | None = None,
               timeout: float | None = None, stream: Any = None,
-              on_row: Callable[[dict], None] | None = None) -> list[dict[str, str]]:
-    """Run every case not yet in ``out_dir/results.csv``; returns the sorted rows."""
+              on_row: Callable[[dict], None] | None = None,
+              dask: str | None = None) -> list[dict[str, str]]:
+    """Run every case not yet in ``out_dir/results.csv`` (on the Dask scheduler at ``dask``,
+    else in ``jobs`` local processes); returns the sorted rows."""
     stream = stream if stream is not None else sys.stderr
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     results, definition = out / "results.csv", out / "sweep.json"
     header = _csv_line(study.columns)
     if definition.exists():
@@ -443,86 +360,48 @@ def run_sweep(study: Study, out_dir: str | Path, *, jobs: int | None = None,
     elif results.exists() and results.stat().st_size:
         raise SweepError(f"{results} exists without sweep.json: not a sweep of this command; "
                          "use another --out")
-    else:
-        tmp = definition.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(study.definition(), indent=1) + "\n", encoding="utf-8")
-        os.replace(tmp, definition)
     done = _read_done(results, header) if results.exists() else {}
     todo = [c for c in range(len(study.cases)) if c not in done]
-    fd = os.open(results, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    workers = None
+    if todo:  # first: a scheduler that does not answer leaves nothing written
+        from vcontroller.hybrid.sweep_workers import open_workers
+
+        workers = open_workers(study, study.task(todo[0]),
+                               min(jobs or os.cpu_count() or 1, len(todo)), timeout, dask,
+                               stream)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        if not definition.exists():
+            tmp = definition.with_suffix(".json.tmp")
+            tmp.write_text(json.dumps(study.definition(), indent=1) + "\n", encoding="utf-8")
+            os.replace(tmp, definition)
+        fd = os.open(results, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    except BaseException:
+        if workers is not None:
+            workers.kill()
+        raise
     try:
         if os.fstat(fd).st_size == 0:
             _append(fd, header)
-        if todo:
-            _run_cases(study, todo, fd, jobs or os.cpu_count() or 1, timeout,
+        if workers is not None:
+            _run_cases(study, todo, fd, workers,
                        _Progress(len(study.cases), len(done), stream), on_row)
     finally:
         os.close(fd)
     return _sort_results(results, header)
 
 
-def _run_cases(study: Study, todo: list[int], fd: int, jobs: int, timeout: float | None,
-               progress: _Progress, on_row: Callable[[dict], None] | None) -> None:
-    pool = _Pool(min(jobs, len(todo)))
-    attempts = dict.fromkeys(todo, 0)
-    queue_ = list(todo)
+def _run_cases(study: Study, todo: list[int], fd: int, workers: Any, progress: _Progress,
+               on_row: Callable[[dict], None] | None) -> None:
     try:
-        while queue_:
-            ex = pool.open()
-            futures: dict[Future, int] = {ex.submit(run_case, study.task(c)): c for c in queue_}
-            queue_ = []
-            broken = False
-            while futures:
-                finished, _ = wait(futures, timeout=0.1, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    case = futures.pop(fut)
-                    try:
-                        row = fut.result()
-                    except BrokenProcessPool:
-                        broken = True
-                        queue_.append(case)
-                        continue
-                    except Exception as exc:  # e.g. a result that cannot be pickled
-                        row = {"case": case,
-                               "status": _one_line(f"error: {type(exc).__name__}: {exc}")}
-                    _record(study, fd, row, progress, on_row)
-                    pool.running.pop(case, None)
-                if broken:
-                    break
-                pool.drain()
-                if timeout is not None:
-                    now = time.monotonic()
-                    late = [c for c, (_, t) in pool.running.items()
-                            if now - t > timeout and c in futures.values()]
-                    if late:
-                        pool.kill()  # the pool is replaced; the others run again
-                        for case in futures.values():
-                            if case in late:
-                                _record(study, fd, {"case": case, "status":
-                                                    f"timeout after {timeout:g} s"},
-                                        progress, on_row)
-                            else:
-                                queue_.append(case)
-                        futures = {}
-            if broken:  # a worker died on its own: rerun what was lost, a few times
-                pool.drain()
-                started = set(pool.running)
-                pool.kill()
-                queue_ += [c for c in futures.values()]
-                retry = []
-                for case in sorted(set(queue_)):
-                    attempts[case] += case in started
-                    if attempts[case] >= ATTEMPTS:
-                        _record(study, fd, {"case": case, "status":
-                                            "error: its worker process died"},
-                                progress, on_row)
-                    else:
-                        retry.append(case)
-                queue_ = retry
-            queue_.sort()
-        pool.close()
-    except BaseException:  # Ctrl-C or an error of the sweep's own: no worker left behind
-        pool.kill()
+        for case in todo:
+            workers.submit(case, study.task(case))
+        while workers.pending:
+            for _, row in workers.results(0.1):
+                _record(study, fd, row, progress, on_row)
+        workers.close()
+    except BaseException:  # Ctrl-C or an error of the sweep's own: no case left running
+        workers.kill()
         raise
     finally:
         progress.close()

@@ -5,8 +5,9 @@ unstable, by rehearsals: the two ends of [LO, HI] must disagree (the bracket), t
 until the bracket is narrower than ``tol`` times its middle.  A trial counts as unstable when
 the verdict says so or when its commands' envelope grows (``growth_per_s`` > 0,
 hybrid/sweep.py): near the boundary the response grows too slowly for the growth watch.
-The combinations' searches run side by side in the sweep's worker processes; every trial of
-one combination has the same station seed.
+The combinations' searches run side by side on the sweep's workers (local processes or a
+Dask cluster, hybrid/sweep_workers.py); every trial of one combination has the same station
+seed.
 """
 
 from __future__ import annotations
@@ -16,14 +17,12 @@ import io
 import math
 import os
 import re
-import time
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from vcontroller.hybrid.sweep import Study, _cell, _Pool, run_case
+from vcontroller.hybrid.sweep import Study, _cell
 from vcontroller.hybrid.sweep_spec import SpecError, split_key_value
 
 __all__ = ["Boundary", "Search", "find_boundaries", "parse_boundary", "unstable"]
@@ -119,50 +118,43 @@ class Search:
 
 def find_boundaries(study: Study, b: Boundary, out_dir: str | Path, *, jobs: int | None = None,
                     timeout: float | None = None,
-                    log: Callable[[str], None] | None = None) -> list[Search]:
-    """Every combination's search; writes ``out_dir/boundary.csv``."""
+                    log: Callable[[str], None] | None = None,
+                    dask: str | None = None) -> list[Search]:
+    """Every combination's search (on the Dask scheduler at ``dask``, else in local
+    processes); writes ``out_dir/boundary.csv``."""
+    from vcontroller.hybrid.sweep_workers import open_workers
+
     keys = [*study.keys, b.key]
     searches = [Search(i, values, b) for i, values in enumerate(study.cases)]
-    pool = _Pool(min(jobs or os.cpu_count() or 1, 2 * len(searches)))
-    todo: list[tuple[Search, float]] = [(s, x) for s in searches for x in s.next_values()]
+
+    def task(s: Search, x: float) -> tuple:
+        return study.task_for(s.index, keys, (*s.values, x), s.index)
+
+    workers = open_workers(study, task(searches[0], b.lo),
+                           min(jobs or os.cpu_count() or 1, 2 * len(searches)), timeout, dask)
+    running: set[tuple[int, float]] = set()
+
+    def submit(s: Search, x: float) -> None:
+        if (s.index, x) not in running:
+            running.add((s.index, x))
+            workers.submit((s.index, x), task(s, x))
+
     try:
-        while todo:
-            ex = pool.open()
-            futures: dict[Future, tuple[Search, float]] = {}
-
-            def submit(s: Search, x: float, ex=ex, futures=futures) -> None:
-                task = study.task_for(s.index, keys, (*s.values, x), s.index)
-                futures[ex.submit(run_case, task)] = (s, x)
-
-            for s, x in todo:
+        for s in searches:
+            for x in s.next_values():
                 submit(s, x)
-            todo = []
-            while futures:
-                finished, _ = wait(futures, timeout=0.1, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    s, x = futures.pop(fut)
-                    pool.running.pop(s.index, None)
-                    s.note(x, fut.result())
-                    if s.status and log is not None:
-                        log(_line(s, study, b))
-                    for nx in s.next_values():
-                        if not any(fs is s and fx == nx for fs, fx in futures.values()):
-                            submit(s, nx)
-                pool.drain()
-                if timeout is not None:
-                    now = time.monotonic()
-                    late = {c for c, (_, t) in pool.running.items() if now - t > timeout}
-                    if late:
-                        pool.kill()
-                        for s, x in futures.values():
-                            if s.index in late:
-                                s.status = f"the trial at {x:g}: timeout after {timeout:g} s"
-                            elif not s.status:
-                                todo.append((s, x))
-                        futures.clear()
-        pool.close()
+        while workers.pending:
+            for (i, x), row in workers.results(0.1):
+                running.discard((i, x))
+                s = searches[i]
+                s.note(x, row)
+                if s.status and log is not None:
+                    log(_line(s, study, b))
+                for nx in s.next_values():
+                    submit(s, nx)
+        workers.close()
     except BaseException:
-        pool.kill()
+        workers.kill()
         raise
     _write(Path(out_dir) / "boundary.csv", study, b, searches)
     return searches
