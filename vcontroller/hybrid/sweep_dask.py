@@ -16,6 +16,7 @@ worker restarted by its nanny (the cases queued there go elsewhere).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import logging
 import os
@@ -222,12 +223,16 @@ class DaskWorkers:
         if self.timeout is not None:
             now = time.monotonic()
             late = [t for t, (_, start) in self.running.items() if now - start > self.timeout]
+            busy = self.client.processing() if late else {}
             for tag in late:
-                worker = self.running[tag][0]
+                worker = self.running.pop(tag)[0]
+                if f"{self.topic}-{tag}" not in map(str, busy.get(worker, ())):
+                    continue  # its worker was lost: it starts again elsewhere
                 self.futures[tag].cancel()
                 out.append(self._done(tag, failed_row(self.tasks[tag][1],
                                                       f"timeout after {self.timeout:g} s")))
-                self.client.restart_workers([worker], raise_for_error=False)
+                with contextlib.suppress(Exception):  # gone meanwhile: nothing to end
+                    self.client.restart_workers([worker], raise_for_error=False)
         return out
 
     def _row(self, fut: Any, task: tuple) -> dict[str, Any]:
