@@ -33,7 +33,7 @@ distributed = pytest.importorskip("distributed")
 DASK = str(Path(sys.executable).parent / "dask")
 # one case errs at once (a bad duration), one hangs (1000 s of model time) until --timeout
 ARGS = ["--vary", "model.excitation.duration=1,0.9,-1,1000,0.8,0.7,0.6,0.5",
-        "--set", "actuator.delay=0.004", "--timeout", "12"]
+        "--set", "actuator.delay=0.004", "--timeout", "8"]
 
 
 @dataclass
@@ -108,7 +108,7 @@ def local(tmp_path_factory: pytest.TempPathFactory) -> str:
     assert done.stdout == (f"sweep: 8 cases in {out}/results.csv: 6 ok (0 unstable), "
                            "2 failed; 1 plot(s)\n")
     got = {r["case"]: r["status"] for r in rows(out)}
-    assert got["2"].startswith("error: ModelError: ") and got["3"] == "timeout after 12 s"
+    assert got["2"].startswith("error: ModelError: ") and got["3"] == "timeout after 8 s"
     return (out / "results.csv").read_text()
 
 

@@ -11,7 +11,7 @@ machine gone) has its cases run again elsewhere by the scheduler, and after
 ``distributed.scheduler.allowed-failures`` (3) lost workers a case is recorded as
 ``error: its worker process died``, as locally.  A worker tells the sweep when it starts a
 case (a Dask event), so ``--timeout`` counts from there; a case past it is cancelled and its
-worker restarted by its nanny (the cases queued there go elsewhere).
+worker process ended, which its nanny replaces (the cases queued there go elsewhere).
 """
 
 from __future__ import annotations
@@ -117,6 +117,14 @@ def _dask_case(tag: int, topic: str, bundle: dict[str, Any], task: tuple) -> dic
     case, station, st_sets, model, mo_sets, seed = task
     return run_case((case, str(folder / bundle["paths"][station]), st_sets,
                      str(folder / bundle["paths"][model]), mo_sets, seed))
+
+
+def _end_worker(dask_worker: Any) -> None:
+    """On a nanny: kill its worker process (the nanny replaces it)."""
+    import signal
+
+    if dask_worker.pid:
+        os.kill(dask_worker.pid, signal.SIGKILL)
 
 
 # ------------------------------------------------------------------ the workers
@@ -231,9 +239,14 @@ class DaskWorkers:
                 self.futures[tag].cancel()
                 out.append(self._done(tag, failed_row(self.tasks[tag][1],
                                                       f"timeout after {self.timeout:g} s")))
-                with contextlib.suppress(Exception):  # gone meanwhile: nothing to end
-                    self.client.restart_workers([worker], raise_for_error=False)
+                self._restart(worker)
         return out
+
+    def _restart(self, worker: str) -> None:
+        """End the hanging case's worker process now, through its nanny (the worker's own
+        event loop may not get a turn beside the case); the nanny starts another."""
+        with contextlib.suppress(Exception):  # gone meanwhile: nothing to end
+            self.client.run(_end_worker, workers=[worker], nanny=True)
 
     def _row(self, fut: Any, task: tuple) -> dict[str, Any]:
         try:
