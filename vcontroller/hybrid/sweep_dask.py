@@ -111,9 +111,10 @@ def _dask_case(tag: int, topic: str, bundle: dict[str, Any], task: tuple) -> dic
     """One case on a Dask worker: tell the sweep it started, then run it on the copies."""
     from distributed import get_worker
 
+    preload()  # a worker that joined late imports here, not in the case's time
+    folder = _folder(bundle)
     worker = get_worker()
     worker.log_event(topic, {"tag": tag, "worker": worker.address})
-    folder = _folder(bundle)
     case, station, st_sets, model, mo_sets, seed = task
     return run_case((case, str(folder / bundle["paths"][station]), st_sets,
                      str(folder / bundle["paths"][model]), mo_sets, seed))
