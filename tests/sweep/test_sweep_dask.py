@@ -1,28 +1,31 @@
-"""`vcontroller sweep --dask` on a real Dask cluster started here on 127.0.0.1 (a scheduler and
-two single-threaded workers, each a process of its own, run from an empty folder: the workers
-get the station and model files with the cases): the results are the local run's (a failed
-and a hanging case among them), a worker killed with SIGKILL mid-sweep loses and repeats no
-case, and an address without a scheduler is exit status 1 with a message."""
+"""`vcontroller sweep --dask` on a real Dask cluster started here on 127.0.0.1 by the commands
+docs/sweeps.md "On a Dask cluster" shows (a scheduler and two single-threaded worker
+processes, run from an empty folder: the workers get the station and model files with the
+cases): the results are the local run's (a failed and a hanging case among them), a cut
+sweep continues with the same command, a worker killed with SIGKILL mid-sweep loses and
+repeats no case, the page's sweep prints what it shows, and an address without a scheduler
+is exit status 1 with a message."""
 
 from __future__ import annotations
 
-import contextlib
-import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from doc_helpers import repo_view, venv_shell
 from sweep_helpers import (
     REPO,
+    blocks_in,
+    free_port,
     kill_group,
     rows,
     run_sweep,
+    section,
     start,
     sweep_command,
     without_timing,
@@ -30,10 +33,19 @@ from sweep_helpers import (
 
 distributed = pytest.importorskip("distributed")
 
-DASK = str(Path(sys.executable).parent / "dask")
+DOC = REPO / "docs" / "sweeps.md"
 # one case errs at once (a bad duration), one hangs (1000 s of model time) until --timeout
 ARGS = ["--vary", "model.excitation.duration=1,0.9,-1,1000,0.8,0.7,0.6,0.5",
         "--set", "actuator.delay=0.004", "--timeout", "8"]
+
+
+def doc_lines() -> list[str]:
+    """The Dask section's shell lines: scheduler, worker, sweep."""
+    lines = [ln for b in blocks_in(section(DOC, "On a Dask cluster")[1], "sh")
+             for ln in b.splitlines() if ln.strip()]
+    assert len(lines) == 3 and lines[0].startswith("dask scheduler ") and \
+        lines[1].startswith("dask worker ") and lines[2].startswith("vcontroller sweep ")
+    return lines
 
 
 @dataclass
@@ -41,12 +53,15 @@ class Cluster:
     address: str
     client: object
     procs: list[subprocess.Popen]
+    port: int
 
 
-def connect(address: str, workers: int, timeout: float = 60.0) -> object:
+def connect(address: str, workers: int, procs: list[subprocess.Popen],
+            timeout: float = 90.0) -> object:
     """A client of the scheduler at ``address`` once ``workers`` workers have joined."""
     deadline = time.monotonic() + timeout
     while True:
+        assert all(p.poll() is None for p in procs), "a cluster process ended"
         try:
             client = distributed.Client(address, timeout=5, set_as_default=False)
             break
@@ -58,45 +73,27 @@ def connect(address: str, workers: int, timeout: float = 60.0) -> object:
     return client
 
 
-@contextlib.contextmanager
-def cluster_at(folder: Path, scheduler: list[str] | str, workers: list[list[str] | str],
-               address: str | None, nworkers: int) -> Iterator[Cluster]:
-    """A scheduler and the worker commands (each a list or a shell line, ADDRESS the
-    scheduler's), ended on exit; ``address`` None: read from --scheduler-file."""
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cluster]:
+    """The page's scheduler and worker commands as written, HOST this machine and 8786 a
+    free port, run from an empty folder (no station or model files there): a scheduler and
+    two worker processes (each under its nanny)."""
+    folder = tmp_path_factory.mktemp("cluster")
+    port = free_port()
+    scheduler, worker, _ = (ln.replace("HOST", "127.0.0.1").replace("8786", str(port))
+                            for ln in doc_lines())
     procs = [start(scheduler, folder, folder / "scheduler.log")]
     client = None
     try:
-        if address is None:  # --scheduler-file: the address once the scheduler wrote it
-            file = folder / "scheduler.json"
-            deadline = time.monotonic() + 60
-            while not file.exists() or not file.read_text().strip().endswith("}"):
-                assert procs[0].poll() is None, (folder / "scheduler.log").read_text()
-                assert time.monotonic() < deadline, "the scheduler did not start"
-                time.sleep(0.2)
-            address = json.loads(file.read_text())["address"]
-        for i, line in enumerate(workers):
-            cmd = line.replace("ADDRESS", address) if isinstance(line, str) else \
-                [a.replace("ADDRESS", address) for a in line]
-            procs.append(start(cmd, folder, folder / f"worker{i}.log"))
-        client = connect(address, nworkers)
-        yield Cluster(address, client, procs)
+        procs.append(start(worker, folder, folder / "worker.log"))
+        address = f"tcp://127.0.0.1:{port}"
+        client = connect(address, 2, procs)
+        yield Cluster(address, client, procs, port)
     finally:
         if client is not None:
             client.close()
         for proc in reversed(procs):
             kill_group(proc)
-
-
-@pytest.fixture(scope="module")
-def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cluster]:
-    folder = tmp_path_factory.mktemp("cluster")  # empty: no station or model files here
-    worker = [DASK, "worker", "ADDRESS", "--nworkers", "1", "--nthreads", "1",
-              "--no-dashboard"]
-    with cluster_at(folder, [DASK, "scheduler", "--host", "127.0.0.1", "--port", "0",
-                             "--scheduler-file", str(folder / "scheduler.json"),
-                             "--no-dashboard"],
-                    [worker, worker], None, 2) as c:
-        yield c
 
 
 @pytest.fixture(scope="module")
@@ -112,8 +109,8 @@ def local(tmp_path_factory: pytest.TempPathFactory) -> str:
     return (out / "results.csv").read_text()
 
 
-def test_a_dask_sweep_gives_the_local_results(cluster: Cluster, local: str,
-                                              tmp_path: Path) -> None:
+def test_a_dask_sweep_gives_the_local_results_and_continues_a_cut_one(
+        cluster: Cluster, local: str, tmp_path: Path) -> None:
     out = tmp_path / "dask"
     done = run_sweep(*ARGS, "--out", str(out), "--dask", cluster.address)
     assert done.returncode == 0, done.stderr
@@ -121,11 +118,26 @@ def test_a_dask_sweep_gives_the_local_results(cluster: Cluster, local: str,
                            "2 failed; 1 plot(s)\n")
     assert without_timing((out / "results.csv").read_text()) == without_timing(local)
     assert done.stderr.count("sweep: case") == 8
-    # the same command again: every case is there, nothing runs
+    # interrupted after four cases and a line cut short: the same command continues it
+    cut = (out / "results.csv").read_text().splitlines(keepends=True)
+    (out / "results.csv").write_text("".join(cut[:5]) + cut[5][:9])
     again = run_sweep(*ARGS, "--out", str(out), "--dask", cluster.address)
-    assert again.returncode == 0 and "sweep: case" not in again.stderr
-    # the hanging case's worker was restarted by its nanny: two workers again
-    cluster.client.wait_for_workers(2, timeout=60)
+    assert again.returncode == 0, again.stderr
+    assert again.stderr.count("sweep: case") == 4  # no finished case run twice
+    assert without_timing((out / "results.csv").read_text()) == without_timing(local)
+    cluster.client.wait_for_workers(2, timeout=60)  # the hanging case's worker replaced
+
+
+def test_the_pages_dask_sweep_prints_what_it_shows(cluster: Cluster, tmp_path: Path) -> None:
+    line = doc_lines()[2].replace("HOST", "127.0.0.1").replace("8786", str(cluster.port))
+    done = venv_shell(line, repo_view(tmp_path), 300.0, start_new_session=True)
+    assert done.returncode == 0, done.stderr[-3000:]
+    shown = blocks_in(section(DOC, "On a Dask cluster")[1], "text")
+    assert done.stdout == shown[0]
+    grid = rows(tmp_path / "delay-study")
+    growing = {(r["actuator.delay"], r["model.model.damping"]) for r in grid
+               if float(r["growth_per_s"]) > 0}
+    assert growing == {("0.008", "6000"), ("0.012", "6000"), ("0.012", "10000")}
 
 
 def test_a_worker_killed_mid_sweep_loses_and_repeats_no_case(cluster: Cluster, local: str,

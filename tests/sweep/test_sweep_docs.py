@@ -10,15 +10,16 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from doc_helpers import doc_blocks, repo_view, venv_shell
-from sweep_helpers import REPO
+from doc_helpers import repo_view, venv_shell
+from sweep_helpers import REPO, blocks_in, section
 
 DOC = REPO / "docs" / "sweeps.md"
 TIMEOUT = 300.0
 
 
 def blocks(lang: str) -> list[str]:
-    return doc_blocks(DOC, lang)
+    """The page's blocks but the Dask section's (test_sweep_dask.py runs those)."""
+    return blocks_in(section(DOC, "On a Dask cluster")[0], lang)
 
 
 @pytest.fixture
