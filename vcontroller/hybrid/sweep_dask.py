@@ -4,7 +4,8 @@ The workers need only the package (with its ``dask`` extra): the files a case re
 station file, its scripts and profiles, the model file and its motion) travel with every
 task, as bytes, and each worker process writes them once into a folder of its own with their
 relative layout, so the station's ``../calcs/...`` paths hold there.  They are the files the
-first case reads while the sweep checks it (the check records every file it opens).
+first case reads while the sweep checks it (the check records every file it opens, through
+an audit hook: sys.addaudithook).
 
 The scheduler runs the cases where it likes; a worker that is lost mid-case (killed, its
 machine gone) has its cases run again elsewhere by the scheduler, and after
@@ -93,12 +94,13 @@ def collect_files(study: Study, first: tuple) -> dict[str, Any]:
 _FOLDERS: dict[str, Path] = {}  # a worker's bundles, written once
 
 
-def _folder(bundle: dict[str, Any]) -> Path:
-    """The worker's copy of the bundle's files (written once per bundle and process)."""
+def _folder(bundle: dict[str, Any], under: str | None) -> Path:
+    """The worker's copy of the bundle's files (written once per bundle and process, in the
+    worker's own folder, which dask removes with the worker)."""
     have = _FOLDERS.get(bundle["digest"])
     if have is not None:
         return have
-    folder = Path(tempfile.mkdtemp(prefix="vcontroller-sweep-"))
+    folder = Path(tempfile.mkdtemp(prefix="vcontroller-sweep-", dir=under))
     for rel, blob in bundle["files"].items():
         path = folder / rel
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -112,8 +114,8 @@ def _dask_case(tag: int, topic: str, bundle: dict[str, Any], task: tuple) -> dic
     from distributed import get_worker
 
     preload()  # a worker that joined late imports here, not in the case's time
-    folder = _folder(bundle)
     worker = get_worker()
+    folder = _folder(bundle, getattr(worker, "local_directory", None))
     worker.log_event(topic, {"tag": tag, "worker": worker.address})
     case, station, st_sets, model, mo_sets, seed = task
     return run_case((case, str(folder / bundle["paths"][station]), st_sets,
