@@ -195,3 +195,26 @@ def test_an_address_without_a_scheduler_is_exit_1_with_a_message(tmp_path: Path)
     assert bad.stderr == ("vcontroller sweep: --dask nonsense: not a scheduler's address "
                           "(missing port number in address 'nonsense'); e.g. "
                           "tcp://HOST:8786\n")
+
+
+def test_a_boundary_search_runs_on_the_cluster(cluster: Cluster, tmp_path: Path) -> None:
+    from test_sweep_boundary import K_E, K_N, M, critical_delay
+
+    out = tmp_path / "boundary"
+    done = run_sweep("--set", "model.excitation.duration=3", "--boundary",
+                     "actuator.delay=0.008:0.013", "--tol", "0.2", "--out", str(out),
+                     "--dask", cluster.address)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("boundary of actuator.delay: ")
+    row = rows_of(out / "boundary.csv")[0]
+    lo, value, hi = float(row["lo"]), float(row["value"]), float(row["hi"])
+    assert lo < value < hi and hi - lo <= 0.2 * value  # four trials
+    assert lo <= critical_delay(M, 1.0e4, K_N, K_E) * 1.03 and \
+        hi >= critical_delay(M, 1.0e4, K_N, K_E) * 0.97
+
+
+def rows_of(path: Path) -> list[dict[str, str]]:
+    import csv
+
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
