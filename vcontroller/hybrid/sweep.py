@@ -183,6 +183,7 @@ def envelope_growth(t: Any, x: Any) -> float | None:
 
 
 def one_line(text: str) -> str:
+    """An error as a results.csv status: one line, at most 500 characters."""
     return " ".join(text.split())[:500]
 
 

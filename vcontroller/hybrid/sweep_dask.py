@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import logging
 import os
 import queue
 import sys
@@ -150,7 +149,6 @@ class DaskWorkers:
         except ValueError as exc:
             raise SweepError(f"--dask {address}: not a scheduler's address ({exc}); "
                              "e.g. tcp://HOST:8786") from None
-        logging.getLogger("distributed").setLevel(logging.CRITICAL)  # the message below
         try:
             self.client = distributed.Client(address, timeout=CONNECT_TIMEOUT,
                                              set_as_default=False)
@@ -158,7 +156,6 @@ class DaskWorkers:
             raise SweepError(f"--dask {address}: no Dask scheduler answered there within "
                              f"{CONNECT_TIMEOUT:g} s ({one_line(str(exc)) or type(exc).__name__})"
                              ) from None
-        logging.getLogger("distributed").setLevel(logging.WARNING)
         self.topic = f"vcontroller-sweep-{uuid.uuid4().hex}"
         self.starts: queue.Queue = queue.Queue()
         self.done: queue.Queue = queue.Queue()
