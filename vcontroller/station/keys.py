@@ -170,6 +170,8 @@ class _Lister:
                     self.add(["compensator", key], value, spec.unit, spec.doc, default=True)
         if isinstance(raw.get("actuator"), dict):  # only where a plant script reads it
             self.table("actuator", raw["actuator"], ["actuator"])
+        if isinstance(raw.get("friction"), dict):  # likewise
+            self.table("friction", raw["friction"], ["friction"])
         self.table("record", raw.get("record", {}), ["record"])
         self.table("console", raw.get("console", {}), ["console"])
         return self.out

@@ -110,6 +110,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "console": Key("table:console"),
         "compensator": Key("table:compensator"),
         "actuator": Key("table:actuator"),
+        "friction": Key("table:friction"),
     },
     "station": {
         "name": Key("str", True, doc="the station's name"),
@@ -286,6 +287,11 @@ SCHEMA["actuator"] = {
     "delay": Key("num", default=0.0, unit="s",
                  doc='pure delay between command and achieved displacement (plant scripts '
                  'read it as "@actuator.delay")'),
+}
+SCHEMA["friction"] = {
+    "level": Key("num", default=1.0, unit="-",
+                 doc='scale on every swivel friction force, 1 the documented nominal, 0 none '
+                 '(plant scripts read it as "@friction.level")'),
 }
 COMPENSATOR_TYPES = ("none", "polynomial", "inverse", "ats", "feedforward", "benchmark",
                      "force-rate")

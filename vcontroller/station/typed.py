@@ -452,6 +452,7 @@ def build_config(raw: dict, path: Path, text: str, v: Validator) -> StationConfi
         v.error("compensator.type", "a compensator acts on the control channels a hybrid "
                 "port drives, and no [[ports.dofs]] names one")
     cfg.actuator = _actuator(raw, rate, v)
+    _friction(raw, v)
     return cfg
 
 
@@ -539,6 +540,21 @@ def _actuator(raw: dict, rate: int, v: Validator) -> ActuatorCfg:
                     'script takes it as a parameter = "@actuator.delay", as stations/'
                     "ideal.toml does)")
     return act
+
+
+def _friction(raw: dict, v: Validator) -> None:
+    """[friction] level: a scale >= 0, refused where no plant script reads it."""
+    f = raw.get("friction", {})
+    if "level" not in f:
+        return
+    level = f["level"]
+    if is_num(level) and not 0.0 <= level <= 1e6:
+        v.error("friction.level", f"must be a scale from 0 (no friction) up, got {level:g}")
+    read = any(isinstance(x, str) and x.split(":")[0] == "@friction.level"
+               for c in raw.get("calculated", []) for x in c.get("params", {}).values())
+    if not read:
+        v.error("friction.level", 'no calculation of this station reads it (a plant script '
+                'takes it as a parameter = "@friction.level", as stations/mast-6dof.toml does)')
 
 
 _MODEL_DIMENSIONS = {"length": ("Length", "Angle"), "force": ("Force", "Torque")}
