@@ -55,10 +55,10 @@ def test_one_iteration_a_tick_follows_a_moving_pose() -> None:
     pose then stays on the exact least-squares pose (a 20 mrad, 30 mm ramp over 1 s: the
     error is the contraction times the pose's second difference, 0 on a ramp after its start;
     without the predictor it was 2.6 um, half the LVDT's noise)."""
+    from mast_helpers import MAST
+
     from vcontroller.calc import compile_file
     from vcontroller.calc.program import CalcProgram
-
-    from mast_helpers import MAST
 
     target = np.array([30.0, -20.0, 5.0, 0.02, -0.015, 0.01])
     ticks = 1024
