@@ -1,0 +1,80 @@
+#!/usr/bin/env python3
+"""MAST benchmark; prints one JSON document.
+
+``tick``       µs per tick of the fast clock (``run_fast``, the loop ``vcontroller run --clock
+               fast`` uses) for stations/mast-6dof.toml at 1024 Hz: all 8 actuators (PIDF,
+               servovalve, oil column, loading-train filter, LuGre swivel, LVDT and load cell),
+               the DOF kinematics both ways, the crosshead's true pose and the specimen.  Target
+               <= 25 µs.  stations/uniaxial.toml runs in the same rounds, interleaved, as the
+               measure of the machine's load (its own target is 6 µs).  Min and median over
+               the rounds; trust the minimum on a shared machine.
+
+Usage: ``python tools/bench_mast.py [--rounds 5] [--seconds 2]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+MAST = ROOT / "stations" / "mast-6dof.toml"
+UNIAXIAL = ROOT / "stations" / "uniaxial.toml"
+TARGET_US = 25.0
+
+
+def _runtime(path: Path):
+    from vcontroller.station.build import build_station
+    from vcontroller.station.config import load_station
+    from vcontroller.station.runtime import StationRuntime
+
+    rt = StationRuntime(build_station(load_station(path)), log=lambda _m: None)
+    rt.start()
+    return rt
+
+
+def bench_tick(rounds: int, seconds: float) -> dict:
+    from vcontroller.loop.runner import run_fast
+
+    runtimes = {"mast-6dof": _runtime(MAST), "uniaxial": _runtime(UNIAXIAL)}
+    for rt in runtimes.values():
+        run_fast(rt, 1.0)  # hydraulics up, caches warm
+    samples: dict[str, list[float]] = {name: [] for name in runtimes}
+    for _ in range(rounds):
+        for name, rt in runtimes.items():
+            before = rt.tick
+            res = run_fast(rt, seconds)
+            samples[name].append(res.wall_s / (rt.tick - before) * 1e6)
+    out = {name: {"us_per_tick_min": round(min(s), 2),
+                  "us_per_tick_median": round(statistics.median(s), 2)}
+           for name, s in samples.items()}
+    m = out["mast-6dof"]
+    m.update(system_rate=runtimes["mast-6dof"].system_rate, rounds=rounds,
+             ticks_per_round=round(seconds * 1024), target_us=TARGET_US,
+             ok=m["us_per_tick_min"] <= TARGET_US,
+             ratio_to_uniaxial=round(m["us_per_tick_min"] / out["uniaxial"]["us_per_tick_min"],
+                                     1))
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--seconds", type=float, default=2.0, help="simulated seconds per round")
+    args = ap.parse_args()
+    doc = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
+                       "load_average": list(os.getloadavg())},
+           "tick": bench_tick(args.rounds, args.seconds)}
+    print(json.dumps(doc, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
