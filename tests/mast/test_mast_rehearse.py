@@ -1,32 +1,65 @@
-"""The MAST example (examples/mast/model.toml) rehearsed on stations/mast-6dof.toml with the
-swivel friction off: the quasi-static test is stable and follows the reference response."""
+"""The MAST example (examples/mast/model.toml) rehearsed on stations/mast-6dof.toml: with the
+swivel friction off the quasi-static test is stable and follows the reference response; at the
+nominal friction the rotational DOFs' measured moments jump from step to step."""
 
 from __future__ import annotations
 
 import json
 import subprocess
 import sys
-from pathlib import Path
 
+import numpy as np
+import pytest
 from mast_helpers import ROOT
 
-MODEL = ROOT / "examples" / "mast" / "model.toml"
+COMMAND = ["rehearse", "stations/mast-6dof.toml", "--model", "examples/mast/model.toml", "-q"]
 
 
-def test_friction_off_is_stable_and_tracks(tmp_path: Path) -> None:
+@pytest.fixture(scope="module")
+def rehearsals(tmp_path_factory: pytest.TempPathFactory) -> dict[float, tuple[dict, dict]]:
+    """{friction level: (summary, history columns)}, each rehearsed once."""
+    tmp = tmp_path_factory.mktemp("mast")
+    out = {}
+    for level in (0.0, 1.0):
+        summary, history = tmp / f"s{level}.json", tmp / f"h{level}.csv"
+        proc = subprocess.run([sys.executable, "-m", "vcontroller", *COMMAND, "--set",
+                               f"friction.level={level:g}", "--summary", str(summary),
+                               "--history", str(history)],
+                              cwd=ROOT, capture_output=True, text=True, timeout=900)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        cols = np.genfromtxt(history, delimiter=",", names=True)
+        out[level] = (json.loads(summary.read_text()), cols)
+    return out
+
+
+def test_friction_off_is_stable_and_tracks(rehearsals) -> None:
     """The command docs/mast.md shows.  J2 (the measured X against its command) is the loop's
-    tracking: a few % from the actuators' lag at a 10x slowed test; J4 (against the exact
-    full-structure reference) adds the hybrid loop's own error, 15 % when written: bounds
-    twice those, so a loop that drifts or a DOF map that mixes DOFs fails."""
-    summary = tmp_path / "summary.json"
-    proc = subprocess.run([sys.executable, "-m", "vcontroller", "rehearse",
-                           "stations/mast-6dof.toml", "--model", "examples/mast/model.toml",
-                           "--set", "friction.level=0", "-q", "--summary", str(summary)],
-                          cwd=ROOT, capture_output=True, text=True, timeout=900)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    s = json.loads(summary.read_text())
+    tracking, 2 % when written; J4 (against the exact full-structure reference) adds the
+    hybrid loop's own error, 3.7 %: bounds twice those, so a loop that drifts or a DOF map
+    that mixes DOFs fails."""
+    s, _ = rehearsals[0.0]
     assert s["stable"], s
     assert s["unstable_dofs"] == []
     assert s["steps_done"] == s["steps"] == 600
     assert s["experimental_dofs"] == ["X", "Y", "Z", "RX", "RY", "RZ"]
-    assert s["J2"] < 8.0 and s["J4"] < 30.0, (s["J2"], s["J4"])
+    assert s["J2"] < 4.0 and s["J4"] < 8.0, (s["J2"], s["J4"])
+
+
+def step_jumps(cols, dof: str, what: str) -> float:
+    """rms of the measured DOF force's change from one model step to the next."""
+    return float(np.sqrt(np.mean(np.diff(cols[f"{dof}_{what}"]) ** 2)))
+
+
+def test_nominal_friction_makes_the_moments_jump(rehearsals) -> None:
+    """At friction.level=1 the vertical swivels' friction flips with the actuators' small
+    step-to-step reversals, and RX and RY moments jump by about what one vertical actuator's
+    reversal makes (2 x 10 kN on a 2 m arm: 4e4 kN mm) each step: tens of times their jumps
+    without friction, while the translational forces' jumps stay of the order of their
+    frictionless ones (the horizontal swivels' 5 kN against forces of tens of kN)."""
+    _, off = rehearsals[0.0]
+    _, on = rehearsals[1.0]
+    for dof in ("RX", "RY"):
+        jump = step_jumps(on, dof, "force_kN")
+        assert jump > 2e4 and jump > 20 * step_jumps(off, dof, "force_kN"), dof
+    for dof in ("X", "Y"):
+        assert step_jumps(on, dof, "force_kN") < 5 * step_jumps(off, dof, "force_kN"), dof
