@@ -8,8 +8,11 @@
                <= 25 µs.  stations/uniaxial.toml runs in the same rounds, interleaved, as the
                measure of the machine's load (its own target is 6 µs).  Min and median over
                the rounds; trust the minimum on a shared machine.
+``rehearsal``  wall seconds of the 600-step quasi-static rehearsal of examples/mast/model.toml
+               (friction off), as ``vcontroller rehearse`` runs it in process (its summary's
+               ``wall_s``), once.  Target <= 10 s.
 
-Usage: ``python tools/bench_mast.py [--rounds 5] [--seconds 2]``
+Usage: ``python tools/bench_mast.py [--rounds 5] [--seconds 2] [--only tick,rehearsal]``
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ sys.path.insert(0, str(ROOT))
 MAST = ROOT / "stations" / "mast-6dof.toml"
 UNIAXIAL = ROOT / "stations" / "uniaxial.toml"
 TARGET_US = 25.0
+TARGET_REHEARSAL_S = 10.0
 
 
 def _runtime(path: Path):
@@ -64,14 +68,35 @@ def bench_tick(rounds: int, seconds: float) -> dict:
     return out
 
 
+def bench_rehearsal() -> dict:
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        summary = Path(tmp) / "s.json"
+        subprocess.run([sys.executable, "-m", "vcontroller", "rehearse", str(MAST), "--model",
+                        str(ROOT / "examples" / "mast" / "model.toml"), "--set",
+                        "friction.level=0", "-q", "--summary", str(summary)], check=True,
+                       capture_output=True, timeout=600)
+        s = json.loads(summary.read_text())
+    return {"steps": s["steps_done"], "ticks_per_step": s["ticks_per_step"],
+            "wall_s": round(s["wall_s"], 2), "target_s": TARGET_REHEARSAL_S,
+            "ok": s["wall_s"] <= TARGET_REHEARSAL_S}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--seconds", type=float, default=2.0, help="simulated seconds per round")
+    ap.add_argument("--only", default="tick,rehearsal", help="comma-separated parts")
     args = ap.parse_args()
-    doc = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
-                       "load_average": list(os.getloadavg())},
-           "tick": bench_tick(args.rounds, args.seconds)}
+    parts = set(args.only.split(","))
+    doc: dict = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
+                             "load_average": list(os.getloadavg())}}
+    if "tick" in parts:
+        doc["tick"] = bench_tick(args.rounds, args.seconds)
+    if "rehearsal" in parts:
+        doc["rehearsal"] = bench_rehearsal()
     print(json.dumps(doc, indent=2))
     return 0
 
