@@ -63,3 +63,27 @@ def test_nominal_friction_makes_the_moments_jump(rehearsals) -> None:
         assert jump > 2e4 and jump > 20 * step_jumps(off, dof, "force_kN"), dof
     for dof in ("X", "Y"):
         assert step_jumps(on, dof, "force_kN") < 5 * step_jumps(off, dof, "force_kN"), dof
+
+
+def test_the_openseespy_model_gives_the_same_response(rehearsals, tmp_path) -> None:
+    """examples/mast/opensees_mast.py, the same model with a 6-DOF genericClient element, run
+    by ``vcontroller rehearse --client`` (the command docs/mast.md shows, with --out): stable,
+    and the peaks of the DOFs the earthquake drives (X, Y, RX, RY) are the in-process
+    rehearsal's (the same scheme and station; OpenSees's round-off and its own message
+    sequence: 0.3 % when written, bound 2 %)."""
+    pytest.importorskip("openseespy.opensees")
+    peaks, summary = tmp_path / "peaks.json", tmp_path / "s.json"
+    client = (f"{sys.executable} examples/mast/opensees_mast.py --port {{port}} "
+              f"--out {peaks}")
+    proc = subprocess.run([sys.executable, "-m", "vcontroller", "rehearse",
+                           "stations/mast-6dof.toml", "--set", "friction.level=0", "-q",
+                           "--summary", str(summary), "--client", client],
+                          cwd=ROOT, capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    s = json.loads(summary.read_text())
+    assert s["stable"] and s["steps_done"] == 600, s
+    got = json.loads(peaks.read_text())["peaks"]
+    _, cols = rehearsals[0.0]
+    for j in (0, 1, 3, 4):
+        want = float(np.max(np.abs(cols[f"u{j}_mm"])))
+        assert abs(got[j] - want) <= 0.02 * want, (j, got[j], want)

@@ -607,12 +607,11 @@ def rehearse_client(station: Station, command: str | Sequence[str], *, clock: st
         cmd, force = h["command"], h["force"]
         if not len(cmd):
             return None
-        for j, name in enumerate(names[: cmd.shape[1]]):
-            t = float(h["time"][-1])
-            if not verdict.check_trial(t, [float(np.max(np.abs(cmd[-1:, j])))],
-                                       [bounds[name]]) or \
-                    not verdict.check_force(t, [float(force[-1, j])]):
-                return verdict.reason
+        t = float(h["time"][-1])  # every DOF at once: the verdict zips them with its channels
+        if not verdict.check_trial(t, [float(x) for x in np.abs(cmd[-1])],
+                                   [bounds[name] for name in names]) or \
+                not verdict.check_force(t, [float(x) for x in force[-1]]):
+            return verdict.reason
         return None
 
     recorder = None
