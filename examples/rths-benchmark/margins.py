@@ -13,7 +13,7 @@ The rehearsals are free vibrations of the case's structure (``excitation.scale =
 floor released at 0.03 m/s, 6 s): the envelope of the commands then grows or decays at the
 rate of the critical mode alone, which is what the sweep's growth test reads (docs/sweeps.md,
 "Boundaries"); an earthquake's own envelope would hide a slow growth.  The margin is a
-property of the loop, not of the excitation.  The bracket is 0.85 to 1.15 times the prediction
+property of the loop, not of the excitation.  The bracket is 0.88 to 1.18 times the prediction
 (widened once when both ends agree); a negative prediction (unstable as it is) is checked on
 [0, 2 ms]: the sweep then says the test is unstable at no added delay.
 
@@ -44,8 +44,8 @@ KEY = "actuator.delay"
 # the rehearsals: a free vibration of the case's structure, every floor released at 0.03 m/s
 FREE = ["model.excitation.scale=0", "model.excitation.initial_velocity=[0.03, 0.03, 0.03]",
         "model.excitation.duration=6"]
-TOL = 0.02  # the bisection's relative tolerance (sweep --tol): the final bracket's width
-BRACKET = (0.85, 1.15)  # times the predicted margin
+TOL = 0.01  # the bisection's relative tolerance (sweep --tol): the final bracket's width
+BRACKET = (0.88, 1.18)  # times the predicted margin (the prediction itself no bisection point)
 NEGATIVE_HI = 0.002  # s: the bracket [0, this] of a test predicted unstable as it is
 CASE_TIMEOUT = 300  # s, one rehearsal (sweep --timeout)
 
@@ -69,10 +69,10 @@ class Row:
             found = f"none: {side} over [{_ms(self.lo_s)}, {_ms(self.hi_s)}]"
             # a negative margin predicts a test unstable as it is, at no added delay
             agrees = (self.predicted_s <= 0) == self.unstable_over and self.lo_s == 0.0
-            return [str(self.case), self.controller, pred, found, "",
+            return [f"case {self.case}", self.controller, pred, found, "",
                     "agrees: unstable as it is" if agrees else "disagrees"]
         diff = 100.0 * (self.value_s - self.predicted_s) / self.predicted_s
-        return [str(self.case), self.controller, pred, _ms(self.value_s),
+        return [f"case {self.case}", self.controller, pred, _ms(self.value_s),
                 f"{_ms(self.lo_s)} to {_ms(self.hi_s)}", f"{diff:+.1f} %".replace("-", "\u2212")]
 
     @property
@@ -138,7 +138,7 @@ def search(row: Row, out: Path) -> Row:
 
 
 def table(rows: list[Row]) -> str:
-    head = ["case", "controller", "predicted margin, ms", "boundary by sweep, ms",
+    head = ["structure", "controller", "predicted margin, ms", "boundary by sweep, ms",
             "final bracket, ms", "difference"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     lines += ["| " + " | ".join(r.cells()) + " |" for r in rows]
