@@ -19,8 +19,9 @@ property of the loop, not of the excitation.  The bracket is 0.88 to 1.18 times 
 
     python examples/rths-benchmark/margins.py
 
-prints a markdown table (README.md, docs/margin.md) after a line per search; a few minutes
-on two cores.  ``--out DIR`` keeps each sweep's folder, ``--jobs N`` runs N sweeps at once.
+prints a markdown table (the README's "The benchmark's delay margins") after a line per
+search; a few minutes on two cores.  ``--out DIR`` keeps each sweep's folder, ``--jobs N``
+runs N sweeps at once.
 """
 
 from __future__ import annotations
