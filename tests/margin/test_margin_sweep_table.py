@@ -1,7 +1,8 @@
 """examples/rths-benchmark/margins.py, run as README.md and docs/margin.md show it: every
 predicted delay margin of the RTHS benchmark's four cases is confirmed by the boundary the
-sweep finds on the added delay (within its bracket and 3 %, the agreement issue-level
-anchors ask of a boundary against a closed form), and both pages' tables are this run's."""
+sweep finds on the added delay (within its final bracket and 3 %, the agreement
+docs/sweeps.md checks a boundary against the closed form with), and the README's table is
+this run's."""
 
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ PRINTED_MS = 0.005  # half the last printed digit of every figure in ms
 # the seeded station gives the predicted margins to their last digit; another machine's
 # rounding moves them by less than the printed step (as docs/margin.md's own table test)
 PREDICTED_MS = 0.015
-AGREE = 0.03  # the prediction within 3 % of the bracket the sweep ends with
+AGREE = 0.03  # the prediction within 3 % of the bracket the sweep ends with (docs/sweeps.md)
 
 
 def _script_constants():
