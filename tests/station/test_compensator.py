@@ -383,9 +383,8 @@ def test_a_compensator_or_actuator_delay_where_nothing_uses_it_is_refused():
         load_station(uni, ["actuator.delay=0.01"])
     assert "actuator.delay" in str(err.value) and "no calculation" in str(err.value)
     bench = STATIONS / "rths-benchmark-2020.toml"
-    with pytest.raises(StationConfigError) as err:
-        load_station(bench, ["actuator.delay=0.01"])
-    assert "actuator.delay" in str(err.value)
+    # the benchmark's port delay reads it (docs/margin.md, "Confirmed by rehearsals")
+    assert load_station(bench, ["actuator.delay=0.01"]).actuator.delay == 0.01
     assert load_station(bench, ["compensator.type=benchmark"]).compensator.type == "benchmark"
 
 
