@@ -29,10 +29,14 @@ AGREE = 0.03  # the prediction within 3 % of the bracket the sweep ends with (do
 
 
 def _script_constants():
-    spec = importlib.util.spec_from_file_location("rths_margins", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    """The script as a module (its folder's name is no package name)."""
+    name = "rths_benchmark_margins"
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, SCRIPT)
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[name] = mod  # its dataclass looks its module up there
+        spec.loader.exec_module(mod)
+    return sys.modules[name]
 
 
 def rows(text: str) -> dict[tuple[str, str], list[str]]:
