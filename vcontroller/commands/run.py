@@ -84,6 +84,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="do not serve the station's [[ports]] (a run with its own command)")
     g.add_argument("--console", default=None, metavar="SPEC",
                    help="serve the console: tcp:PORT, pty, or a pyserial URL")
+    p.add_argument("--time-scale", type=float, default=None, metavar="X",
+                   help="run the hybrid test X times slower: each port's ramp_time (and a "
+                   "predictor-corrector's substeps) times X, as [integrator] time_scale does "
+                   "in rehearse (docs/methods/predictor-corrector.md)")
     p.add_argument("--summary-json", metavar="FILE",
                    help="write the run summary (ticks, lateness, faults) as JSON")
     add_realtime_arguments(p)
@@ -213,6 +217,15 @@ def run(args: argparse.Namespace) -> int:
         sys.stderr.write(f"vcontroller run: --until-done waits for hybrid clients, and "
                          f"{args.station} serves no [[ports]] here\n")
         return EXIT_ERROR
+    if args.time_scale is not None:  # station seconds per model second, as in rehearse
+        if not args.time_scale > 0:
+            sys.stderr.write("vcontroller run: --time-scale must be a positive number\n")
+            return EXIT_ERROR
+        for pc in runtime.cfg.ports:
+            if pc.command == "predictor-corrector":
+                base = pc.substeps or max(10, round(pc.ramp_time * runtime.system_rate))
+                pc.substeps = round(base * args.time_scale)
+            pc.ramp_time *= args.time_scale
     try:
         server = open_services(station, args)
     except StationConfigError as exc:  # "cannot open the ports: ..."
@@ -232,6 +245,11 @@ def run(args: argparse.Namespace) -> int:
             sys.stderr.write(f"vcontroller run: {exc}\n")
             return EXIT_ERROR
     status = None if args.quiet else StatusLine(runtime)
+    from vcontroller.ports import predictor
+
+    opened = getattr(server, "_opened", [])
+    if status is not None and any(getattr(p, "substeps", None) for p in opened):
+        status.extra = lambda: predictor.status_text(opened)
     station.startup()
     from vcontroller.loop.realtime import RealtimeRefused, describe
 
@@ -252,6 +270,11 @@ def run(args: argparse.Namespace) -> int:
     sched = (result.lateness or {}).get("scheduling")
     if sched:  # beside the late-tick figures
         rep.lines.insert(2 if len(rep.lines) > 1 else 1, f"  scheduling: {describe(sched)}")
+    figures = predictor.port_figures(opened)
+    if figures:  # the predictor-corrector ports' counters, before exit_status
+        rep.lines[1:1] = predictor.summary_lines(figures, runtime.system_rate)
+        rep.summary = {**{k: v for k, v in rep.summary.items() if k != "exit_status"},
+                       "predictor_corrector": figures, "exit_status": rep.exit_status}
     sys.stderr.write("\n".join(rep.lines) + "\n")
     if args.summary_json:
         Path(args.summary_json).write_text(json.dumps(rep.summary, indent=2) + "\n")

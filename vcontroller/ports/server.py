@@ -155,6 +155,7 @@ class _Client:
         self.force_pack: Callable[..., bytes] | None = None
         self.matrices: dict[str, bytes] = {}  # the specimen's matrices do not change
         self.last_trial: Trial | None = None
+        self.gen = None  # the predictor-corrector (vcontroller.ports.predictor), if the port's
         self.died = False
         self.closed = False
         self.messages = 0
@@ -205,6 +206,10 @@ class _Client:
                         port.waiting[self] = None
                         return True
                     unchecked = False
+                gen = self.gen
+                if gen is not None and gen.busy and not gen.done(port.station.tick):
+                    port.waiting[self] = None
+                    return True
                 if self.ramp is not None:
                     if not port.station.ramp_done(self.ramp):
                         port.waiting[self] = None
@@ -229,6 +234,8 @@ class _Client:
                 if not self.died:
                     port.log(f"{port.label}: {self.peer} ended the session (DIE)")
                 self.died = True
+                if self.gen is not None:
+                    self.gen.stop()
                 if port.cfg.udp:  # a UDP peer has no connection to close: forget it now
                     queue.popleft()
                     self.close("ended the session (DIE)")
@@ -254,6 +261,9 @@ class _Client:
         """The client is gone: its ramp, if still running, is swept when it ends."""
         self.closed = True
         self.queue.clear()
+        if self.gen is not None:
+            self.gen.stop()
+            self.port.pc_clients.pop(self, None)
         if self.ramp is not None:
             self.port.orphans.append(self.ramp)
             self.ramp = None
@@ -288,6 +298,8 @@ class _Client:
         layout = getattr(self.session, "layout", None)
         if layout is not None and hasattr(layout, "quantity_packer"):
             self.force_pack = layout.quantity_packer("force")
+        if port.substeps is not None:
+            self.gen = port.generator(self)
         port.log(f"{port.label}: {self.peer}: {n} DOF{'s' if n != 1 else ''} -> "
                  + ", ".join(f'"{d.channel}"' for d in self.dofs)
                  + f" (dataSize {ev.data_size})")
@@ -320,6 +332,17 @@ class _Client:
                          "(reset and run to go on)")
         elif port.held_warning:
             port.held_warning = ""  # the next hold is logged again
+        if self.gen is not None:  # every tick's command comes from the generator (poll)
+            check = getattr(station, "_check_command", None)  # within full scale
+            try:
+                for name, value in targets.items():
+                    if check is not None:
+                        check(name, value, "trial")
+            except StationError as exc:
+                self.close(f"trial refused: {exc}")
+                return
+            self.gen.target(list(targets.values()), station.tick)
+            return
         try:
             ramp = station.ramp(targets, port.cfg.ramp_time)
         except StationError as exc:
@@ -381,6 +404,17 @@ class HybridPort:
         # then forces, in station units); set before clients connect (vcontroller.hybrid.client)
         self.on_reply: Callable[[_Client, list[float]], None] | None = None
         self._next_sweep = 0.0
+        # predictor-corrector command generation (vcontroller.ports.predictor): its substeps
+        # a model step, every client's generator (for the summary), the connected ones
+        self.substeps: int | None = None
+        self.generators: list | None = None
+        self.pc_clients: dict[_Client, None] = {}
+        if cfg.command == "predictor-corrector":
+            from vcontroller.ports.predictor import MIN_SUBSTEPS
+
+            rate = getattr(station, "system_rate", 1024)
+            self.substeps = cfg.substeps or max(MIN_SUBSTEPS, round(cfg.ramp_time * rate))
+            self.generators = []
         # readiness (HSM high, no interlock) from two station signals, read without lookups;
         # a station without hydraulics (a benchmark's stub) is always ready
         self.gated = hasattr(station, "hsm_state") and hasattr(station, "reader")
@@ -427,6 +461,35 @@ class HybridPort:
             self.log(f"{self.label}: {client.peer}: trial waits: {why}; trials and replies go "
                      "on when the station is ready (HSM high, no interlock)")
         return False
+
+    def generator(self, client: _Client):
+        """A predictor-corrector for ``client``: 1-tick moves of its channels' commands."""
+        from vcontroller.ports.predictor import PredictorCorrector
+
+        station = self.station
+        channels = client.channels
+        step = 1.0 / station.system_rate
+        last: list[int] = []
+
+        def apply(value: list[float]) -> None:
+            try:
+                rid = station.ramp(dict(zip(channels, value, strict=True)), step)
+            except StationError as exc:
+                client.close(f"command refused: {exc}")
+                return
+            if last:
+                station.ramp_done(last.pop())  # superseded: forget it
+            last.append(rid)
+
+        disp = [d.displacement for d in client.dofs]
+        feedback = station.reader(disp) if hasattr(station, "reader") else (
+            lambda: station.read(disp))
+        command = ([sum(station.command_parts(c)) for c in channels]
+                   if hasattr(station, "command_parts") else None)
+        gen = PredictorCorrector(self.substeps, apply, feedback, command)  # type: ignore[arg-type]
+        self.generators.append(gen)  # type: ignore[union-attr]
+        self.pc_clients[client] = None
+        return gen
 
     def ndof_limit(self) -> int | None:
         """DOFs a client must have: the specimen's, when the port maps its channels."""
@@ -536,6 +599,12 @@ class HybridPort:
     def poll(self) -> bool:
         """Answer queries whose ramps have finished. Waiting for ticks is the runner's job
         (it asks the station for pending_ticks), so this never reports busy."""
+        if self.pc_clients:
+            station = self.station
+            tick = station.tick
+            running = station.program_state() == "run"
+            for client in list(self.pc_clients):
+                client.gen.poll(tick, running)
         if self.waiting:
             for client in list(self.waiting):
                 if client.closed:

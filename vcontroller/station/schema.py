@@ -246,6 +246,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "udp": Key("bool", default=False, doc="genericclient over UDP"),
         "ramp_time": Key("num", default=0.01, unit="s",
                          doc="each trial displacement is reached at the end of its ramp"),
+        "command": Key("str", default="ramp", doc='ramp | predictor-corrector: how trials '
+                       'become commands (docs/methods/predictor-corrector.md)'),
+        "substeps": Key("int", doc="predictor-corrector: ticks per model step, at least 10 "
+                        "(default: the ramp's ticks, at least 10)"),
         "dofs": Key("tables:dof"),
     },
     "dof": {

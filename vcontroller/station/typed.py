@@ -216,6 +216,8 @@ class PortCfg:
     ramp_time: float = 0.01
     dofs: list[DofCfg] = field(default_factory=list)
     key: str = ""
+    command: str = "ramp"  # or "predictor-corrector" (vcontroller.ports.predictor)
+    substeps: int | None = None  # ticks per model step of a predictor-corrector port
 
 
 @dataclass(slots=True)
@@ -465,6 +467,12 @@ def build_config(raw: dict, path: Path, text: str, v: Validator) -> StationConfi
                        _get(p, "ramp_time", 0.01), dofs, key)
         if port.ramp_time < 0:
             v.error(f"{key}.ramp_time", "must not be negative")
+        port.command, port.substeps = p.get("command", "ramp"), p.get("substeps")
+        if port.command not in ("ramp", "predictor-corrector"):
+            v.error(f"{key}.command", f'must be "ramp" or "predictor-corrector", not '
+                    f'"{port.command}"')
+        if port.substeps is not None and port.substeps < 10:
+            v.error(f"{key}.substeps", "must be at least 10 (ticks per model step)")
         cfg.ports.append(port)
 
     con = raw.get("console", {})
