@@ -73,6 +73,8 @@ class PredictorCorrector:
         self.offset: list[float] = []
         self.last_tick = -1
         self.issued_tick = -1
+        self.reached = -1  # tick the present step's target was commanded at (-1: not yet)
+        self.held_mark = -1  # held ticks are counted up to this tick
         # counters (docs/methods/predictor-corrector.md)
         self.steps = 0
         self.deadline_misses = 0
@@ -100,6 +102,7 @@ class PredictorCorrector:
         if self.step_start < 0:
             self.step_start = tick
         i = tick - self.step_start
+        self._count_held(tick)
         if i < self.n:
             self.m = self.n - i
         else:
@@ -107,27 +110,35 @@ class PredictorCorrector:
             self.m = math.ceil(self.n / 2)
         self.xc = 1.0 - self.m / self.n
         known = list(self.targets)[-2:]
-        xs = [float(k - len(known)) for k in range(len(known))] + [1.0]
+        xs = [float(k - len(known) + 1) for k in range(len(known))] + [1.0]
         ys = [*known, values]
         p_xc = lagrange(xs, ys, self.xc)
         self.poly = (xs, ys)
         self.offset = [c - p for c, p in zip(self.cmd, p_xc, strict=True)]
         self.targets.append(values)
         self.arrived = tick
+        self.reached = -1
         self.issued_tick = -1
+
+    def _count_held(self, tick: int) -> None:
+        """Add the ticks run on hold (past the step's substeps) up to ``tick``."""
+        start = max(self.held_mark, self.step_start + self.n)
+        if tick > start:
+            self.held += tick - start
+            self.held_mark = tick
 
     def done(self, tick: int) -> bool:
         """Whether the present step's correction has reached its target (the reply may go)."""
         if self.arrived < 0:
             return True
-        if tick >= self.arrived + self.m:
+        if 0 <= self.reached < tick:  # the target was commanded, and a tick ran on it
             self._finish(tick)
             return True
         return False
 
     def _finish(self, tick: int) -> None:
         self.steps += 1
-        self.cmd = list(self.targets[-1])
+        self.held_mark = -1
         self.arrived = -1
         self.step_start = tick
         self.issued_tick = tick  # nothing more at this tick: the command is at the target
@@ -153,9 +164,9 @@ class PredictorCorrector:
         if not running or tick == self.issued_tick:
             return
         if self.arrived >= 0:
-            j = tick - self.arrived + 1
-            if j > self.m:
+            if self.reached >= 0:
                 return
+            j = min(tick - self.arrived + 1, self.m)  # ticks the loop caught up are skipped
             x = self.xc + j / self.n
             xs, ys = self.poly  # type: ignore[misc]
             blend = (1.0 - x) / (1.0 - self.xc)
@@ -163,13 +174,14 @@ class PredictorCorrector:
                                                    strict=True)]
             if j == self.m:
                 value = list(ys[-1])  # exactly the target at the step's end
+                self.reached = tick
             self.interpolated += 1
         else:
             if tick == self.step_start:  # the fast clock: no time passes while the model works
                 return
             i = tick - self.step_start + 1
             if i > self.n:
-                self.held += max(0, tick - max(last, self.step_start + self.n))
+                self._count_held(tick)
                 self.issued_tick = tick
                 return
             known = list(self.targets)
