@@ -156,6 +156,9 @@ class _Client:
         self.matrices: dict[str, bytes] = {}  # the specimen's matrices do not change
         self.last_trial: Trial | None = None
         self.gen = None  # the predictor-corrector (vcontroller.ports.predictor), if the port's
+        self.gen_last: tuple | None = None  # (time, displacements) of its last trial
+        self.gen_values: list[float] | None = None  # what the station measured at the end
+        # of the last step: every data reply until the next target sends it
         self.died = False
         self.closed = False
         self.messages = 0
@@ -207,9 +210,11 @@ class _Client:
                         return True
                     unchecked = False
                 gen = self.gen
-                if gen is not None and gen.busy and not gen.done(port.station.tick):
-                    port.waiting[self] = None
-                    return True
+                if gen is not None and gen.busy:
+                    if not gen.done(port.station.tick):
+                        port.waiting[self] = None
+                        return True
+                    self.gen_values = self.read()  # type: ignore[misc]  # at the step's end
                 if self.ramp is not None:
                     if not port.station.ramp_done(self.ramp):
                         port.waiting[self] = None
@@ -333,6 +338,10 @@ class _Client:
         elif port.held_warning:
             port.held_warning = ""  # the next hold is logged again
         if self.gen is not None:  # every tick's command comes from the generator (poll)
+            same = self.gen_last == (ev.time, disp)
+            self.gen_last = (ev.time, disp)
+            if same and not self.gen.busy:  # the same trial again (an eleResponse's re-read):
+                return  # the same step, answered with what was measured at its end
             check = getattr(station, "_check_command", None)  # within full scale
             try:
                 for name, value in targets.items():
@@ -352,9 +361,17 @@ class _Client:
         if old is not None:  # a trial no query waited for: superseded now, forget it
             station.ramp_done(old)
 
+    def values(self) -> list[float]:
+        """The displacements and forces a reply sends: read now, or, for a predictor-corrector
+        client, as read at the end of its last step (any reply before the next target, e.g. an
+        eleResponse's re-read): the command has moved on, predicting the next one."""
+        if self.gen is None or self.gen_values is None:
+            return self.read()  # type: ignore[misc]
+        return self.gen_values
+
     def answer(self, q: Query) -> bytes:
         if q.kind == "force" and self.force_pack is not None:  # the per-step reply, first
-            forces = self.read()[len(self.channels):]  # type: ignore[misc]
+            forces = self.values()[len(self.channels):]
             if self.unit:
                 return self.force_pack(*forces)
             return self.force_pack(*map(truediv, forces, self.force_factors))
@@ -370,7 +387,7 @@ class _Client:
                         for i, row in enumerate(mats)]
             out = self.matrices[q.kind] = self.session.answer(q, matrix=mats)
             return out
-        values = self.read()  # type: ignore[misc]
+        values = self.values()
         n = len(self.channels)
         if self.unit:
             disp, force = values[:n], values[n:]
