@@ -9,6 +9,7 @@ and holds.
 
 from __future__ import annotations
 
+import itertools
 import json
 import subprocess
 import sys
@@ -100,8 +101,8 @@ def test_a_slow_client_holds_rather_than_jumps(tmp_path: Path, reference: dict) 
     assert "deadline misses" in err and "held" in err
     # the command never jumps: no tick moves it more than a few substeps of the model's motion
     d = [0.0, *reference["disp"]]
-    per_substep = max(abs(b - a) for a, b in zip(d, d[1:], strict=False)) / pc["substeps"]
-    assert pc["max_command_change"] <= 3 * per_substep
+    per_substep = max(abs(b - a) for a, b in itertools.pairwise(d)) / pc["substeps"]
+    assert pc["max_command_change"] <= 3 * per_substep, (pc, per_substep)
     assert pc["max_command_change"] > 0
 
 

@@ -75,6 +75,7 @@ class PredictorCorrector:
         self.issued_tick = -1
         self.reached = -1  # tick the present step's target was commanded at (-1: not yet)
         self.held_mark = -1  # held ticks are counted up to this tick
+        self.moved_tick = -1  # the tick the command was last moved at
         # counters (docs/methods/predictor-corrector.md)
         self.steps = 0
         self.deadline_misses = 0
@@ -84,7 +85,7 @@ class PredictorCorrector:
         self.err_sq = 0.0
         self.err_n = 0
         self.err_peak = 0.0
-        self.max_change = 0.0  # largest command change from one tick to the next
+        self.max_change = 0.0  # largest command change per tick
 
     # ----- the port's side
     @property
@@ -182,7 +183,7 @@ class PredictorCorrector:
             i = tick - self.step_start + 1
             if i > self.n:
                 self._count_held(tick)
-                self.issued_tick = tick
+                self.issued_tick = self.moved_tick = tick  # held: a move of zero
                 return
             known = list(self.targets)
             xs = [float(k - len(known) + 1) for k in range(len(known))]
@@ -191,12 +192,14 @@ class PredictorCorrector:
         self._issue(value, tick)
 
     def _issue(self, value: list[float], tick: int) -> None:
-        if self.cmd is not None:
-            change = max(abs(a - b) for a, b in zip(value, self.cmd, strict=True))
+        if self.cmd is not None:  # per tick since the last move: a late loop that catches up
+            # runs several ticks on one command (its late ticks are in the run summary)
+            ticks = max(1, tick - self.moved_tick) if self.moved_tick >= 0 else 1
+            change = max(abs(a - b) for a, b in zip(value, self.cmd, strict=True)) / ticks
             if change > self.max_change:
                 self.max_change = change
         self.cmd = value
-        self.issued_tick = tick
+        self.issued_tick = self.moved_tick = tick
         self.apply(value)
 
     def stop(self) -> None:
