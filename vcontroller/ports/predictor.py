@@ -26,7 +26,8 @@ import math
 from collections import deque
 from collections.abc import Callable, Sequence
 
-__all__ = ["MIN_SUBSTEPS", "PredictorCorrector", "lagrange", "port_figures", "status_text"]
+__all__ = ["MIN_SUBSTEPS", "PredictorCorrector", "lagrange", "port_figures", "status_text",
+           "summary_lines"]
 
 MIN_SUBSTEPS = 10  # OpenFresco's getNumSubSteps: at least 10 controller steps per model step
 

@@ -371,7 +371,8 @@ class _Client:
 
     def answer(self, q: Query) -> bytes:
         if q.kind == "force" and self.force_pack is not None:  # the per-step reply, first
-            forces = self.values()[len(self.channels):]
+            values = self.read() if self.gen is None else self.values()  # type: ignore[misc]
+            forces = values[len(self.channels):]
             if self.unit:
                 return self.force_pack(*forces)
             return self.force_pack(*map(truediv, forces, self.force_factors))
@@ -387,7 +388,7 @@ class _Client:
                         for i, row in enumerate(mats)]
             out = self.matrices[q.kind] = self.session.answer(q, matrix=mats)
             return out
-        values = self.values()
+        values = self.read() if self.gen is None else self.values()  # type: ignore[misc]
         n = len(self.channels)
         if self.unit:
             disp, force = values[:n], values[n:]
