@@ -126,3 +126,21 @@ def test_a_late_target_holds_then_corrects_without_a_jump() -> None:
 def test_fewer_than_ten_substeps_refused() -> None:
     with pytest.raises(ValueError, match="at least 10"):
         PredictorCorrector(MIN_SUBSTEPS - 1, lambda v: None)
+
+
+def test_on_the_ideal_station_each_reply_is_at_its_target() -> None:
+    """Fast clock, a genericClient over a real socket: every step ends exactly on its target
+    (the ideal station's force is K x displacement, K = 1), N interpolated substeps a step."""
+    from hybrid_helpers import IDEAL, GcClient, Station
+
+    with Station(IDEAL, sets=['ports[0].command="predictor-corrector"',
+                              "ports[0].substeps=12"]) as st:
+        client = GcClient(st.port, 1)
+        for k in range(40):
+            target = quadratic(k / 10)
+            assert client.force([target]) == [target]
+        client.die()
+        client.close()
+    summary = "\n".join(st.log_lines())
+    assert "predictor-corrector, 12 substeps a step: 40 steps, 0 deadline misses, 0 " \
+           "extrapolated and 480 interpolated substeps, held 0 ticks" in summary
