@@ -15,7 +15,7 @@ from valve Output to the recorded feedback.  Polynomials here are in powers of z
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -61,9 +61,13 @@ class Plant:
 
 
 def _pm(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a + b for polynomials in z^-1 of different lengths."""
-    n = max(len(a), len(b))
-    return np.pad(a, (0, n - len(a))) + np.pad(b, (0, n - len(b)))
+    """a + b for polynomials in z^-1 of different lengths (a design evaluates thousands)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if len(a) < len(b):
+        a, b = b, a
+    out = a.copy()
+    out[:len(b)] += b
+    return out
 
 
 def controller_polys(g: Gains, rate: float, on: str) -> tuple[np.ndarray, np.ndarray]:
@@ -92,8 +96,18 @@ class Loop:
     plant: Plant
     gains: Gains
     polarity: float = 1.0
+    _cache: tuple | None = field(default=None, init=False, repr=False, compare=False)
 
     def _parts(self):
+        """(loop num, loop den, closed-loop num, closed-loop den, command den), computed once
+        per loop (a design asks each loop for its step, ramp, FRFs and poles)."""
+        c = self._cache
+        if c is None or not (c[0] is self.plant and c[1] == self.gains
+                             and c[2] == self.polarity):
+            c = self._cache = (self.plant, self.gains, self.polarity, self._compute_parts())
+        return c[3]
+
+    def _compute_parts(self):
         g, p = self.gains, self.plant
         ny, dy = controller_polys(g, p.rate, "y")
         nr, dr = controller_polys(g, p.rate, "r")  # same denominator as dy
