@@ -342,11 +342,9 @@ class _Client:
             self.gen_last = (ev.time, disp)
             if same and not self.gen.busy:  # the same trial again (an eleResponse's re-read):
                 return  # the same step, answered with what was measured at its end
-            check = getattr(station, "_check_command", None)  # within full scale
             try:
-                for name, value in targets.items():
-                    if check is not None:
-                        check(name, value, "trial")
+                for name, value in targets.items():  # within full scale
+                    station.check_command(name, value, "trial")
             except StationError as exc:
                 self.close(f"trial refused: {exc}")
                 return

@@ -545,7 +545,7 @@ class StationRuntime:
             target = float(target)
             lo, hi = ranges[S[mode_ix]]
             if not lo <= target <= hi:  # NaN and inf fail here too
-                self._check_command(name, target, "ramp target")
+                self.check_command(name, target, "ramp target")
             plan.append((ix, target))
             chans.append(ix)
         self._ramp_seq = rid
@@ -629,9 +629,10 @@ class StationRuntime:
             n = max(n, 1)
         return n
 
-    def _check_command(self, channel: str, value, what: str) -> float:
+    def check_command(self, channel: str, value, what: str) -> float:
         """A command value for ``channel``: finite, within its active mode's feedback full
-        scale (the 793 commands a control mode within its feedback's range)."""
+        scale (the 793 commands a control mode within its feedback's range); StationError
+        naming ``what`` otherwise.  Ports check a trial with it before it becomes a target."""
         c = self._ch(channel)
         m = c.cfg.modes[self.S[self._mode_ix[channel]]]
         lo, hi = self._command_range[channel][self.S[self._mode_ix[channel]]]
@@ -649,7 +650,7 @@ class StationRuntime:
         program.  A refusal (not finite, beyond full scale, bad time) changes nothing."""
         c = self._ch(channel)
         p = c.prefix
-        value = self._check_command(channel, value, "setpoint")
+        value = self.check_command(channel, value, "setpoint")
         ramp_time = _duration(ramp_time, "setpoint time", self.system_rate)
         delta = abs(value - self.get(p + L.CH_SETPOINT))
         step = math.inf if ramp_time <= 0 or delta == 0 else delta / (ramp_time *
