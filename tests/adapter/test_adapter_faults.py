@@ -6,63 +6,16 @@ the facade in process, its client a Python genericClient (tests/hybrid's GcClien
 
 from __future__ import annotations
 
-import contextlib
 import math
-import socket
 import struct
 import subprocess
-import threading
 import time
 
 import pytest
-from adapter_helpers import adapter_sets, free_port
+from adapter_helpers import NBYTES, ScriptedAdapter, adapter_sets, free_port, good
 from hybrid_helpers import IDEAL, PY, REPO, GcClient, recv_exact
 
 from vcontroller.api import Station, StationConfigError
-
-NBYTES = 8 * 256
-
-
-class ScriptedAdapter:
-    """Accepts the station, checks its sizes ID, then per exchange reads ``[3, d]`` and
-    ``[10]`` and answers ``reply(i, d)`` (bytes), or nothing when that returns None."""
-
-    def __init__(self, reply) -> None:
-        self.listener = socket.create_server(("127.0.0.1", 0))
-        self.port = self.listener.getsockname()[1]
-        self.reply = reply
-        self.ids: tuple[int, ...] = ()
-        self.trials: list[float] = []
-        self.conn: socket.socket | None = None
-        self.thread = threading.Thread(target=self._serve, daemon=True)
-        self.thread.start()
-
-    def _serve(self) -> None:
-        self.listener.settimeout(30)
-        with contextlib.suppress(OSError):
-            self.conn, _ = self.listener.accept()
-            self.conn.settimeout(30)
-            self.ids = struct.unpack("<11i", recv_exact(self.conn, 44))
-            i = 0
-            while True:
-                trial = struct.unpack("<2d", recv_exact(self.conn, NBYTES)[:16])
-                daq = struct.unpack("<d", recv_exact(self.conn, NBYTES)[:8])
-                assert trial[0] == 3.0 and daq[0] == 10.0
-                self.trials.append(trial[1])
-                out = self.reply(i, trial[1])
-                if out is not None:
-                    self.conn.sendall(out)
-                i += 1
-
-    def close(self) -> None:
-        for s in (self.conn, self.listener):
-            if s is not None:
-                with contextlib.suppress(OSError):
-                    s.close()
-
-
-def good(d: float) -> bytes:
-    return struct.pack("<2d", d, 2.0 * d) + bytes(NBYTES - 16)
 
 
 def _station(adapter: ScriptedAdapter, log: list[str], *extra: str) -> Station:

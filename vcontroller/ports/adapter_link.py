@@ -87,6 +87,9 @@ class AdapterLink:
         self.read_disp = runtime.reader(sp.displacements)
         idents = {name: s.ident for name, s in runtime.program.signals.items()}
         self.force_ix = [runtime.ix[idents[name]] for name in sp.forces]
+        # (DOF, S index of the plant's load input, ks, S index of the displacement it steps)
+        self.loads = [(ld.dof, runtime.ix[idents[ld.offset]], ld.ks,
+                       runtime.ix[idents[ld.displacement]]) for ld in sp.plant_loads]
         self.sock: socket.socket | None = None
         self.failed = ""  # why the link is down, once it is
         self.seen = runtime.ramps_started
@@ -160,6 +163,7 @@ class AdapterLink:
             self.fail(f"{self.label}: internal error in the exchange: {exc!r}")
             return
         self._write(forces)
+        self.runtime.hold_replies()  # the DAQ tick: the load cell chain reads the new force
 
     def exchange(self, disp: list[float]) -> list[float]:
         """``[3, d]`` and ``[10]`` out in one write, one reply in; AdapterError on a timeout,
@@ -221,9 +225,17 @@ class AdapterLink:
         return bytes(buf)
 
     def _write(self, forces: list[float]) -> None:
+        """The forces into their signals; each plant load to ``f - ks·x`` at the present
+        displacement x, so the plant, which steps ``ks·x`` itself, feels ``f`` now and
+        ``f + ks·(x' - x)`` as it moves on (docs/methods/fe-adapter.md).  A NaN force (the
+        link is down) leaves the plant's load where it was: the specimen is still there."""
         S = self.runtime.S
         for i, f in zip(self.force_ix, forces, strict=True):
             S[i] = f
+        for k, off, ks, x in self.loads:
+            f = forces[k]
+            if f == f:
+                S[off] = f - ks * S[x]
 
     def fail(self, reason: str) -> None:
         """The link is down: forces INVALID, socket closed, interlock with the reason."""

@@ -149,6 +149,7 @@ class StationRuntime:
                          for c in program.channels}
         self._ramp_end = -1  # tick by which every ramp started so far is done (if running)
         self._sp_end = -1  # tick by which every setpoint change has arrived
+        self._daq_tick = -1  # no ramp is done before this tick (hold_replies)
         self._h_ix = tuple(self.ix[k] for k in L.HSM_SLOTS)
         self._state_ix = self.ix[L.PROGRAM_STATE]
         # per channel: the S index of its active mode, and each mode's feedback full scale (the
@@ -568,13 +569,19 @@ class StationRuntime:
     def ramp_done(self, ramp_id: int) -> bool:
         chans = self._ramps.get(ramp_id)
         if chans is None:
-            return ramp_id <= self._ramp_seq
+            return ramp_id <= self._ramp_seq and self.tick >= self._daq_tick
         S = self.S
         for ix in chans:
             if S[ix[L.R_ID]] == ramp_id and S[ix[L.R_DONE]] != ramp_id:  # running, not done
                 return False
         del self._ramps[ramp_id]
-        return True
+        return self.tick >= self._daq_tick
+
+    def hold_replies(self) -> None:
+        """No ramp is done until one more tick has run: the DAQ tick of an adapter specimen
+        (docs/methods/fe-adapter.md), whose forces, written between ticks, reach the signals
+        computed from them (a load cell's) in that tick, before the replies read them."""
+        self._daq_tick = self.tick + 1
 
     def take_command(self, channel: str) -> None:
         """An external command source (a hybrid port) owns the channel: stop its generator,
@@ -619,6 +626,8 @@ class StationRuntime:
                 self._ramp_end = -1
         if self._sp_end > self.tick:  # a console setpoint is a demand too (it never holds)
             n = max(n, self._sp_end - self.tick)
+        if self._daq_tick > self.tick:  # hold_replies
+            n = max(n, 1)
         p, goal = S[hp], S[hgoal]
         if p < goal:
             step = S[hstep]

@@ -10,6 +10,7 @@ is reported at once with its ``file:line: key``.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -18,6 +19,7 @@ from vcontroller.calc.compiler import BUILTIN_SIGNALS
 from vcontroller.calc.diagnostics import DiagnosticBag
 from vcontroller.station.config import ChannelCfg, StationConfig
 from vcontroller.station.layout import STATION_SIGNALS, VALVE_LIMIT, channel_prefix, unit_prefix
+from vcontroller.station.typed import PlantLoad
 from vcontroller.text import did_you_mean
 
 __all__ = [
@@ -37,6 +39,9 @@ __all__ = [
 # its force signals are produced by the link, between ticks.
 ADAPTER_REPLACES = "Specimen"
 ADAPTER_PRODUCER = "the specimen adapter"
+# ... and loads, through this input, a plant calculation that steps the specimen's stiffness
+# itself (calcs/plant/actuator.calc's ks): signals.SignalCollector.adapter_plant_load
+PLANT_LOAD_INPUT = "Specimen Force"
 
 
 class StationBuildError(Exception):
@@ -384,14 +389,19 @@ class SignalCollector:
                     sig.unit = doc.unit
                     sig.dimension = dimension_of(doc.unit)
         # pass 2: compile against the station's signals
+        if cfg.specimen.adapter:
+            cfg.specimen.plant_loads = []
         for j, c in enumerate(cfg.calculated):
             if texts[j] is None or j == adapter:
                 continue
             bind = dict(c.bind)
             script_names: dict[str, str] = {}
+            load = self.adapter_plant_load(c, params_by_unit[j]) if adapter is not None else None
             for script_name, target in bind.items():
                 if isinstance(target, str):
                     script_names[script_name] = target
+                elif load is not None and script_name == PLANT_LOAD_INPUT:
+                    script_names[script_name] = load.offset  # the link writes it
                 else:  # a constant input: a private signal holding the number
                     sig = self.add_signal(f"{c.name}: {script_name}", "", value=float(target))
                     sig.private = True
@@ -449,6 +459,34 @@ class SignalCollector:
                 f'[[calculated]] entry named "{ADAPTER_REPLACES}" (or give '
                 "specimen.displacements and specimen.forces), and this station has none")
         return None
+
+    def adapter_plant_load(self, c, params: dict) -> PlantLoad | None:
+        """A plant calculation an adapter specimen loads (docs/methods/fe-adapter.md): one
+        that steps a carried DOF's specimen stiffness itself -- its ``ks`` parameter is
+        ``"@specimen.stiffness[i][i]"`` -- with its "Specimen Force" input bound to a number
+        and its "Displacement" output to a signal (calcs/plant/actuator.calc as
+        stations/uniaxial.toml uses it).  That input becomes a signal of its own,
+        "<calculation>: Specimen Force", which the link sets at each exchange."""
+        sp = self.cfg.specimen
+        ref = c.params.get("ks")
+        disp = c.bind.get("Displacement")
+        if (not isinstance(ref, str) or not isinstance(disp, str)
+                or isinstance(c.bind.get(PLANT_LOAD_INPUT, ""), str)):
+            return None
+        m = re.fullmatch(r"@specimen\.stiffness\[(\d+)\]\[(\d+)\]", ref.replace(" ", ""))
+        if m is None or m[1] != m[2] or int(m[1]) + 1 not in sp.dofs:
+            return None
+        ks = params.get("ks")
+        if isinstance(ks, bool) or not isinstance(ks, int | float):
+            return None
+        name = f"{c.name}: {PLANT_LOAD_INPUT}"
+        sig = self.add_signal(name, ADAPTER_PRODUCER, f"{c.key}.bind",
+                              value=float(c.bind[PLANT_LOAD_INPUT]))
+        sig.dimension, sig.unit = "Force", self.signals[sp.forces[0]].unit if sp.forces and (
+            sp.forces[0] in self.signals) else ""
+        load = PlantLoad(sp.dofs.index(int(m[1]) + 1), name, float(ks), disp)
+        sp.plant_loads.append(load)
+        return load
 
     def check_adapter_signals(self) -> None:
         """The adapter's signals exist; its forces are held by the link, not produced."""

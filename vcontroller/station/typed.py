@@ -45,6 +45,7 @@ __all__ = [
     "HydraulicsCfg",
     "LimitCfg",
     "ModeCfg",
+    "PlantLoad",
     "PortCfg",
     "RecordCfg",
     "SensorCfg",
@@ -161,6 +162,20 @@ class HydraulicsCfg:
 
 
 @dataclass(slots=True)
+class PlantLoad:
+    """A plant calculation that carries a carried DOF's specimen stiffness ``ks`` in its own
+    step (calcs/plant/actuator.calc): an adapter specimen loads it through ``offset``, its
+    "Specimen Force" input, so that it feels the adapter's force plus ``ks`` times the
+    displacement (``displacement``, its output) since the last exchange
+    (docs/methods/fe-adapter.md)."""
+
+    dof: int  # index into SpecimenCfg.dofs
+    offset: str  # the signal on its "Specimen Force" input
+    ks: float
+    displacement: str
+
+
+@dataclass(slots=True)
 class SpecimenCfg:
     stiffness: list[list[float]] | None = None
     damping: list[list[float]] | None = None
@@ -176,6 +191,8 @@ class SpecimenCfg:
     connect_timeout: float = 10.0
     displacements: list[str] = field(default_factory=list)  # filled in by the build if empty
     forces: list[str] = field(default_factory=list)
+    # filled in by the build: the plant calculations the adapter's forces load (signals.py)
+    plant_loads: list[PlantLoad] = field(default_factory=list)
 
     @property
     def ndof(self) -> int:
