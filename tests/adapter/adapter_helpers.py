@@ -41,8 +41,8 @@ def adapter_sets(port: int, *extra: str) -> list[str]:
 
 
 def start_station(port: int, *args: str, sets: tuple[str, ...] = (),
-                  clock: str = "fast") -> Station:
-    return Station(IDEAL, *args, sets=adapter_sets(port, *sets), clock=clock)
+                  clock: str = "fast", station: Path = IDEAL) -> Station:
+    return Station(station, *args, sets=adapter_sets(port, *sets), clock=clock)
 
 
 def start_master(port: int, out: Path, *args: str) -> subprocess.Popen:

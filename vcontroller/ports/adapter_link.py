@@ -31,11 +31,12 @@ from collections.abc import Callable
 
 from vcontroller.ports.transport import quickack
 
-__all__ = ["DATA_SIZE", "AdapterError", "AdapterLink", "penalty_advice"]
+__all__ = ["DATA_SIZE", "AdapterError", "AdapterLink", "daq_ticks", "penalty_advice"]
 
 DATA_SIZE = 256  # doubles per message, as ECSimFEAdapter sends (max(256, signals))
 _SET_TRIAL, _GET_DAQ, _DIE = 3.0, 10.0, 99.0
 _RETRY_S = 0.1  # between connection attempts while the slave reaches its adapter element
+MAX_DAQ_TICKS = 8  # a longer chain from the forces to a port's force signal waits this long
 
 
 class AdapterError(OSError):
@@ -64,6 +65,45 @@ def penalty_advice(penalty: float | None, stiffness: float) -> str:
         return (text + f"; WARNING: above 8 orders of magnitude, kb x (ctrl - db) keeps only "
                 f"about {max(0.0, 16 - math.log10(ratio)):.0f} digits of the force")
     return text
+
+
+def daq_ticks(program, limit: int = MAX_DAQ_TICKS) -> int:
+    """Ticks a force written between ticks takes to reach every port force signal computed
+    from it (docs/methods/fe-adapter.md, "The DAQ ticks"): the tick order run over, tick by
+    tick, from the adapter's force signals.  A load cell calculation after which a sensor
+    runs in the same tick is 1; a sensor that runs before its input's producer (a cycle
+    through the plant, as with the swivel friction) adds one.  0 when no port force signal
+    is computed from them (the ideal station's forces are the ports' own); at most
+    ``limit``."""
+    cfg = program.cfg
+    units = {u.index: u for u in program.units}
+    nodes: list[tuple[list[str], list[str]]] = []
+    for kind, i in program.order:
+        if kind == "sensor":
+            nodes.append(([cfg.sensors[i].input], [cfg.sensors[i].signal]))
+        elif i in units:
+            nodes.append((list(units[i].reads), list(units[i].writes)))
+    forces = set(cfg.specimen.forces)
+    targets = {d.force for p in cfg.ports for d in p.dofs} - forces
+    reached = set(forces)
+    for _ in range(len(nodes) + 1):  # everything they reach at all: the targets that count
+        before = len(reached)
+        for reads, writes in nodes:
+            if not reached.isdisjoint(reads):
+                reached.update(writes)
+        if len(reached) == before:
+            break
+    targets &= reached
+    if not targets:
+        return 0
+    carried = set(forces)
+    for tick in range(1, limit + 1):
+        for reads, writes in nodes:
+            if not carried.isdisjoint(reads):
+                carried.update(writes)
+        if targets <= carried:
+            return tick
+    return limit
 
 
 class AdapterLink:
@@ -99,6 +139,7 @@ class AdapterLink:
         self._daq = bytes(struct.pack("<d", _GET_DAQ)) + bytes(8 * (DATA_SIZE - 1))
         self._reply = struct.Struct(f"<{2 * self.n}d")
         self.nbytes = 8 * DATA_SIZE
+        self.daq = daq_ticks(runtime.program)
 
     # ----- set-up
     def connect(self) -> None:
@@ -136,7 +177,17 @@ class AdapterLink:
             sp.stiffness) else 0.0
         self.log(f"{self.label}: connected, {n} DOF{'s' if n != 1 else ''} ("
                  + ", ".join(sp.forces) + f"); one exchange per model step, timeout "
-                 f"{sp.timeout:g} s; " + penalty_advice(sp.penalty, k))
+                 f"{sp.timeout:g} s; " + penalty_advice(sp.penalty, k) + self._wiring())
+
+    def _wiring(self) -> str:
+        """What the start-up line adds on a station with a plant between the models."""
+        sp = self.spec
+        text = "".join(f'; "{ld.offset}" loads the plant with the adapter\'s force (tangent '
+                       f"ks = {ld.ks:g} between exchanges)" for ld in sp.plant_loads)
+        if self.daq:
+            text += (f"; {self.daq} DAQ tick{'s' if self.daq != 1 else ''} after each "
+                     "exchange before the replies (the load cell chain)")
+        return text
 
     # ----- per model step
     def poll(self) -> bool:
@@ -163,7 +214,8 @@ class AdapterLink:
             self.fail(f"{self.label}: internal error in the exchange: {exc!r}")
             return
         self._write(forces)
-        self.runtime.hold_replies()  # the DAQ tick: the load cell chain reads the new force
+        if self.daq:  # the DAQ ticks: the load cell chain carries the new force to the ports
+            self.runtime.hold_replies(self.daq)
 
     def exchange(self, disp: list[float]) -> list[float]:
         """``[3, d]`` and ``[10]`` out in one write, one reply in; AdapterError on a timeout,

@@ -577,11 +577,11 @@ class StationRuntime:
         del self._ramps[ramp_id]
         return self.tick >= self._daq_tick
 
-    def hold_replies(self) -> None:
-        """No ramp is done until one more tick has run: the DAQ tick of an adapter specimen
-        (docs/methods/fe-adapter.md), whose forces, written between ticks, reach the signals
-        computed from them (a load cell's) in that tick, before the replies read them."""
-        self._daq_tick = self.tick + 1
+    def hold_replies(self, ticks: int) -> None:
+        """No ramp is done until ``ticks`` more ticks have run: the DAQ ticks of an adapter
+        specimen (docs/methods/fe-adapter.md), whose forces, written between ticks, reach the
+        signals computed from them (a load cell's) in them, before the replies read those."""
+        self._daq_tick = self.tick + ticks
 
     def take_command(self, channel: str) -> None:
         """An external command source (a hybrid port) owns the channel: stop its generator,
@@ -627,7 +627,7 @@ class StationRuntime:
         if self._sp_end > self.tick:  # a console setpoint is a demand too (it never holds)
             n = max(n, self._sp_end - self.tick)
         if self._daq_tick > self.tick:  # hold_replies
-            n = max(n, 1)
+            n = max(n, self._daq_tick - self.tick)
         p, goal = S[hp], S[hgoal]
         if p < goal:
             step = S[hstep]
