@@ -11,6 +11,8 @@ import subprocess
 from adapter_helpers import RUN_TIMEOUT, finish, free_port, read_lines
 from hybrid_helpers import IDEAL, PY, REPO, WATCHDOG, Station
 
+from vcontroller.record.reader import read_recording
+
 DOC = REPO / "docs" / "methods" / "fe-adapter.md"
 
 
@@ -25,6 +27,9 @@ def _argv(line: str, cwd) -> list[str]:
         words[0] = PY
     elif words[0] == "vcontroller":
         words[:1] = [PY, "-m", "vcontroller"]
+    # the station runs in the repository: its recording goes to the block's directory
+    words = [str(cwd / w) if k and words[k - 1] == "--record" else w
+             for k, w in enumerate(words)]
     return [str(REPO / w) if w.startswith(("examples/", "stations/")) else w for w in words]
 
 
@@ -43,8 +48,8 @@ def run_block(block: str, tmp_path) -> tuple[Station, subprocess.Popen]:
                                      text=True)
             WATCHDOG.register(slave)
         elif background:
-            station_args = argv[argv.index(str(IDEAL)) + 1:]
-            station = Station(IDEAL, *station_args, port=None)
+            at = next(i for i, w in enumerate(argv) if w.endswith(".toml"))
+            station = Station(argv[at], *argv[at + 1:], port=None)
         else:
             done = subprocess.run(argv, cwd=tmp_path, timeout=RUN_TIMEOUT,
                                   stdin=subprocess.DEVNULL, capture_output=True, text=True)
@@ -58,18 +63,25 @@ def run_block(block: str, tmp_path) -> tuple[Station, subprocess.Popen]:
 
 
 def test_the_pages_runs(tmp_path):
+    """The ideal station's two runs (elastic and Steel01 slave) and the uniaxial station's;
+    each start-up line the page shows is the one its run logs."""
     runs = blocks("sh")
-    assert len(runs) == 2
-    shown = blocks("")[0].strip()
+    assert len(runs) == 3
+    lines = [b.strip() for b in blocks("") if b.startswith("specimen adapter")]
+    assert len(lines) == 2 and "DAQ tick" in lines[1]
+    shown = {0: lines[0], 2: lines[1]}  # the ideal station's, the uniaxial station's
     for i, block in enumerate(runs):
         where = tmp_path / str(i)
         where.mkdir()
         station, _ = run_block(block, where)
-        for name in ("master.jsonl", "reference.jsonl"):
+        for name in re.findall(r"--out (\S+)", block):
             assert len(read_lines(where / name)) == 300
-        if i == 0:  # the page's start-up line, with the port this run used
+        if i in shown:  # the page's start-up line, with the port this run used
             port = re.search(r"specimen adapter 127\.0\.0\.1:(\d+)", station.log()).group(1)
-            assert shown.replace("44000", port) in station.log()
+            assert shown[i].replace("44000", port) in station.log()
+    recorded = read_recording(tmp_path / "2" / "run.h5", ["Load Cell Force",
+                                                          "Actuator: Specimen Force"])
+    assert len(recorded) > 300 * 51
 
 
 def test_keys_lists_the_adapter_keys():

@@ -25,7 +25,7 @@ from adapter_helpers import (
     start_slave,
     start_station,
 )
-from hybrid_helpers import IDEAL, UNIAXIAL, GcClient
+from hybrid_helpers import IDEAL, UNIAXIAL, GcClient, recv_exact
 
 from vcontroller.api import Station
 from vcontroller.record.reader import read_recording
@@ -49,19 +49,23 @@ class Slave:
     """The scripted adapter's replies, with the piston displacement the station stood at
     when each exchange came (the station waits in the exchange, so it is still)."""
 
-    def __init__(self) -> None:
+    def __init__(self, garbage_from: int | None = None) -> None:
         self.station: Station | None = None
         self.sent: list[tuple[float, float, float]] = []  # (d, force, piston displacement)
+        self.garbage_from = garbage_from  # from this exchange on, a NaN force
         self.adapter = ScriptedAdapter(self.reply)
 
     def reply(self, i: int, d: float) -> bytes:
         f = slave_force(d)
+        if self.garbage_from is not None and i >= self.garbage_from:
+            f = math.nan
         x = self.station.runtime.value("Piston Displacement") if self.station else math.nan
         self.sent.append((d, f, x))
         return struct.pack("<2d", d, f) + bytes(NBYTES - 16)
 
-    def open(self, *sets: str) -> Station:
-        self.station = Station.from_file(UNIAXIAL, adapter_sets(self.adapter.port, *sets))
+    def open(self, *sets: str, log=None) -> Station:
+        self.station = Station.from_file(UNIAXIAL, adapter_sets(self.adapter.port, *sets),
+                                         log=log)
         return self.station
 
 
@@ -110,8 +114,7 @@ def test_the_reply_is_the_load_cells_reading_with_the_swivel_friction(tmp_path):
     slave = Slave()
     log: list[str] = []
     try:
-        st = slave.open(*EXACT_FORCE)
-        st.runtime.log = log.append
+        st = slave.open(*EXACT_FORCE, log=log.append)
         replies = []
         with st.record(tmp_path / "run.h5"), st.serve(port=0, clock="fast") as server:
             gc = GcClient(server.port, 1, timeout=10.0)
@@ -158,6 +161,34 @@ def test_the_piston_settles_on_the_slaves_force_not_on_the_stations_spring():
         assert abs(d - 2.0) < 0.01  # settled at the target
         assert hydraulic == pytest.approx(f, rel=1e-9)
         assert abs(hydraulic - KS * x) > 0.5 * abs(f)  # not the station's spring
+    finally:
+        slave.adapter.close()
+
+
+def test_a_garbage_force_interlocks_and_leaves_the_plants_load_where_it_was():
+    """The link goes down: the forces become NaN (INVALID, what the ports must not pass on),
+    but the plant keeps the specimen's last load -- a NaN there would take the piston, the
+    LVDT and the station's state with it."""
+    slave = Slave(garbage_from=3)
+    log: list[str] = []
+    try:
+        st = slave.open(NO_FRICTION, *EXACT_FORCE, log=log.append)
+        with st.serve(port=0, clock="fast") as server:
+            gc = GcClient(server.port, 1, timeout=3.0)
+            gc.force([0.5])
+            gc.force([1.0])
+            load = st.runtime.value(OFFSET)
+            gc.trial([1.5])
+            gc.sock.sendall(gc.msg(10.0))
+            with pytest.raises(TimeoutError):  # interlocked: no reply at all
+                recv_exact(gc.sock, 8 * gc.ds)
+            gc.close()
+            assert any("interlock: specimen adapter" in ln and "is not all finite" in ln
+                       for ln in log), log
+            assert math.isnan(st.runtime.value("Specimen Force"))
+            assert st.runtime.value(OFFSET) == load
+            assert math.isfinite(st.runtime.value("Piston Displacement"))
+            assert math.isfinite(st.runtime.value("Ch 1 Displacement"))
     finally:
         slave.adapter.close()
 

@@ -7,10 +7,15 @@ finite-element model in another process.  Its ``adapter`` element is a TCP serve
 started have ended -- sends ``[3, d(n)]`` and ``[10]`` and reads ``[daqDisp(n), daqForce(n)]``.
 The forces are written into the specimen's force signals between ticks, where the
 "Specimen" calculation would have written them, so they reach the load cells and the ports
-like any specimen force.
+like any specimen force.  A plant calculation that steps the specimen's stiffness ``ks``
+itself (calcs/plant/actuator.calc) is loaded through its "Specimen Force" input, set to
+``f - ks·x`` at each exchange: the piston feels the slave's force, and ``ks`` as the tangent
+until the next exchange.
 
 The link is a poller of the ports' hub, called before the ports' own, so a reply that waits
-for a trial's ramp goes out with the force of that trial.  Each exchange is one blocking
+for a trial's ramp goes out with the force of that trial; where a port's force signal is
+computed from it (a load cell chain), the replies wait the DAQ ticks that carry it there
+(``daq_ticks``).  Each exchange is one blocking
 request and reply (the adapter answers nothing else), bounded by ``specimen.timeout``: its
 cost is the slave's analysis step plus a loopback round trip, paid once per model step.  A
 slave that lags past the timeout, closes the connection or answers garbage (more bytes than
