@@ -77,6 +77,32 @@ def close_to(a: float, b: float, rel: float = 1e-12) -> bool:
 TRIALS = (0.25, -0.5, 0.75, 0.125, 1.0, 3.0, 2.0, 2.0, -1.5)
 
 
+def test_the_adapter_loads_the_actuator_that_steps_the_specimens_stiffness():
+    """calcs/plant/actuator.calc with ks = "@specimen.stiffness[0][0]" and "Specimen Force"
+    bound to 0.0 (stations/uniaxial.toml): with an adapter specimen that input becomes a
+    recorded signal of the link's; with the calculated specimen it stays a private constant;
+    with ks given as a number it is not the specimen's, and is left alone."""
+    from vcontroller.ports.adapter_link import daq_ticks
+    from vcontroller.station.typed import PlantLoad
+
+    st = Station.from_file(UNIAXIAL, adapter_sets(1))
+    program = st.runtime.program
+    assert st.runtime.cfg.specimen.plant_loads == [
+        PlantLoad(0, OFFSET, KS, "Piston Displacement")]
+    assert program.signals[OFFSET].producer == "the specimen adapter"
+    assert OFFSET in program.recorded and OFFSET in st.signals
+    assert daq_ticks(program) == 2  # the force sensor samples the load cell a tick late
+    assert daq_ticks(Station.from_file(UNIAXIAL, adapter_sets(1, NO_FRICTION)).runtime
+                     .program) == 1
+    assert daq_ticks(Station.from_file(IDEAL, adapter_sets(1)).runtime.program) == 0
+    plain = Station.from_file(UNIAXIAL)
+    assert plain.runtime.program.signals[OFFSET].private
+    assert OFFSET not in plain.signals
+    own = Station.from_file(UNIAXIAL, adapter_sets(1, 'calculated["Actuator"].params.ks=1.19'))
+    assert own.runtime.cfg.specimen.plant_loads == []
+    assert own.runtime.program.signals[OFFSET].private
+
+
 @pytest.mark.parametrize("clock", ["fast", "realtime"])
 def test_each_reply_is_the_slaves_force_of_this_trial_through_the_load_cell(clock):
     """Friction and load-cell noise off: the force a client gets for trial i is the slave's
