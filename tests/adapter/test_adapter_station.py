@@ -69,9 +69,10 @@ class Slave:
         return self.station
 
 
-def close_to(a: float, b: float, rel: float = 1e-12) -> bool:
-    """Equal to what the rounding of ``f - ks x + ks x`` leaves (a few ulps of the terms)."""
-    return abs(a - b) <= rel * max(1.0, abs(a), abs(b), KS * 300.0)
+def close_to(load: float, f: float, x: float) -> bool:
+    """``load`` is ``f`` to what the rounding of ``(f - ks x) + ks x`` leaves: a few ulps of
+    the larger term."""
+    return abs(load - f) <= 1e-12 * max(1.0, abs(f), KS * abs(x))
 
 
 TRIALS = (0.25, -0.5, 0.75, 0.125, 1.0, 3.0, 2.0, 2.0, -1.5)
@@ -118,7 +119,7 @@ def test_each_reply_is_the_slaves_force_of_this_trial_through_the_load_cell(cloc
                 _, f, x = slave.sent[i]  # [0] is the exchange at connection
                 assert got == pytest.approx(f, rel=1e-12, abs=1e-12), (i, target, slave.sent)
                 # the plant steps ks x itself; its load input holds f - ks x from the exchange
-                assert close_to(st.runtime.value(OFFSET) + KS * x, f), (i, x, f)
+                assert close_to(st.runtime.value(OFFSET) + KS * x, f, x), (i, x, f)
             gc.die()
             gc.close()
         sent = [d for d, _, _ in slave.sent[1:]]
