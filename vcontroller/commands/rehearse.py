@@ -9,6 +9,7 @@ the benchmark's J's and the rest of the summary are docs/rehearsal.md's.  Statio
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 
 from vcontroller.loop.exit_status import EXIT_ERROR
@@ -56,13 +57,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="write the rehearsal's plots (PNG) into DIR")
     p.add_argument("--quiet", "-q", action="store_true",
                    help="no station log lines on stderr (the summary still goes to stdout)")
+    p.add_argument("--time-scale", type=float, default=None, metavar="X",
+                   help="rehearse X times slower than the files say: the model's [integrator] "
+                   "time_scale times X (--model), or each port's ramp_time and a "
+                   "predictor-corrector's substeps times X (--client), as run --time-scale")
     from vcontroller.commands.run import add_realtime_arguments
 
     add_realtime_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:
-    from vcontroller.commands.run import command_line, configure_realtime, load_station
+    from vcontroller.commands.run import command_line, configure_realtime, load_station, slow_ports
     from vcontroller.hybrid.model import ModelError, load_model
     from vcontroller.loop import realtime
 
@@ -72,6 +77,9 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_ERROR
     if not configure_realtime(args, "rehearse"):
         return EXIT_ERROR
+    if args.time_scale is not None and not args.time_scale > 0:
+        sys.stderr.write("vcontroller rehearse: --time-scale must be a positive number\n")
+        return EXIT_ERROR
     model = None
     if args.model is not None:
         try:
@@ -79,8 +87,14 @@ def run(args: argparse.Namespace) -> int:
         except ModelError as exc:
             sys.stderr.write(f"vcontroller rehearse: {exc}\n")
             return EXIT_ERROR
+        if args.time_scale is not None:
+            spec = model.integrator
+            model = dataclasses.replace(model, integrator=dataclasses.replace(
+                spec, time_scale=spec.time_scale * args.time_scale))
     log = (lambda message: None) if args.quiet else None
     station = load_station(args.station, list(args.set), args.seed, log=log)
+    if args.time_scale is not None and model is None:  # the client's steps through the ports
+        slow_ports(station.runtime, args.time_scale)
     from vcontroller.api import StationConfigError, StationError
     from vcontroller.hybrid.client import ClientError
     from vcontroller.hybrid.history import write_history, write_summary

@@ -198,6 +198,18 @@ def open_services(station, args: argparse.Namespace):
     return server
 
 
+
+def slow_ports(runtime, scale: float) -> None:
+    """``--time-scale``: each port's ramp_time (and a predictor-corrector's substeps) times
+    ``scale``, so a model step takes ``scale`` times its station time; a ramp_time of 0 (the
+    trial in one tick) counts as that tick."""
+    tick = 1.0 / runtime.system_rate
+    for pc in runtime.cfg.ports:
+        if pc.command == "predictor-corrector":
+            base = pc.substeps or max(10, round(pc.ramp_time * runtime.system_rate))
+            pc.substeps = round(base * scale)
+        pc.ramp_time = max(pc.ramp_time, tick) * scale
+
 def run(args: argparse.Namespace) -> int:
     from vcontroller.api import StationConfigError, StationError, report
     from vcontroller.loop.runner import StatusLine
@@ -221,11 +233,7 @@ def run(args: argparse.Namespace) -> int:
         if not args.time_scale > 0:
             sys.stderr.write("vcontroller run: --time-scale must be a positive number\n")
             return EXIT_ERROR
-        for pc in runtime.cfg.ports:
-            if pc.command == "predictor-corrector":
-                base = pc.substeps or max(10, round(pc.ramp_time * runtime.system_rate))
-                pc.substeps = round(base * args.time_scale)
-            pc.ramp_time *= args.time_scale
+        slow_ports(runtime, args.time_scale)
     try:
         server = open_services(station, args)
     except StationConfigError as exc:  # "cannot open the ports: ..."
