@@ -29,7 +29,8 @@ DOC_CFG = """<?xml version='1.0' encoding='utf-8' ?>
   <ControlPointSet>
     <ControlPoint name='Control Point #1'>
       <DegreeOfFreedomSet>
-        <DegreeOfFreedom name='DOF #1' mts793ControlChannel='Ch 1' mts793ControlMode='Displacement' />
+        <DegreeOfFreedom name='DOF #1' mts793ControlChannel='Ch 1'
+                         mts793ControlMode='Displacement' />
       </DegreeOfFreedomSet>
       <FeedbackSignalSet>
         <FeedbackSignal name='Ch 1 Displacement' mts793Signal='Ch 1 Displacement' />

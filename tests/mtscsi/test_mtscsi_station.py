@@ -128,7 +128,8 @@ def test_station_gone_mid_test_raises_not_hangs(built: Build) -> None:
         port = st.ports["csi"]
         assert re.fullmatch(
             rf"ICsiException: (the station at 127\.0\.0\.1:{port} closed the CSI connection"
-            rf"|cannot send to 127\.0\.0\.1:{port}: .*|connection to 127\.0\.0\.1:{port} failed: .*)",
+            rf"|cannot send to 127\.0\.0\.1:{port}: .*"
+            rf"|connection to 127\.0\.0\.1:{port} failed: .*)",
             err.strip()), err
 
 
