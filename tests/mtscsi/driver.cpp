@@ -5,12 +5,13 @@
 // and acquireFeedback(rampId) of displacements and forces; finally reset and delete.
 //
 //   driver run CFG [--steps N] [--ramp-time S] [--amplitude A] [--targets a,b,..]
-//              [--wait-stdin] [--stop]
+//              [--wait-stdin] [--stop] [--events]
 //   driver bench CFG [--steps N] [--ramp-time S]        one JSON line: steps, seconds, steps/s
 //   driver dump CFG [--save OUT]                         the configuration as ICsiConfiguration sees it
 //
 // run prints "config DOFS FEEDBACK", "initial v..." and one "step k targets... | feedback..."
-// line per step (%.17g, so the test reads the exact doubles), then "done".  Any ICsiException
+// line per step (%.17g, so the test reads the exact doubles), then "done".  With --events an
+// ICsiCtlrEvents handler prints "event rampComplete ID v...", "event error MESSAGE" lines.  Any ICsiException
 // ends it with "ICsiException: <what()>" on stderr and exit code 3.
 #include <MtsCsi.h>
 
@@ -33,6 +34,21 @@ struct Options {
     std::vector<double> targets;
     bool waitStdin = false;
     bool stop = false;
+    bool events = false;
+};
+
+class PrintEvents : public Mts::ICsiCtlrEvents {
+public:
+    explicit PrintEvents(int n) : n_(n) {}
+    void rampComplete(Mts::ICsiController*, int rampId, double* vals) override {
+        std::printf("event rampComplete %d", rampId);
+        for (int i = 0; i < n_; ++i) std::printf(" %.17g", vals[i]);
+        std::printf("\n");
+    }
+    void error(const char* msg) override { std::printf("event error %s\n", msg); }
+
+private:
+    int n_;
 };
 
 int usage() {
@@ -103,6 +119,8 @@ int run(const Options& o, bool bench) {
         counts(ctl, ndof, nfb);
         if (!bench) std::printf("config %d %d %s\n", ndof, nfb, ctl->getConfiguration().getFileName());
         std::vector<double> ctrl(static_cast<size_t>(ndof), 0.0), daq(static_cast<size_t>(nfb), 0.0);
+        PrintEvents handler(nfb);
+        if (o.events) ctl->setEventHandler(&handler);
         ctl->startHardware();
         ctl->startTest();
         int rampId = -1;  // ECMtsCsi: -1 reads the current feedback
@@ -199,6 +217,7 @@ int main(int argc, char** argv) {
         else if (a == "--save" && more) o.save = argv[++i];
         else if (a == "--wait-stdin") o.waitStdin = true;
         else if (a == "--stop") o.stop = true;
+        else if (a == "--events") o.events = true;
         else return usage();
     }
     if (o.mode == "run") return run(o, false);

@@ -12,13 +12,14 @@ from __future__ import annotations
 import json
 import math
 import re
+import select
 import socket
 import threading
 from pathlib import Path
 from typing import Any
 
 from hybrid_helpers import REPO
-from mtscsi_helpers import Build, parse_steps, run_driver
+from mtscsi_helpers import RUN_TIMEOUT, Build, parse_steps, run_driver, start_driver
 
 from vcontroller.csi import protocol
 from vcontroller.csi.config import load
@@ -55,12 +56,17 @@ class FakeStation:
     ``crlf`` ends the server's lines with CR LF; ``chatter`` puts a blank line and an event
     before every runRamp reply; ``invalid`` sends the force of every ramp as ``null``."""
 
-    def __init__(self, crlf: bool = False, chatter: bool = False, invalid: bool = False) -> None:
+    def __init__(self, crlf: bool = False, chatter: bool = False, invalid: bool = False,
+                 hold: bool = False) -> None:
         self.listener = socket.create_server(("127.0.0.1", 0))
         self.listener.settimeout(30.0)
         self.port = self.listener.getsockname()[1]
         self.lines: list[bytes] = []
         self.crlf, self.chatter, self.invalid = crlf, chatter, invalid
+        self.hold = hold  # defer each runRamp reply until release is set, as a ramp in progress
+        self.holding = threading.Event()
+        self.release = threading.Event()
+        self.sent_while_held: list[bytes] = []
         self.error: BaseException | None = None
         self.thread = threading.Thread(target=self._serve, daemon=True)
         self.thread.start()
@@ -97,6 +103,13 @@ class FakeStation:
                         self._send(conn, {"event": "rampComplete", "state": state,
                                           "rampId": 1000 + ramp, "done": True,
                                           "values": [0.0, 0.0], "time": 0.0})
+                        self._send(conn, {"event": "error", "state": state,
+                                          "message": f"test event {ramp}"})
+                    if self.hold:
+                        self.holding.set()
+                        if select.select([conn], [], [], 0.5)[0]:
+                            self.sent_while_held.append(conn.recv(65536))
+                        assert self.release.wait(30.0)
                 self._send(conn, rep)
             conn.close()
         except BaseException as exc:  # reported by the test, not lost in the thread
@@ -115,6 +128,25 @@ def drive(built: Build, cfg: Path, *args: str, **server: bool) -> tuple[Any, lis
     fake = FakeStation(**server)
     proc = run_driver(built, "run", str(cfg), *args, port=fake.port)
     return proc, fake.join()
+
+
+def test_a_waited_ramp_blocks_until_the_station_reports_it_done(built: Build,
+                                                                tmp_path: Path) -> None:
+    """While the runRamp reply is deferred the driver sends nothing more and prints no step."""
+    cfg = tmp_path / "doc.mtscs"
+    cfg.write_text(DOC_CFG)
+    fake = FakeStation(hold=True)
+    proc = start_driver(built, "run", str(cfg), "--targets", "0.5", "--steps", "1",
+                        port=fake.port)
+    assert fake.holding.wait(30.0)
+    assert proc.poll() is None  # still inside runRamp
+    fake.release.set()
+    out, err = proc.communicate(timeout=RUN_TIMEOUT)
+    lines = fake.join()
+    assert proc.returncode == 0, err
+    assert fake.sent_while_held == []
+    assert [json.loads(x)["op"] for x in lines][-2:] == ["runRamp", "reset"]
+    assert [s.feedback for s in parse_steps(out)] == [[0.5, 0.25]]
 
 
 def expected_session(cfg: Path, targets: list[float], ramp_time: float,
@@ -201,10 +233,15 @@ def test_names_with_escapes_and_non_ascii_are_encoded_as_python_does(
 def test_crlf_blank_lines_events_and_invalid_feedback(built: Build, tmp_path: Path) -> None:
     cfg = tmp_path / "doc.mtscs"
     cfg.write_text(DOC_CFG)
-    proc, lines = drive(built, cfg, "--targets", "0.25,0.5", "--steps", "2",
+    proc, lines = drive(built, cfg, "--targets", "0.25,0.5", "--steps", "2", "--events",
                         crlf=True, chatter=True, invalid=True)
     assert proc.returncode == 0, proc.stderr
     assert lines == expected_session(cfg, [0.25, 0.5], 0.01, stop=False)
     steps = parse_steps(proc.stdout)
     assert [s.feedback[0] for s in steps] == [0.25, 0.5]
     assert all(math.isnan(s.feedback[1]) for s in steps)  # null: an invalid signal
+    events = [line for line in proc.stdout.splitlines() if line.startswith("event ")]
+    assert events == [  # the events read with each reply, then the waited ramp's completion
+        "event rampComplete 1001 0 0", "event error test event 1", "event rampComplete 1 0.25 nan",
+        "event rampComplete 1002 0 0", "event error test event 2", "event rampComplete 2 0.5 nan",
+    ]
