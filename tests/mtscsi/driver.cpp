@@ -8,6 +8,9 @@
 //              [--wait-stdin] [--stop] [--events]
 //   driver bench CFG [--steps N] [--ramp-time S]        one JSON line: steps, seconds, steps/s
 //   driver dump CFG [--save OUT]                         the configuration as ICsiConfiguration sees it
+//   driver profile CFG --csv FILE [--with-time] [--save OUT]
+//              ICsiProfile::load of FILE (saved again as OUT and OUT.t, with the time column);
+//              with VCONTROLLER_CSI set, also runProfile (waited) on the station and its feedback
 //
 // run prints "config DOFS FEEDBACK", "initial v..." and one "step k targets... | feedback..."
 // line per step (%.17g, so the test reads the exact doubles), then "done".  With --events an
@@ -27,7 +30,8 @@
 namespace {
 
 struct Options {
-    std::string mode, cfg, save;
+    std::string mode, cfg, save, csv;
+    bool withTime = false;
     int steps = 20;
     double rampTime = 0.01;
     double amplitude = 1.0;
@@ -200,6 +204,43 @@ int dump(const Options& o) {
     }
 }
 
+int profile(const Options& o) {
+    Mts::ICsiProfile* prof = Mts::CsiFactory::newProfile();
+    Mts::ICsiController* ctl = nullptr;
+    try {
+        prof->load(o.withTime ? Mts::CsiProfileData_CSVwithTime : Mts::CsiProfileData_CSV, o.csv.c_str());
+        std::printf("profile %d %d %.17g\n", prof->getPointCount(), prof->getChannelCount(), prof->getDeltaT());
+        if (!o.save.empty()) {
+            prof->save(Mts::CsiProfileData_CSV, o.save.c_str());
+            prof->save(Mts::CsiProfileData_CSVwithTime, (o.save + ".t").c_str());
+        }
+        if (std::getenv("VCONTROLLER_CSI") != nullptr) {
+            ctl = Mts::CsiFactory::newController();
+            ctl->loadConfiguration(o.cfg.c_str());
+            int ndof = 0, nfb = 0;
+            counts(ctl, ndof, nfb);
+            ctl->startHardware();
+            ctl->startTest();
+            prof->setWaitUntilCompletion(true);
+            int id = ctl->runProfile(prof);
+            std::vector<double> daq(static_cast<size_t>(nfb), 0.0);
+            ctl->acquireFeedback(id, daq.data());
+            std::printf("ran %d", id);
+            printValues(" |", daq.data(), nfb);
+            std::printf("\n");
+            ctl->reset();
+            delete ctl;
+        }
+        delete prof;
+        return 0;
+    } catch (const Mts::ICsiException& xcp) {
+        std::fprintf(stderr, "ICsiException: %s\n", xcp.what());
+        delete ctl;
+        delete prof;
+        return 3;
+    }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -218,10 +259,13 @@ int main(int argc, char** argv) {
         else if (a == "--wait-stdin") o.waitStdin = true;
         else if (a == "--stop") o.stop = true;
         else if (a == "--events") o.events = true;
+        else if (a == "--csv" && more) o.csv = argv[++i];
+        else if (a == "--with-time") o.withTime = true;
         else return usage();
     }
     if (o.mode == "run") return run(o, false);
     if (o.mode == "bench") return run(o, true);
     if (o.mode == "dump") return dump(o);
+    if (o.mode == "profile") return profile(o);
     return usage();
 }

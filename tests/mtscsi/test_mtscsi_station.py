@@ -181,3 +181,48 @@ def test_bad_address_is_an_icsiexception(built: Build, env: str, message: str) -
     proc = run_driver(built, "run", str(CFG_1DOF), port=None, VCONTROLLER_CSI=env)
     assert proc.returncode == 3
     assert proc.stderr.strip() == message
+
+
+def test_profile_file_and_run(built: Build, tmp_path: Path) -> None:
+    """ICsiProfile reads and writes CSV as vcontroller.csi's Profile does; a waited
+    runProfile on the station ends at its last point with force = K·d."""
+    from vcontroller.csi import CsiFactory
+    from vcontroller.csi.profiles import CsiProfileDataType
+
+    csv = tmp_path / "points.csv"
+    csv.write_text("# time, DOF 1 (in)\n0.02,0.5\n0.04,-1.25\n\n0.06,2.0\n")
+    saved = tmp_path / "saved.csv"
+    with ideal_csi(sets=("specimen.stiffness=[[250.0]]",)) as st:
+        proc = run_driver(built, "profile", str(CFG_1DOF), "--csv", str(csv), "--with-time",
+                          "--save", str(saved), port=st.ports["csi"])
+        assert proc.returncode == 0, proc.stderr
+    py = CsiFactory.newProfile()
+    py.load(CsiProfileDataType.CsiProfileData_CSVwithTime, csv)
+    lines = proc.stdout.splitlines()
+    assert lines[0] == f"profile 3 1 {py.getDeltaT()!r}"
+    for kind, path in ((CsiProfileDataType.CsiProfileData_CSV, saved),
+                       (CsiProfileDataType.CsiProfileData_CSVwithTime, Path(f"{saved}.t"))):
+        py.save(kind, tmp_path / "python.csv")
+        assert path.read_bytes() == (tmp_path / "python.csv").read_bytes(), kind
+    m = re.fullmatch(r"ran (\d+) \| (\S+) (\S+)", lines[1])
+    assert m, lines
+    assert float(m[2]) == pytest.approx(2.0, rel=RTOL)
+    assert float(m[3]) == pytest.approx(250.0 * 2.0 * IN / KIP, rel=RTOL)
+
+
+def test_profile_file_errors_are_pythons(built: Build, tmp_path: Path) -> None:
+    from vcontroller.csi import CsiException, CsiFactory
+    from vcontroller.csi.profiles import CsiProfileDataType
+
+    cases = ["0.5,1\n0.25\n", "1,x\n", "0.01,1\n0.03,2\n0.04,3\n", "1,nan\n", "1,2,\n"]
+    for text in cases:
+        csv = tmp_path / "bad.csv"
+        csv.write_text(text)
+        with pytest.raises(CsiException) as exc:
+            CsiFactory.newProfile().load(CsiProfileDataType.CsiProfileData_CSVwithTime
+                                         if text.startswith("0.01") else
+                                         CsiProfileDataType.CsiProfileData_CSV, csv)
+        args = ["--with-time"] if text.startswith("0.01") else []
+        proc = run_driver(built, "profile", str(CFG_1DOF), "--csv", str(csv), *args, port=None)
+        assert proc.returncode == 3, text
+        assert proc.stderr.strip() == f"ICsiException: {exc.value}", text
