@@ -599,7 +599,16 @@ private:
         p.set("version", Json::integer(kVersion));
         p.set("client", Json::string("libMtsCsiCom"));
         p.set("events", Json::boolean(true));
-        Json r = call("hello", p);
+        std::string where = link_->where();
+        Json r;
+        try {
+            r = call("hello", p);
+        } catch (const CsiError& e) {
+            // a port of another protocol (genericClient's binary frames) closes or never answers
+            link_.reset();
+            fail(std::string(e.what()) + " (is " + where +
+                 " the station's CSI port? vcontroller run STATION --protocol csi)");
+        }
         if (const Json* st = r.find("station"); st && st->kind() == Json::String) stationName_ = st->asString();
     }
 

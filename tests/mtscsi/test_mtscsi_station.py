@@ -226,3 +226,16 @@ def test_profile_file_errors_are_pythons(built: Build, tmp_path: Path) -> None:
         proc = run_driver(built, "profile", str(CFG_1DOF), "--csv", str(csv), *args, port=None)
         assert proc.returncode == 3, text
         assert proc.stderr.strip() == f"ICsiException: {exc.value}", text
+
+
+def test_a_port_of_another_protocol_is_named_in_the_error(built: Build) -> None:
+    """The station's genericClient port refuses a CSI hello: the error says what to run."""
+    with Station(IDEAL) as st:
+        port = st.ports["genericclient"]
+        proc = run_driver(built, "run", str(CFG_1DOF), port=port, VCONTROLLER_CSI_TIMEOUT="2")
+        assert proc.returncode == 3
+        assert proc.stderr.strip().endswith(
+            f"(is 127.0.0.1:{port} the station's CSI port? vcontroller run STATION "
+            "--protocol csi)"), proc.stderr
+        closed = f"ICsiException: the station at 127.0.0.1:{port} closed the CSI connection"
+        assert proc.stderr.startswith(closed), proc.stderr  # the hello is garbage to genericClient
