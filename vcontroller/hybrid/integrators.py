@@ -18,7 +18,8 @@ implicit Newmark average-acceleration rule with a fixed number of trial/measure 
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from operator import itemgetter
 
 import numpy as np
 
@@ -164,6 +165,68 @@ class Integrator:
         self.trial, self.force = u, r
         self.step_count = k + 1
         self.t = self.step_count * self.dt
+
+    def stepper(self, dofs: Sequence[int],
+                measure_at: Callable[[tuple[float, ...]], Sequence[float]]
+                ) -> Callable[[], list[float]] | None:
+        """``step`` for a model whose measured forces act at ``dofs`` only (a rehearsal's
+        experimental DOFs), without numpy calls on tiny arrays; None for ``newmark``.
+
+        ``measure_at(values)`` gets the trial, then the velocity, then the acceleration at
+        ``dofs`` as one tuple of floats, and returns the forces there.  The returned
+        ``step()`` does what ``step`` does with the same buffers and the same product (one
+        ``np.dot``: the same numbers, to the bit), stores the forces and ground accelerations
+        as scalars, and returns the new ``[state, next trial]`` as a list (``d`` first).
+        Call it after ``start``; ``trial`` and ``force`` are then views of the buffers.
+        """
+        if self._newmark:
+            return None
+        n, size = self.n, self.size
+        us0, rs0, fs0 = size, size + n, size + 2 * n
+        dofs = list(dofs)
+        get = itemgetter(*[us0 + i for i in dofs], *[n + i for i in dofs],
+                         *[2 * n + i for i in dofs])
+        slots = [rs0 + i for i in dofs]
+        bufs = []
+        for z in (self._z, self._z_next):
+            z[self._rs] = 0.0  # the force is zero away from dofs; only they are stored below
+            bufs.append((z, z[: size + n], z[self._us], z[self._rs]))
+        g, dot, dt = self._g_ext, np.dot, self.dt
+        accel = self._accel.tolist() if self._accel is not None else None
+        pairs = len(self._pairs) if self._pairs is not None else 0
+        one = slots[0] if len(slots) == 1 else None
+        cur = bufs[0]
+        nxt_ = bufs[1]
+        state = cur[1].tolist()
+
+        def step() -> list[float]:
+            nonlocal cur, nxt_, state
+            z = cur[0]
+            k = self.step_count
+            q = measure_at(get(state))
+            if one is not None:
+                z[one] = q[0]
+            else:
+                for j, f in zip(slots, q, strict=True):
+                    z[j] = f
+            if accel is not None:
+                if k < pairs:
+                    z[fs0] = accel[k]
+                    z[fs0 + 1] = accel[k + 1]
+                else:
+                    z[fs0] = 0.0
+                    z[fs0 + 1] = 0.0
+            top = nxt_[1]
+            dot(g, z, out=top)
+            self._z, self._z_next = nxt_[0], z
+            self.trial, self.force = cur[2], cur[3]
+            cur, nxt_ = nxt_, cur
+            self.step_count = k = k + 1
+            self.t = k * dt
+            state = top.tolist()
+            return state
+
+        return step
 
 
 # ------------------------------------------------------------------ the schemes, plainly

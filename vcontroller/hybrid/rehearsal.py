@@ -15,7 +15,6 @@ that time (its ramp time is set to it) and the force is the one measured at the 
 
 from __future__ import annotations
 
-import math
 import re
 import struct
 import time
@@ -45,6 +44,7 @@ if TYPE_CHECKING:
 __all__ = ["GenericClientElement", "Rehearsal", "RehearsalError", "rehearse", "rehearse_client"]
 
 _D = struct.Struct("<d")
+_COMMIT = float(COMMIT)
 
 
 class RehearsalError(ValueError):
@@ -83,6 +83,7 @@ class GenericClientElement:
         self._run = bytearray(3 * nb)
         self._view = memoryview(self._run)
         self._buf = self._view[2 * nb:]
+        self._from_trial = self._view[nb:]  # [3 | trial] [10 | trial]
         self._commit_pending = False
         self._force = struct.Struct(f"<{n}d")
         self.messages = 0
@@ -126,6 +127,25 @@ class GenericClientElement:
         _D.pack_into(run, 2 * nb, float(GET_FORCE))
         self.messages += 2
         self.send(self._view[start:])
+        return self._force.unpack_from(self.recv(nb))
+
+    def trial_force_dva(self, dva: Sequence[float], t: float) -> tuple[float, ...]:
+        """``trial_force(d, v, a, t)`` with ``dva`` = d, v and a in one sequence: the same
+        bytes, sent the same way (a rehearsal's per-step call, vcontroller.hybrid.rehearsal)."""
+        run, nb = self._run, self.nbytes
+        if self._commit_pending:  # [5 | the last trial] goes first, in the same write
+            self._commit_pending = False
+            used = self._used
+            run[:used] = run[2 * nb:2 * nb + used]
+            _D.pack_into(run, 0, _COMMIT)
+            data = self._view
+        else:
+            data = self._from_trial
+        pack = self._slots.pack_into
+        pack(run, nb, SET_TRIAL, *dva, t)
+        pack(run, 2 * nb, GET_FORCE, *dva, t)
+        self.messages += 2
+        self.send(data)
         return self._force.unpack_from(self.recv(nb))
 
     def _code(self, code: int) -> None:
@@ -419,10 +439,11 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
     elem = GenericClientElement(k, link.send, link.recv)
 
     nsteps = model.nsteps
-    rows = nsteps + 1
-    ST = np.full(rows, np.nan)  # station tick at each step's end
-    D = np.full((rows, n), np.nan)
-    SIG = np.full((rows, 3 * k), np.nan)  # command, measured, force per experimental DOF
+    # the history, a row per finished step: lists while running (an append costs less than
+    # a numpy row store), arrays at the end
+    ST: list[int] = []  # station tick at each step's end
+    D: list[list[float]] = []
+    SIG: list[list[float]] = []  # command, measured, force per experimental DOF
     read = rt.reader([rt.channel(c).cfg.command_signal for c in names]
                      + [d.displacement for d in pcfg.dofs] + [d.force for d in pcfg.dofs])
     ix = np.array(idx)
@@ -457,7 +478,7 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
                       else itemgetter(slice(2 * n + idx[0], 2 * n + idx[0] + 1)))
         bound = min(bounds)
         force = np.zeros(n)  # reused: the integrator copies it into its own state
-        trial_force = elem.trial_force
+        trial_force, trial_force_dva = elem.trial_force, elem.trial_force_dva
         i0 = idx[0]
 
         def measure(d: np.ndarray) -> np.ndarray:
@@ -477,8 +498,28 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
                 force[ix] = q
             return force
 
+        def measure_at(dva: tuple[float, ...]) -> Sequence[float]:
+            """``measure`` for ``Integrator.stepper``: the same checks, the same bytes."""
+            t = now[0]
+            if k == 1:
+                x = dva[0]
+                if not -bound <= x <= bound and not verdict.check_trial(t, dva[:1], bounds):
+                    raise _Stop("diverged")
+                q = trial_force_dva(dva, t)
+                total = q[0]
+            else:
+                trial = dva[:k]
+                if not (-bound <= min(trial) and max(trial) <= bound) and \
+                        not verdict.check_trial(t, trial, bounds):
+                    raise _Stop("diverged")
+                q = trial_force_dva(dva, t)
+                total = sum(q)
+            if total - total != 0.0 and not verdict.check_force(t, q):
+                raise _Stop("diverged")
+            return q
+
         if profile:
-            plain_measure = measure
+            plain_measure, plain_measure_at = measure, measure_at
 
             def measure(d: np.ndarray) -> np.ndarray:
                 t0 = time.perf_counter()
@@ -487,21 +528,37 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
                 finally:
                     timings["session"] += time.perf_counter() - t0
 
+            def measure_at(dva: tuple[float, ...]) -> Sequence[float]:
+                t0 = time.perf_counter()
+                try:
+                    return plain_measure_at(dva)
+                finally:
+                    timings["session"] += time.perf_counter() - t0
+
         integ.start(measure)
-        ST[0], D[0], SIG[0] = rt.tick, integ.d, read()
+        ST.append(rt.tick)
+        D.append(integ.d.tolist())
+        SIG.append(read())
         trips = rt.trip_count
         if trips != trips0:
             note_trips(0.0)
         looked = drive.next_look
         seen = watch.episodes
         commit = elem.commit
-        step_ = integ.step
+        fast = integ.stepper(idx, measure_at)  # None: newmark, its passes the plain way
+        if fast is None:
+            step_ = integ.step
+
+            def fast() -> list[float]:
+                step_(measure)
+                return integ.d.tolist()
+
+        add_tick, add_d, add_sig = ST.append, D.append, SIG.append
         for step in range(1, nsteps + 1):
             now[0] = step * dt
-            step_(measure)
-            ST[step] = rt.tick
-            D[step] = integ.d
-            SIG[step] = read()
+            add_d(fast()[:n])
+            add_tick(rt.tick)
+            add_sig(read())
             commit()
             if rt.trip_count != trips:  # a limit detector tripped this step
                 trips = rt.trip_count
@@ -529,17 +586,20 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
         recording_error = station.stop_recording() if recorder is not None else None
     if refused:
         raise RehearsalError(refused)
-    done = max(0, step) + 1 if integ is not None and not math.isnan(ST[0]) else 0
+    done = max(0, step) + 1 if integ is not None and ST else 0
+    st_rows = np.array(ST[:done], dtype=float)
+    d_rows = np.array(D[:done], dtype=float).reshape(done, n)
+    sig_rows = np.array(SIG[:done], dtype=float).reshape(done, 3 * k)
     result = drive.result(rt.tick, wall, stopped_by, None)
     rep = report(rt, clock, result, record, recorder, recording_error)
     if profile:
         timings["session"] -= timings["ticks"]
         timings["integrator"] = wall - timings["session"] - timings["ticks"]
         timings["wall"] = wall
-    history = {"time": np.arange(done) * dt, "station_time": ST[:done] / rate,
-               "displacement": D[:done],
-               "command": SIG[:done, :k], "measured": SIG[:done, k:2 * k],
-               "force": SIG[:done, 2 * k:]}
+    history = {"time": np.arange(done) * dt, "station_time": st_rows / rate,
+               "displacement": d_rows,
+               "command": sig_rows[:, :k], "measured": sig_rows[:, k:2 * k],
+               "force": sig_rows[:, 2 * k:]}
     late = rclock.stats.late if rclock is not None else 0
     from vcontroller.hybrid.history import make_summary
 
