@@ -20,6 +20,7 @@ import struct
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from functools import partial
 from operator import itemgetter
 from typing import TYPE_CHECKING, Any
 
@@ -216,19 +217,18 @@ class _Link:
         self.pending = rt.pending_ticks
         self.poll = port.poll
 
-    def send(self, data: bytes | bytearray) -> None:
-        self.write(data)
-
     def recv(self, nbytes: int) -> bytes:
         out = self.out
-        while len(out) < nbytes:
-            if self.conn.closed:
-                raise _Closed(self.conn.reason)
-            need = self.pending()
-            if not need:
-                self.held()  # raises _Stop
-            self.advance(need)
-            self.poll()
+        if len(out) < nbytes:
+            conn, pending, advance, poll = self.conn, self.pending, self.advance, self.poll
+            while len(out) < nbytes:
+                if conn.closed:
+                    raise _Closed(conn.reason)
+                need = pending()
+                if not need:
+                    self.held()  # raises _Stop
+                advance(need)
+                poll()
         if len(out) == nbytes:  # the usual case: exactly the reply
             data = bytes(out)
             out.clear()
@@ -374,6 +374,8 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
             drive.advance(1, split=False)
             done_ticks[0] = j + 1
 
+    if rclock is None:  # the fast clock: the driver's own call, no wrapper per step
+        advance = partial(drive.advance, split=False)
     if profile:
         plain_advance = advance
 
@@ -436,7 +438,7 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
                 timings["port"] += time.perf_counter() - t0
 
         link.write, link.poll = timed_write, timed_poll
-    elem = GenericClientElement(k, link.send, link.recv)
+    elem = GenericClientElement(k, link.write, link.recv)  # the bytes straight to the port
 
     nsteps = model.nsteps
     # the history, a row per finished step: lists while running (an append costs less than

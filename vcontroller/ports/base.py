@@ -343,6 +343,13 @@ class VectorLayout:
         """Decode the ctrl blocks of the message at ``off`` (only the slots that matter)."""
         return Trial(*self._ctrl_take(self._ctrl_struct.unpack_from(buf, off) + _NONE))
 
+    def step_decoders(self) -> tuple[Callable, Callable, int | None]:
+        """What ``trial`` and ``commit`` use, for a session's per-message loop to inline:
+        ``(unpack_ctrl, take, time_offset)``; ``Trial(*take(unpack_ctrl(buf, off) + (None,)))``
+        is ``trial(buf, off)``, and the commit time is the double at ``off + time_offset``."""
+        return (self._ctrl_struct.unpack_from, self._ctrl_take,
+                None if self._time_slot is None else 8 * self._time_slot)
+
     def commit(self, buf: bytes | bytearray | memoryview, off: int) -> Commit:
         """A Commit with the time the message carries at the ctrl-time slot, if it has one."""
         if self._time_slot is None:

@@ -31,6 +31,7 @@ from vcontroller.ports.base import (
     RESPONSE_TYPES,
     SET_TRIAL,
     SETUP,
+    Commit,
     Die,
     Event,
     Info,
@@ -39,6 +40,7 @@ from vcontroller.ports.base import (
     Query,
     Send,
     StreamSession,
+    Trial,
     VectorLayout,
 )
 
@@ -67,6 +69,7 @@ _QUERY_BY_CODE = {
 _TRIAL_CODE, _FORCE_CODE, _COMMIT_CODE = float(SET_TRIAL), float(GET_FORCE), float(COMMIT)
 _FORCE = _QUERY_BY_CODE[GET_FORCE]
 _D = struct.Struct("<d")
+_NONE = (None,)
 _INFO_CODES = {OPEN: "open", SETUP: "setup", EXECUTE: "execute"}
 _MATRIX_KINDS = ("k_init", "k_tangent", "damp", "mass")
 
@@ -111,16 +114,17 @@ class GenericClientSession(StreamSession):
         full = end - end % nb
         events: list[Event] = []
         append = events.append
-        trial, commit, unpack = layout.trial, layout.commit, _D.unpack_from
+        ctrl, take, at = self._decoders  # layout.trial and layout.commit, inlined
+        unpack = _D.unpack_from
         off = 0
         while off < full:
             code = unpack(data, off)[0]
             if code == _TRIAL_CODE:
-                append(trial(data, off))
+                append(Trial(*take(ctrl(data, off) + _NONE)))
             elif code == _FORCE_CODE:
                 append(_FORCE)
             elif code == _COMMIT_CODE:
-                append(commit(data, off))
+                append(Commit() if at is None else Commit(unpack(data, off + at)[0]))
             else:
                 self._message(layout, data, off, events)
                 if self._done:
@@ -144,6 +148,7 @@ class GenericClientSession(StreamSession):
 
     def _setup(self, view: bytes | bytearray | memoryview, off: int, events: list[Event]) -> None:
         self._sizes_id(view, off, events, matrices=True)
+        self._decoders = self.layout.step_decoders()  # type: ignore[union-attr]
 
     def _message(
         self,

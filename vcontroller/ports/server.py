@@ -26,12 +26,12 @@ vcontroller.hybrid.client); without one, replies pay nothing for it.
 from __future__ import annotations
 
 import importlib
-import math
 import selectors
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from math import isfinite
 from operator import mul, truediv
 
 from vcontroller.ports.base import (
@@ -143,9 +143,17 @@ class _Client:
         self.close = close
         self.queue: deque = deque()
         self.ramp: int | None = None  # the ramp this client's last trial started, until done
+        # the station's per-trial calls and the port's ramp time, looked up once per client
+        station = port.station
+        self.station = station
+        self.ramp_time = port.cfg.ramp_time
+        self.ramp_done = getattr(station, "ramp_done", None)
+        self.start_ramp = getattr(station, "ramp", None)
+        self.program_state = getattr(station, "program_state", None)
         self.dofs: list[DofCfg] = []
         # per-DOF lookups fixed at setup, so the per-message path does no attribute walks
         self.channels: list[str] = []
+        self.ndof = 0
         self.names: list[str] = []  # displacement signals, then force signals
         self.length_factors: list[float] = []
         self.force_factors: list[float] = []
@@ -175,8 +183,9 @@ class _Client:
         except Exception as exc:  # a session bug must not take the station down
             self.close(f"internal error decoding the message: {exc!r}")
             return
-        if session.buffered > MAX_BUFFERED_IN:
-            self.close(f"too much unparsed data ({session.buffered} bytes)")
+        buffered = session.buffered
+        if buffered > MAX_BUFFERED_IN:
+            self.close(f"too much unparsed data ({buffered} bytes)")
             return
         queue.extend(events)
         self.messages += len(events)
@@ -215,8 +224,9 @@ class _Client:
                         port.waiting[self] = None
                         return True
                     self.gen_values = self.read()  # type: ignore[misc]  # at the step's end
-                if self.ramp is not None:
-                    if not port.station.ramp_done(self.ramp):
+                ramp = self.ramp
+                if ramp is not None:
+                    if not self.ramp_done(ramp):
                         port.waiting[self] = None
                         return True
                     self.ramp = None  # done (or superseded): later queries need not ask
@@ -283,6 +293,7 @@ class _Client:
             return False
         self.dofs = dofs = port.cfg.dofs[:n]
         self.channels = [d.channel for d in dofs]
+        self.ndof = n
         self.names = [d.displacement for d in dofs] + [d.force for d in dofs]
         self.length_factors = [d.length_factor for d in dofs]
         self.force_factors = [d.force_factor for d in dofs]
@@ -320,16 +331,16 @@ class _Client:
         else:  # map, not a comprehension: no function object per trial
             targets = dict(zip(self.channels, map(mul, disp, self.length_factors),
                                strict=False))
-        if not all(map(math.isfinite, targets.values())):
+        if not all(map(isfinite, targets.values())):
             # an infinite command is a valid double on the wire, but the ramp away from it
             # goes through inf - inf = NaN: INVALID feedback, interlock, every client stuck
-            channel, target = next((c, v) for c, v in targets.items() if not math.isfinite(v))
+            channel, target = next((c, v) for c, v in targets.items() if not isfinite(v))
             self.close(f'trial refused: displacement {target!r} for "{channel}" is not a '
                        "finite number")
             return
         port = self.port
-        station = port.station
-        state = station.program_state()
+        station = self.station
+        state = self.program_state()  # type: ignore[misc]
         if state != "run":
             if port.held_warning != state:
                 port.held_warning = state
@@ -351,13 +362,13 @@ class _Client:
             self.gen.target(list(targets.values()), station.tick)
             return
         try:
-            ramp = station.ramp(targets, port.cfg.ramp_time)
+            ramp = self.start_ramp(targets, self.ramp_time)  # type: ignore[misc]
         except StationError as exc:
             self.close(f"trial refused: {exc}")
             return
         old, self.ramp = self.ramp, ramp
         if old is not None:  # a trial no query waited for: superseded now, forget it
-            station.ramp_done(old)
+            self.ramp_done(old)  # type: ignore[misc]
 
     def values(self) -> list[float]:
         """The displacements and forces a reply sends: read now, or, for a predictor-corrector
@@ -368,13 +379,13 @@ class _Client:
         return self.gen_values
 
     def answer(self, q: Query) -> bytes:
-        if q.kind == "force" and self.force_pack is not None:  # the per-step reply, first
+        pack = self.force_pack
+        if pack is not None and q.kind == "force":  # the per-step reply, first
             values = self.read() if self.gen is None else self.values()  # type: ignore[misc]
-            forces = values[len(self.channels):]
             if self.unit:
-                return self.force_pack(*forces)
-            return self.force_pack(*map(truediv, forces, self.force_factors))
-        station = self.port.station
+                return pack(*values[self.ndof:])
+            return pack(*map(truediv, values[self.ndof:], self.force_factors))
+        station = self.station
         if q.kind in MATRIX_KINDS:
             cached = self.matrices.get(q.kind)
             if cached is not None:

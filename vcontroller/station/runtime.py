@@ -534,10 +534,9 @@ class StationRuntime:
             self._last_ramp = (ramp_time, n)
         S = self.S
         rid = self._ramp_seq + 1
-        plan = []
-        chans = []
         info = self._ramp_info
-        for name, target in targets.items():
+        if len(targets) == 1:  # one channel (a 1-DOF port): no lists to build
+            [(name, target)] = targets.items()
             ch = info.get(name)
             if ch is None:
                 self._ch(name)  # raises with the list of channels
@@ -546,8 +545,22 @@ class StationRuntime:
             lo, hi = ranges[S[mode_ix]]
             if not lo <= target <= hi:  # NaN and inf fail here too
                 self.check_command(name, target, "ramp target")
-            plan.append((ix, target))
-            chans.append(ix)
+            plan = [(ix, target)]
+            chans = [ix]
+        else:
+            plan = []
+            chans = []
+            for name, target in targets.items():
+                ch = info.get(name)
+                if ch is None:
+                    self._ch(name)  # raises with the list of channels
+                ix, mode_ix, ranges = ch
+                target = float(target)
+                lo, hi = ranges[S[mode_ix]]
+                if not lo <= target <= hi:  # NaN and inf fail here too
+                    self.check_command(name, target, "ramp target")
+                plan.append((ix, target))
+                chans.append(ix)
         self._ramp_seq = rid
         for (prog, spt, r0, rt, rd, rn, ri, rid_ix, src, _done), target in plan:
             start = S[prog]
