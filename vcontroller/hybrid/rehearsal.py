@@ -219,16 +219,14 @@ class _Link:
 
     def recv(self, nbytes: int) -> bytes:
         out = self.out
-        if len(out) < nbytes:
-            conn, pending, advance, poll = self.conn, self.pending, self.advance, self.poll
-            while len(out) < nbytes:
-                if conn.closed:
-                    raise _Closed(conn.reason)
-                need = pending()
-                if not need:
-                    self.held()  # raises _Stop
-                advance(need)
-                poll()
+        while len(out) < nbytes:
+            if self.conn.closed:
+                raise _Closed(self.conn.reason)
+            need = self.pending()
+            if not need:
+                self.held()  # raises _Stop
+            self.advance(need)
+            self.poll()
         if len(out) == nbytes:  # the usual case: exactly the reply
             data = bytes(out)
             out.clear()
