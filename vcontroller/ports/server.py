@@ -82,6 +82,7 @@ MAX_CONNECTIONS = 512  # TCP connections open at once on one port
 MAX_UDP_PEERS = 256  # UDP peers remembered at once on one port (the least recently heard goes)
 UDP_PEER_IDLE_S = 600.0  # a UDP peer silent this long (wall clock) is forgotten
 MATRIX_KINDS = ("k_init", "k_tangent", "damp", "mass")
+_EVENT_CLASSES = (Trial, Query, Commit, Send, Setup, Info, Die)  # what _Client.pump handles
 
 
 @dataclass(frozen=True, slots=True)
@@ -174,6 +175,10 @@ class _Client:
         self.heard = time.monotonic()  # last datagram (UDP peers expire when idle)
 
     def feed(self, data: bytes) -> None:
+        self.received(None, data)
+
+    def received(self, conn: object, data: bytes) -> None:
+        """``feed`` as a connection's ``on_data`` (the connection is this client's own)."""
         session, queue = self.session, self.queue
         try:
             events = session.feed(data)
@@ -199,20 +204,26 @@ class _Client:
         port's poll then pumps this client again after every cycle).
 
         Readiness is asked once per call, at the first trial or data query: nothing here
-        ticks, and no event changes the HSM or the interlock, so it holds for the rest."""
+        ticks, and no event changes the HSM or the interlock, so it holds for the rest.  For
+        the same reason a ramp started in this call is still running (a ramp takes at least
+        one tick): its query waits without asking the station."""
         port = self.port
         queue = self.queue
         unchecked = port.gated  # readiness not asked yet in this call
+        started = False  # a trial in this call started the ramp a query waits for
         while queue and not self.closed:
             ev = queue[0]
-            if isinstance(ev, Trial):  # the per-step events first
+            kind = type(ev)  # the per-step events first, by their exact class
+            if kind not in _EVENT_CLASSES:  # a subclass: handled as its base class
+                kind = next((c for c in _EVENT_CLASSES if isinstance(ev, c)), None)
+            if kind is Trial:
                 if unchecked:
                     if not port.ready(self):
                         port.waiting[self] = None
                         return True
                     unchecked = False
-                self.trial(ev)
-            elif isinstance(ev, Query):
+                started = self.trial(ev)
+            elif kind is Query:
                 if unchecked and ev.kind not in MATRIX_KINDS:
                     if not port.ready(self):
                         port.waiting[self] = None
@@ -226,7 +237,7 @@ class _Client:
                     self.gen_values = self.read()  # type: ignore[misc]  # at the step's end
                 ramp = self.ramp
                 if ramp is not None:
-                    if not self.ramp_done(ramp):
+                    if started or not self.ramp_done(ramp):  # type: ignore[misc]
                         port.waiting[self] = None
                         return True
                     self.ramp = None  # done (or superseded): later queries need not ask
@@ -236,16 +247,16 @@ class _Client:
                     self.close(f"cannot answer {ev.kind}: {exc}")
                     return False
                 self.send(out)
-            elif isinstance(ev, Commit):
+            elif kind is Commit:
                 port.commits += 1
-            elif isinstance(ev, Send):
+            elif kind is Send:
                 self.send(ev.data)
-            elif isinstance(ev, Setup):
+            elif kind is Setup:
                 if not self.setup(ev):
                     return False
-            elif isinstance(ev, Info):
+            elif kind is Info:
                 self.notice(ev.text)
-            elif isinstance(ev, Die):
+            elif kind is Die:
                 if not self.died:
                     port.log(f"{port.label}: {self.peer} ended the session (DIE)")
                 self.died = True
@@ -321,11 +332,12 @@ class _Client:
                  + f" (dataSize {ev.data_size})")
         return True
 
-    def trial(self, ev: Trial) -> None:
+    def trial(self, ev: Trial) -> bool:
+        """Ramp to the trial; True when a ramp started (its query must wait for it)."""
         self.last_trial = ev
         disp = ev.disp
         if disp is None or not self.dofs:
-            return
+            return False
         if self.unit:
             targets = dict(zip(self.channels, disp, strict=False))
         else:  # map, not a comprehension: no function object per trial
@@ -337,7 +349,7 @@ class _Client:
             channel, target = next((c, v) for c, v in targets.items() if not isfinite(v))
             self.close(f'trial refused: displacement {target!r} for "{channel}" is not a '
                        "finite number")
-            return
+            return False
         port = self.port
         station = self.station
         state = self.program_state()  # type: ignore[misc]
@@ -352,23 +364,24 @@ class _Client:
             same = self.gen_last == (ev.time, disp)
             self.gen_last = (ev.time, disp)
             if same and not self.gen.busy:  # the same trial again (an eleResponse's re-read):
-                return  # the same step, answered with what was measured at its end
+                return False  # the same step, answered with what was measured at its end
             try:
                 for name, value in targets.items():  # within full scale
                     station.check_command(name, value, "trial")
             except StationError as exc:
                 self.close(f"trial refused: {exc}")
-                return
+                return False
             self.gen.target(list(targets.values()), station.tick)
-            return
+            return False
         try:
             ramp = self.start_ramp(targets, self.ramp_time)  # type: ignore[misc]
         except StationError as exc:
             self.close(f"trial refused: {exc}")
-            return
+            return False
         old, self.ramp = self.ramp, ramp
         if old is not None:  # a trial no query waited for: superseded now, forget it
             self.ramp_done(old)  # type: ignore[misc]
+        return True
 
     def values(self) -> list[float]:
         """The displacements and forces a reply sends: read now, or, for a predictor-corrector
@@ -571,6 +584,7 @@ class HybridPort:
         conn = make(on_data, on_close)
         client = _Client(self, conn.peer, session, conn.send, conn.close)
         holder["c"] = client
+        conn.on_data = client.received  # the same call, one level less per message
         self.clients[conn] = client
         self.log(f"{self.label}: {conn.peer} connected")
         self.station.notify(f"{self.label}: {conn.peer} connected")
