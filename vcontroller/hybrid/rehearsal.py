@@ -85,8 +85,12 @@ class GenericClientElement:
         self._view = memoryview(self._run)
         self._buf = self._view[2 * nb:]
         self._from_trial = self._view[nb:]  # [3 | trial] [10 | trial]
+        self._force_at = 2 * nb
+        self._last = slice(2 * nb, 2 * nb + self._used)  # the last trial's slots
+        self._pack = self._slots.pack_into
         self._commit_pending = False
         self._force = struct.Struct(f"<{n}d")
+        self._unpack_force = self._force.unpack_from
         self.messages = 0
 
     def setup(self) -> None:
@@ -136,18 +140,17 @@ class GenericClientElement:
         run, nb = self._run, self.nbytes
         if self._commit_pending:  # [5 | the last trial] goes first, in the same write
             self._commit_pending = False
-            used = self._used
-            run[:used] = run[2 * nb:2 * nb + used]
+            run[:self._used] = run[self._last]
             _D.pack_into(run, 0, _COMMIT)
             data = self._view
         else:
             data = self._from_trial
-        pack = self._slots.pack_into
+        pack = self._pack
         pack(run, nb, SET_TRIAL, *dva, t)
-        pack(run, 2 * nb, GET_FORCE, *dva, t)
+        pack(run, self._force_at, GET_FORCE, *dva, t)
         self.messages += 2
         self.send(data)
-        return self._force.unpack_from(self.recv(nb))
+        return self._unpack_force(self.recv(nb))
 
     def _code(self, code: int) -> None:
         self._flush()

@@ -545,8 +545,18 @@ class StationRuntime:
             lo, hi = ranges[S[mode_ix]]
             if not lo <= target <= hi:  # NaN and inf fail here too
                 self.check_command(name, target, "ramp target")
-            plan = [(ix, target)]
-            chans = [ix]
+            self._ramp_seq = rid
+            prog, spt, r0, rt, rd, rn, ri, rid_ix, src, _done = ix
+            start = S[prog]
+            goal = target - S[spt]
+            S[r0] = start
+            S[rt] = goal
+            S[rd] = goal - start
+            S[rn] = n
+            S[ri] = 0.0
+            S[rid_ix] = rid
+            S[src] = SRC_RAMP
+            self._ramps[rid] = [ix]
         else:
             plan = []
             chans = []
@@ -561,18 +571,18 @@ class StationRuntime:
                     self.check_command(name, target, "ramp target")
                 plan.append((ix, target))
                 chans.append(ix)
-        self._ramp_seq = rid
-        for (prog, spt, r0, rt, rd, rn, ri, rid_ix, src, _done), target in plan:
-            start = S[prog]
-            goal = target - S[spt]
-            S[r0] = start
-            S[rt] = goal
-            S[rd] = goal - start
-            S[rn] = n
-            S[ri] = 0.0
-            S[rid_ix] = rid
-            S[src] = SRC_RAMP
-        self._ramps[rid] = chans
+            self._ramp_seq = rid
+            for (prog, spt, r0, rt, rd, rn, ri, rid_ix, src, _done), target in plan:
+                start = S[prog]
+                goal = target - S[spt]
+                S[r0] = start
+                S[rt] = goal
+                S[rd] = goal - start
+                S[rn] = n
+                S[ri] = 0.0
+                S[rid_ix] = rid
+                S[src] = SRC_RAMP
+            self._ramps[rid] = chans
         end = self.tick + int(n)
         if end > self._ramp_end:
             self._ramp_end = end
