@@ -174,9 +174,10 @@ class Integrator:
 
         ``measure_at(values)`` gets the trial, then the velocity, then the acceleration at
         ``dofs`` as one tuple of floats, and returns the forces there.  The returned
-        ``step()`` does what ``step`` does with the same buffers and the same product (one
-        ``np.dot``: the same numbers, to the bit), stores the forces and ground accelerations
-        as scalars, and returns the new ``[state, next trial]`` as a list (``d`` first).
+        ``step()`` does what ``step`` does with the same buffers and the same product
+        (``ndarray.dot``, np.dot's C code: the same numbers, to the bit), stores the forces
+        and ground accelerations as scalars, and returns the new ``[state, next trial]`` as
+        a list (``d`` first).
         Call it after ``start``; ``trial`` and ``force`` are then views of the buffers.
         """
         if self._newmark:
@@ -191,7 +192,7 @@ class Integrator:
         for z in (self._z, self._z_next):
             z[self._rs] = 0.0  # the force is zero away from dofs; only they are stored below
             bufs.append((z, z[: size + n], z[self._us], z[self._rs]))
-        g, dot, dt = self._g_ext, np.dot, self.dt
+        dot, dt = self._g_ext.dot, self.dt  # np.dot's own code, without its dispatcher
         accel = self._accel.tolist() if self._accel is not None else None
         pairs = len(self._pairs) if self._pairs is not None else 0
         one = slots[0] if len(slots) == 1 else None
@@ -217,7 +218,7 @@ class Integrator:
                     z[fs0] = 0.0
                     z[fs0 + 1] = 0.0
             top = nxt_[1]
-            dot(g, z, out=top)
+            dot(z, top)
             self._z, self._z_next = nxt_[0], z
             self.trial, self.force = cur[2], cur[3]
             cur, nxt_ = nxt_, cur

@@ -174,7 +174,8 @@ class GenericClientElement:
     def commit(self) -> None:
         """commitState (5): no reply; it goes out with the next trial (or before the next
         other message)."""
-        self._flush()
+        if self._commit_pending:
+            self._flush()
         self._commit_pending = True
         self.messages += 1
 
