@@ -155,6 +155,7 @@ class _Client:
         # per-DOF lookups fixed at setup, so the per-message path does no attribute walks
         self.channels: list[str] = []
         self.ndof = 0
+        self.one: tuple[str, float] | None = None  # one DOF: its channel and length factor
         self.names: list[str] = []  # displacement signals, then force signals
         self.length_factors: list[float] = []
         self.force_factors: list[float] = []
@@ -214,7 +215,8 @@ class _Client:
         while queue and not self.closed:
             ev = queue[0]
             kind = type(ev)  # the per-step events first, by their exact class
-            if kind not in _EVENT_CLASSES:  # a subclass: handled as its base class
+            if kind is not Trial and kind is not Query and kind is not Commit \
+                    and kind not in _EVENT_CLASSES:  # a subclass: handled as its base class
                 kind = next((c for c in _EVENT_CLASSES if isinstance(ev, c)), None)
             if kind is Trial:
                 if unchecked:
@@ -305,6 +307,7 @@ class _Client:
         self.dofs = dofs = port.cfg.dofs[:n]
         self.channels = [d.channel for d in dofs]
         self.ndof = n
+        self.one = (dofs[0].channel, dofs[0].length_factor) if n == 1 else None
         self.names = [d.displacement for d in dofs] + [d.force for d in dofs]
         self.length_factors = [d.length_factor for d in dofs]
         self.force_factors = [d.force_factor for d in dofs]
@@ -338,12 +341,19 @@ class _Client:
         disp = ev.disp
         if disp is None or not self.dofs:
             return False
-        if self.unit:
-            targets = dict(zip(self.channels, disp, strict=False))
-        else:  # map, not a comprehension: no function object per trial
-            targets = dict(zip(self.channels, map(mul, disp, self.length_factors),
-                               strict=False))
-        if not all(map(isfinite, targets.values())):
+        one = self.one
+        if one is not None and disp:  # one DOF: no iterators for one value
+            x = disp[0] * one[1]
+            targets = {one[0]: x}
+            finite = isfinite(x)
+        else:
+            if self.unit:
+                targets = dict(zip(self.channels, disp, strict=False))
+            else:  # map, not a comprehension: no function object per trial
+                targets = dict(zip(self.channels, map(mul, disp, self.length_factors),
+                                   strict=False))
+            finite = all(map(isfinite, targets.values()))
+        if not finite:
             # an infinite command is a valid double on the wire, but the ramp away from it
             # goes through inf - inf = NaN: INVALID feedback, interlock, every client stuck
             channel, target = next((c, v) for c, v in targets.items() if not isfinite(v))
