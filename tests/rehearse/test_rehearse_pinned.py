@@ -70,8 +70,9 @@ def fingerprint(r: Rehearsal) -> str:
 
 def run_case(name: str, tmp: Path) -> Rehearsal:
     quiet = {"log": lambda line: None}
-    if name == "benchmark-case1":  # CR, 3 DOFs, one experimental, factors 1000 and 0.001
-        model = load_model(CASE1, ["excitation.duration=0.25"])
+    if name.startswith("benchmark-case1"):  # CR, 3 DOFs, one experimental, factors 1000, 0.001
+        duration = 2.1 if name.endswith("long") else 0.25  # long: 8602 rows, past 8192
+        model = load_model(CASE1, [f"excitation.duration={duration}"])
         return rehearse(Station.from_file(BENCH_STATION, **quiet), model)
     if name == "sdof-delay-diverges":  # central difference; the verdict stops it
         model = load_model(SDOF_DELAY, ["excitation.duration=3.0"])
@@ -89,9 +90,11 @@ def run_case(name: str, tmp: Path) -> Rehearsal:
                                          if integrator == "newmark" else []))
 
 
-# computed with the code before the in-process fast paths (commit b704625)
+# computed with the code before the in-process fast paths (commit b704625); the long case
+# crosses the 8192 rows the rehearsal keeps as lists before it parks them as arrays
 PINNED = {
     "benchmark-case1": "b10dee4776ac2cbc24bb5d800d94c8a4bd202ffcc8c64f99a871c718ac554cad",
+    "benchmark-case1-long": "2379409742f5a04519553074d3791b773a0efc9320f5d1ca2c6ef9b5a119ea0d",
     "sdof-delay-diverges": "bc809470e70c1bcf9e36d415196ddb809dd3ee40adce2c2bc1b201fa4a113a94",
     "two-dof:central-difference":
         "34cc36388cb362beb3e8c4b2787a02a9de44658c7b643a9a4fafa2422ab7b9d6",

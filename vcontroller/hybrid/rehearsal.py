@@ -46,6 +46,7 @@ __all__ = ["GenericClientElement", "Rehearsal", "RehearsalError", "rehearse", "r
 
 _D = struct.Struct("<d")
 _COMMIT = float(COMMIT)
+_PARK_ROWS = 8192  # history rows kept as lists before they become arrays (rehearse)
 
 
 class RehearsalError(ValueError):
@@ -444,10 +445,20 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
 
     nsteps = model.nsteps
     # the history, a row per finished step: lists while running (an append costs less than
-    # a numpy row store), arrays at the end
+    # a numpy row store), parked as arrays every _PARK_ROWS rows (a list row of floats takes
+    # several times the memory of an array row)
     ST: list[int] = []  # station tick at each step's end
     D: list[list[float]] = []
     SIG: list[list[float]] = []  # command, measured, force per experimental DOF
+    parked: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def park() -> None:
+        parked.append((np.array(ST, dtype=float), np.array(D, dtype=float).reshape(-1, n),
+                       np.array(SIG, dtype=float).reshape(-1, 3 * k)))
+        ST.clear()
+        D.clear()
+        SIG.clear()
+
     read = rt.reader([rt.channel(c).cfg.command_signal for c in names]
                      + [d.displacement for d in pcfg.dofs] + [d.force for d in pcfg.dofs])
     ix = np.array(idx)
@@ -563,6 +574,8 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
             add_d(fast()[:n])
             add_tick(rt.tick)
             add_sig(read())
+            if not step % _PARK_ROWS:
+                park()
             commit()
             if rt.trip_count != trips:  # a limit detector tripped this step
                 trips = rt.trip_count
@@ -590,10 +603,10 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
         recording_error = station.stop_recording() if recorder is not None else None
     if refused:
         raise RehearsalError(refused)
-    done = max(0, step) + 1 if integ is not None and ST else 0
-    st_rows = np.array(ST[:done], dtype=float)
-    d_rows = np.array(D[:done], dtype=float).reshape(done, n)
-    sig_rows = np.array(SIG[:done], dtype=float).reshape(done, 3 * k)
+    park()
+    st_rows, d_rows, sig_rows = (np.concatenate(rows) for rows in zip(*parked, strict=True))
+    done = max(0, step) + 1 if integ is not None and len(st_rows) else 0
+    st_rows, d_rows, sig_rows = st_rows[:done], d_rows[:done], sig_rows[:done]
     result = drive.result(rt.tick, wall, stopped_by, None)
     rep = report(rt, clock, result, record, recorder, recording_error)
     if profile:
