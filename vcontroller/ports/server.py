@@ -26,12 +26,12 @@ vcontroller.hybrid.client); without one, replies pay nothing for it.
 from __future__ import annotations
 
 import importlib
-import math
 import selectors
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from math import isfinite
 from operator import mul, truediv
 
 from vcontroller.ports.base import (
@@ -82,6 +82,7 @@ MAX_CONNECTIONS = 512  # TCP connections open at once on one port
 MAX_UDP_PEERS = 256  # UDP peers remembered at once on one port (the least recently heard goes)
 UDP_PEER_IDLE_S = 600.0  # a UDP peer silent this long (wall clock) is forgotten
 MATRIX_KINDS = ("k_init", "k_tangent", "damp", "mass")
+_EVENT_CLASSES = (Trial, Query, Commit, Send, Setup, Info, Die)  # what _Client.pump handles
 
 
 @dataclass(frozen=True, slots=True)
@@ -143,9 +144,18 @@ class _Client:
         self.close = close
         self.queue: deque = deque()
         self.ramp: int | None = None  # the ramp this client's last trial started, until done
+        # the station's per-trial calls and the port's ramp time, looked up once per client
+        station = port.station
+        self.station = station
+        self.ramp_time = port.cfg.ramp_time
+        self.ramp_done = getattr(station, "ramp_done", None)
+        self.start_ramp = getattr(station, "ramp", None)
+        self.program_state = getattr(station, "program_state", None)
         self.dofs: list[DofCfg] = []
         # per-DOF lookups fixed at setup, so the per-message path does no attribute walks
         self.channels: list[str] = []
+        self.ndof = 0
+        self.one: tuple[str, float] | None = None  # one DOF: its channel and length factor
         self.names: list[str] = []  # displacement signals, then force signals
         self.length_factors: list[float] = []
         self.force_factors: list[float] = []
@@ -166,6 +176,10 @@ class _Client:
         self.heard = time.monotonic()  # last datagram (UDP peers expire when idle)
 
     def feed(self, data: bytes) -> None:
+        self.received(None, data)
+
+    def received(self, conn: object, data: bytes) -> None:
+        """``feed`` as a connection's ``on_data`` (the connection is this client's own)."""
         session, queue = self.session, self.queue
         try:
             events = session.feed(data)
@@ -175,8 +189,9 @@ class _Client:
         except Exception as exc:  # a session bug must not take the station down
             self.close(f"internal error decoding the message: {exc!r}")
             return
-        if session.buffered > MAX_BUFFERED_IN:
-            self.close(f"too much unparsed data ({session.buffered} bytes)")
+        buffered = session.buffered
+        if buffered > MAX_BUFFERED_IN:
+            self.close(f"too much unparsed data ({buffered} bytes)")
             return
         queue.extend(events)
         self.messages += len(events)
@@ -190,20 +205,27 @@ class _Client:
         port's poll then pumps this client again after every cycle).
 
         Readiness is asked once per call, at the first trial or data query: nothing here
-        ticks, and no event changes the HSM or the interlock, so it holds for the rest."""
+        ticks, and no event changes the HSM or the interlock, so it holds for the rest.  For
+        the same reason a ramp started in this call is still running (a ramp takes at least
+        one tick): its query waits without asking the station."""
         port = self.port
         queue = self.queue
         unchecked = port.gated  # readiness not asked yet in this call
+        started = False  # a trial in this call started the ramp a query waits for
         while queue and not self.closed:
             ev = queue[0]
-            if isinstance(ev, Trial):  # the per-step events first
+            kind = type(ev)  # the per-step events first, by their exact class
+            if kind is not Trial and kind is not Query and kind is not Commit \
+                    and kind not in _EVENT_CLASSES:  # a subclass: handled as its base class
+                kind = next((c for c in _EVENT_CLASSES if isinstance(ev, c)), None)
+            if kind is Trial:
                 if unchecked:
                     if not port.ready(self):
                         port.waiting[self] = None
                         return True
                     unchecked = False
-                self.trial(ev)
-            elif isinstance(ev, Query):
+                started = self.trial(ev)
+            elif kind is Query:
                 if unchecked and ev.kind not in MATRIX_KINDS:
                     if not port.ready(self):
                         port.waiting[self] = None
@@ -215,8 +237,9 @@ class _Client:
                         port.waiting[self] = None
                         return True
                     self.gen_values = self.read()  # type: ignore[misc]  # at the step's end
-                if self.ramp is not None:
-                    if not port.station.ramp_done(self.ramp):
+                ramp = self.ramp
+                if ramp is not None:
+                    if started or not self.ramp_done(ramp):  # type: ignore[misc]
                         port.waiting[self] = None
                         return True
                     self.ramp = None  # done (or superseded): later queries need not ask
@@ -226,16 +249,16 @@ class _Client:
                     self.close(f"cannot answer {ev.kind}: {exc}")
                     return False
                 self.send(out)
-            elif isinstance(ev, Commit):
+            elif kind is Commit:
                 port.commits += 1
-            elif isinstance(ev, Send):
+            elif kind is Send:
                 self.send(ev.data)
-            elif isinstance(ev, Setup):
+            elif kind is Setup:
                 if not self.setup(ev):
                     return False
-            elif isinstance(ev, Info):
+            elif kind is Info:
                 self.notice(ev.text)
-            elif isinstance(ev, Die):
+            elif kind is Die:
                 if not self.died:
                     port.log(f"{port.label}: {self.peer} ended the session (DIE)")
                 self.died = True
@@ -283,6 +306,8 @@ class _Client:
             return False
         self.dofs = dofs = port.cfg.dofs[:n]
         self.channels = [d.channel for d in dofs]
+        self.ndof = n
+        self.one = (dofs[0].channel, dofs[0].length_factor) if n == 1 else None
         self.names = [d.displacement for d in dofs] + [d.force for d in dofs]
         self.length_factors = [d.length_factor for d in dofs]
         self.force_factors = [d.force_factor for d in dofs]
@@ -310,26 +335,34 @@ class _Client:
                  + f" (dataSize {ev.data_size})")
         return True
 
-    def trial(self, ev: Trial) -> None:
+    def trial(self, ev: Trial) -> bool:
+        """Ramp to the trial; True when a ramp started (its query must wait for it)."""
         self.last_trial = ev
         disp = ev.disp
         if disp is None or not self.dofs:
-            return
-        if self.unit:
-            targets = dict(zip(self.channels, disp, strict=False))
-        else:  # map, not a comprehension: no function object per trial
-            targets = dict(zip(self.channels, map(mul, disp, self.length_factors),
-                               strict=False))
-        if not all(map(math.isfinite, targets.values())):
+            return False
+        one = self.one
+        if one is not None and disp:  # one DOF: no iterators for one value
+            x = disp[0] * one[1]
+            targets = {one[0]: x}
+            finite = isfinite(x)
+        else:
+            if self.unit:
+                targets = dict(zip(self.channels, disp, strict=False))
+            else:  # map, not a comprehension: no function object per trial
+                targets = dict(zip(self.channels, map(mul, disp, self.length_factors),
+                                   strict=False))
+            finite = all(map(isfinite, targets.values()))
+        if not finite:
             # an infinite command is a valid double on the wire, but the ramp away from it
             # goes through inf - inf = NaN: INVALID feedback, interlock, every client stuck
-            channel, target = next((c, v) for c, v in targets.items() if not math.isfinite(v))
+            channel, target = next((c, v) for c, v in targets.items() if not isfinite(v))
             self.close(f'trial refused: displacement {target!r} for "{channel}" is not a '
                        "finite number")
-            return
+            return False
         port = self.port
-        station = port.station
-        state = station.program_state()
+        station = self.station
+        state = self.program_state()  # type: ignore[misc]
         if state != "run":
             if port.held_warning != state:
                 port.held_warning = state
@@ -341,23 +374,24 @@ class _Client:
             same = self.gen_last == (ev.time, disp)
             self.gen_last = (ev.time, disp)
             if same and not self.gen.busy:  # the same trial again (an eleResponse's re-read):
-                return  # the same step, answered with what was measured at its end
+                return False  # the same step, answered with what was measured at its end
             try:
                 for name, value in targets.items():  # within full scale
                     station.check_command(name, value, "trial")
             except StationError as exc:
                 self.close(f"trial refused: {exc}")
-                return
+                return False
             self.gen.target(list(targets.values()), station.tick)
-            return
+            return False
         try:
-            ramp = station.ramp(targets, port.cfg.ramp_time)
+            ramp = self.start_ramp(targets, self.ramp_time)  # type: ignore[misc]
         except StationError as exc:
             self.close(f"trial refused: {exc}")
-            return
+            return False
         old, self.ramp = self.ramp, ramp
         if old is not None:  # a trial no query waited for: superseded now, forget it
-            station.ramp_done(old)
+            self.ramp_done(old)  # type: ignore[misc]
+        return True
 
     def values(self) -> list[float]:
         """The displacements and forces a reply sends: read now, or, for a predictor-corrector
@@ -368,13 +402,13 @@ class _Client:
         return self.gen_values
 
     def answer(self, q: Query) -> bytes:
-        if q.kind == "force" and self.force_pack is not None:  # the per-step reply, first
+        pack = self.force_pack
+        if pack is not None and q.kind == "force":  # the per-step reply, first
             values = self.read() if self.gen is None else self.values()  # type: ignore[misc]
-            forces = values[len(self.channels):]
             if self.unit:
-                return self.force_pack(*forces)
-            return self.force_pack(*map(truediv, forces, self.force_factors))
-        station = self.port.station
+                return pack(*values[self.ndof:])
+            return pack(*map(truediv, values[self.ndof:], self.force_factors))
+        station = self.station
         if q.kind in MATRIX_KINDS:
             cached = self.matrices.get(q.kind)
             if cached is not None:
@@ -560,6 +594,7 @@ class HybridPort:
         conn = make(on_data, on_close)
         client = _Client(self, conn.peer, session, conn.send, conn.close)
         holder["c"] = client
+        conn.on_data = client.received  # the same call, one level less per message
         self.clients[conn] = client
         self.log(f"{self.label}: {conn.peer} connected")
         self.station.notify(f"{self.label}: {conn.peer} connected")
