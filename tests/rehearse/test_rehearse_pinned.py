@@ -95,7 +95,9 @@ def run_case(name: str, tmp: Path) -> Rehearsal:
 PINNED = {
     "benchmark-case1": "b10dee4776ac2cbc24bb5d800d94c8a4bd202ffcc8c64f99a871c718ac554cad",
     "benchmark-case1-long": "2379409742f5a04519553074d3791b773a0efc9320f5d1ca2c6ef9b5a119ea0d",
-    "sdof-delay-diverges": "bc809470e70c1bcf9e36d415196ddb809dd3ee40adce2c2bc1b201fa4a113a94",
+    # the same history as pinned first (bc8094...); its onset is now seen at 0.470 s, not
+    # 2.543 s: the growth watch sizes the ideal rig's ±1e15 mm span as 10 m (loop/watch.py)
+    "sdof-delay-diverges": "3e0cd738a0bd6de6b135ff3437a1c7307eaf4fd7fcfe0b51f60761ab947d5682",
     "two-dof:central-difference":
         "34cc36388cb362beb3e8c4b2787a02a9de44658c7b643a9a4fafa2422ab7b9d6",
     "two-dof:chen-ricles": "0044fc8eb5188e7f9663eae5abb574f82c074cefa954ae8f508e59098225a912",

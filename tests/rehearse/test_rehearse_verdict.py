@@ -77,7 +77,12 @@ def test_unstable_integrator_diverges_on_the_ideal_rig() -> None:
     station = Station.from_file(IDEAL, ["specimen.stiffness=[[100.0]]"], log=lambda m: None)
     r = rehearse(station, load_model_text(sdof(1.0, 0.25, 50.0, d0=1.0)))
     s = r.summary
-    assert s["stable"] is False and s["instability"].startswith("diverged: trial ")
+    # first seen as the tracking error swinging wider (the ideal rig's never-limiting ±1e15 mm
+    # full scale sizes the growth watch's hysteresis as a 10 m span's), then stopped when a
+    # trial diverges past that full scale
+    assert s["stable"] is False
+    assert s["instability"].startswith('growing oscillation of the tracking error on "DOF 1"')
+    assert any(": diverged: trial " in sign for sign in s["signs"])
     assert s["unstable_dofs"] == ["DOF 1"]
     assert s["steps_done"] < 40 < s["steps"]
     assert r.exit_status == 0  # no station fault: the rehearsal stopped before the rig did

@@ -23,7 +23,11 @@ from dataclasses import dataclass, field
 
 from vcontroller.station.control import StationControl
 
-__all__ = ["GrowthWatch"]
+__all__ = ["WIDEST_SPAN", "GrowthWatch"]
+
+# The widest feedback span the hysteresis is sized by, in system units: 10 m of stroke is
+# more than any actuator has (a 2e-4 fraction of it, 2 mm, is far above sensor noise).
+WIDEST_SPAN = 1.0e4
 
 
 @dataclass(slots=True)
@@ -96,11 +100,15 @@ class GrowthWatch:
             reader(names) if reader is not None else (lambda: station.read(names)))
 
     def _floor(self, ch) -> float | None:
-        """The hysteresis for a channel's active mode: a fraction of its feedback's span."""
+        """The hysteresis for a channel's active mode: a fraction of its feedback's span, the
+        span taken as at most ``WIDEST_SPAN`` (a full scale set wide only so that it never
+        limits, as an ideal rig's ±1e15 mm, would otherwise hide every swing)."""
         feedback = next(m.feedback for m in ch.modes if m.name == ch.active_mode)
         fb = self._info.get(feedback)
         span = fb.fullscale_max - fb.fullscale_min if fb is not None else math.nan
-        return self.floor_fraction * span if math.isfinite(span) and span > 0 else None
+        if not (math.isfinite(span) and span > 0):
+            return None
+        return self.floor_fraction * min(span, WIDEST_SPAN)
 
     def _check_modes(self) -> None:
         """A control mode change changes the error's unit: start that channel afresh."""
