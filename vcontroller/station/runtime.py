@@ -20,6 +20,7 @@ from vcontroller.log import log_stderr
 from vcontroller.station import layout as L
 from vcontroller.station.codegen import StationProgram
 from vcontroller.station.compensator import COMP_FIRST
+from vcontroller.station.ctick import select_tick
 from vcontroller.station.control import (
     ChannelInfo,
     LimitInfo,
@@ -129,7 +130,8 @@ class StationRuntime:
         self.name = program.cfg.name
         self.system_rate = program.cfg.system_rate
         self.log = log or log_stderr
-        self.fn = program.make_function()
+        # the tick: compiled to C where it can be (docs/running.md, "Compiled tick")
+        self.fn = select_tick(program, program.make_function(), self.log)
         self.ix = program.index()
         self.S: list = [list(v) if isinstance(v, list) else v for v in program.initial]
         self.tick = 0

@@ -1,0 +1,1013 @@
+"""Compiled station tick: the generated tick function translated to C (docs/running.md, "Compiled tick").
+
+The tick function codegen.py emits uses a small, regular subset of Python.  ``translate`` reads
+its syntax tree (``ast``: comments never reach the C text, only validated identifiers and
+literal values do) and writes one C function that runs the same ticks on its own copy of the
+state.  A tick that would take a path the translation does not cover (a calculation fault, an
+event, a noise block refill, a math function Python would raise in) is "deoptimised": the C
+function returns at the start of that tick with its state as it was, and the wrapper runs that
+one tick with the Python function, so both engines give the same state, rows and events.
+
+The C text is compiled with the system C compiler under flags that keep IEEE semantics (no
+fast-math, no contraction into fused multiply-adds, no builtins folding libm calls at compile
+time), so every libm call is the one Python's math module makes.  Built libraries are cached
+in ``$XDG_CACHE_HOME/vcontroller/ticks`` keyed by the hash of the C text, compiler and flags.
+"""
+
+from __future__ import annotations
+
+import ast
+import ctypes
+import os
+import re
+import struct
+from collections.abc import Callable
+from operator import itemgetter
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "DEFAULT_TICK",
+    "ENV_TICK",
+    "TICK_MODES",
+    "CompiledTick",
+    "TickBuildError",
+    "build_compiled_tick",
+    "cache_dir",
+    "select_tick",
+    "translate",
+]
+
+TICK_MODES = ("auto", "compiled", "python")
+DEFAULT_TICK = "auto"  # the station key's default ([station] tick)
+ENV_TICK = "VCONTROLLER_TICK"  # overrides the station key (tests, benchmarks)
+CFLAGS = ("-O2", "-fno-fast-math", "-ffp-contract=off", "-fno-builtin", "-fno-strict-aliasing",
+          "-fPIC", "-shared")
+
+_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+_F, _I, _B = "f", "i", "b"  # C double, int64_t, int (a Python float, int, bool)
+_CTYPE = {_F: "double", _I: "int64_t", _B: "int"}
+_NEVER = "never"  # the type of an expression that always deoptimises
+_INT_MAX = (1 << 62)  # integer literals beyond this are left to Python
+
+# math-module functions of one argument: CPython raises where the result is NaN from a number
+# or infinite from a finite number (and on errno for large finite results); those ticks deopt.
+_MATH1 = {"_sqrt": "sqrt", "_exp": "exp", "_log": "log", "_log10": "log10", "_sin": "sin",
+          "_cos": "cos", "_tan": "tan", "_asin": "asin", "_acos": "acos", "_atan": "atan",
+          "_tanh": "tanh", "_fabs": "fabs"}
+# C99 functions that Python's helpers reproduce exactly (calc/runtime.py): never deopt
+_CMATH1 = {"_c_exp": "exp", "_c_sinh": "sinh", "_c_cosh": "cosh", "_c_log": "vc_c_log",
+           "_c_log10": "vc_c_log10", "_c_floor": "vc_c_floor", "_c_ceil": "vc_c_ceil"}
+
+_HEADER = r"""
+#include <errno.h>
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+static double vc_c_log(double x) { return x > 0.0 ? log(x) : (x == 0.0 ? -HUGE_VAL : __builtin_nan("")); }
+static double vc_c_log10(double x) { return x > 0.0 ? log10(x) : (x == 0.0 ? -HUGE_VAL : __builtin_nan("")); }
+static double vc_c_floor(double x) { return x - x == 0.0 ? copysign(floor(x), x) : x; }
+static double vc_c_ceil(double x) { return x - x == 0.0 ? copysign(ceil(x), x) : x; }
+static double vc_div0(double a, double b) {
+    if (a != a || a == 0.0) return __builtin_nan("");
+    return copysign(HUGE_VAL, a) * copysign(1.0, b);
+}
+static double vc_quantize(double x, double lsb, int *bad) {
+    if (lsb == 0.0 || lsb - lsb != 0.0 || x - x != 0.0) return x;
+    double q = x / lsb;
+    if (q - q != 0.0) return x;
+    if (!(fabs(q) < 4.0e18)) { *bad = 1; return 0.0; }
+    return nearbyint(q) * lsb;
+}
+static int vc_math_bad(double a, double r) {
+    if (r != r) return a == a;
+    if (r - r != 0.0) return a - a == 0.0;
+    return errno != 0 && !(errno == ERANGE && fabs(r) < 1.5);
+}
+static int64_t vc_wrap32(int64_t v) { return (int64_t)(int32_t)(uint32_t)(uint64_t)v; }
+"""
+
+
+class TickBuildError(Exception):
+    """The tick cannot be compiled (translation, compiler or loading); the message says why."""
+
+
+class _Unsupported(TickBuildError):
+    pass
+
+
+def _hexf(v: float) -> str:
+    if v != v:
+        return '__builtin_nan("")'
+    if v in (float("inf"), float("-inf")):
+        return "HUGE_VAL" if v > 0 else "(-HUGE_VAL)"
+    return f"({v.hex()})"
+
+
+def _kind(value: Any) -> str:
+    if isinstance(value, bool):
+        return _B
+    if isinstance(value, int):
+        return _I
+    if isinstance(value, float):
+        return _F
+    if isinstance(value, (list, tuple)):
+        return "seq"
+    return "obj"
+
+
+def _elem_kind(value: list | tuple) -> str:
+    kinds = {_kind(x) for x in value}
+    if not kinds or kinds == {_F}:
+        return _F
+    if kinds == {_I}:
+        return _I
+    raise _Unsupported(f"an array of mixed or non-numeric values ({sorted(kinds)})")
+
+
+class TickPlan:
+    """What the wrapper needs: slot kinds, the slots the tick rebinds, the arrays."""
+
+    def __init__(self) -> None:
+        self.csource = ""
+        self.nslots = 0
+        self.kinds: list[str] = []  # per slot: f, i, b, seq, obj
+        self.rebound: list[int] = []  # slots the tick stores back (scalars)
+        self.arrays: list[int] = []  # slots of arrays the tick reads, in array-table order
+        self.array_elem: list[str] = []
+        self.mutated: set[int] = set()  # array slots the tick writes into
+        self.refilled: set[int] = set()  # array slots only ever replaced (noise blocks)
+
+
+class _Translator:
+    """The restricted Python of codegen.py's ``_run`` -> one C function (see module doc)."""
+
+    def __init__(self, source: str, initial: list[Any]):
+        self.source = source
+        self.initial = initial
+        self.plan = TickPlan()
+        self.slot_of: dict[str, int] = {}
+        self.types: dict[str, str] = {}  # C locals (slot scalars, temps, params)
+        self.arrays: dict[str, int] = {}  # name -> array table index
+        self.helpers: dict[str, str] = {}  # local alias -> helper name
+        self.objects: set[str] = set()  # names only deopting paths may use
+        self.out: list[str] = []
+        self.ntmp = 0
+        self.assigned_slots: set[str] = set()
+
+    # ----- structure of _run
+    def run(self) -> TickPlan:
+        try:
+            mod = ast.parse(self.source)
+        except SyntaxError as exc:
+            raise _Unsupported(f"tick source does not parse: {exc}") from None
+        if len(mod.body) != 1 or not isinstance(mod.body[0], ast.FunctionDef):
+            raise _Unsupported("tick source is not one function")
+        fn = mod.body[0]
+        args = [a.arg for a in fn.args.args]
+        if args != ["_S", "_k0", "_n", "_REC", "_roff", "_every", "_pack", "_ev"]:
+            raise _Unsupported(f"unexpected tick arguments {args}")
+        loop = None
+        rebound: list[tuple[str, int]] = []
+        nslots = len(self.initial)
+        for st in fn.body:
+            if (isinstance(st, ast.Assign) and len(st.targets) == 1
+                    and isinstance(st.targets[0], ast.Name) and isinstance(st.value, ast.Name)):
+                t, v = st.targets[0].id, st.value.id
+                if v.startswith("_H_") and t == v[2:]:
+                    self.helpers[t] = t
+                    continue
+                if (t, v) == ("_k", "_k0"):
+                    continue
+                raise _Unsupported(f"unexpected statement: {t} = {v}")
+            if (isinstance(st, ast.Assign) and len(st.targets) == 1
+                    and isinstance(st.targets[0], ast.Tuple)):
+                lo, hi = self._slice_of_S(st.value)
+                names = [self._ident(e) for e in st.targets[0].elts]
+                if len(names) != hi - lo:
+                    raise _Unsupported("state unpacking does not match its slice")
+                for j, name in enumerate(names):
+                    self.slot_of[name] = lo + j
+                continue
+            if isinstance(st, ast.For):
+                loop = st
+                continue
+            if (isinstance(st, ast.Assign) and len(st.targets) == 1
+                    and isinstance(st.targets[0], ast.Subscript)):
+                tgt = st.targets[0]
+                if (isinstance(tgt.value, ast.Name) and tgt.value.id == "_S"
+                        and isinstance(tgt.slice, ast.Constant) and isinstance(st.value, ast.Name)):
+                    rebound.append((self._ident(st.value), int(tgt.slice.value)))
+                    continue
+            if isinstance(st, ast.Return):
+                continue
+            raise _Unsupported(f"unexpected statement at line {st.lineno}")
+        if loop is None:
+            raise _Unsupported("no tick loop")
+        if sorted(self.slot_of.values()) != list(range(nslots)):
+            raise _Unsupported("state slots do not match the state layout")
+        kinds = [_kind(v) for v in self.initial]
+        self.plan.nslots = nslots
+        self.plan.kinds = kinds
+        for name, i in self.slot_of.items():
+            k = kinds[i]
+            if k in (_F, _I, _B):
+                self.types[name] = k
+            elif k == "seq":
+                self.arrays[name] = len(self.plan.arrays)
+                self.plan.arrays.append(i)
+                self.plan.array_elem.append(_elem_kind(self.initial[i]))
+            else:
+                self.objects.add(name)
+        for name, i in rebound:
+            if self.slot_of.get(name) != i:
+                raise _Unsupported(f"store of {name} into the wrong slot")
+        self.types.update({"_k": _I, "_roff": _I, "_every": _I, "_k0": _I, "_n": _I})
+        self._main_loop(loop)
+        # arrays: rebinding happens only on deopting paths (noise blocks); none may be stored
+        # back as scalars.  Scalars stored back: exactly codegen's list.
+        rebound_scalars = []
+        for name, i in rebound:
+            if name in self.arrays:
+                self.plan.refilled.add(i)
+            elif name in self.types:
+                rebound_scalars.append(i)
+            else:
+                raise _Unsupported(f"store of {name}, not a number or array")
+        missing = sorted(n for n in self.assigned_slots if self.slot_of[n] not in rebound_scalars)
+        if missing:
+            raise _Unsupported(f"the tick assigns {missing[:3]} but does not store them")
+        self.plan.rebound = sorted(rebound_scalars)
+        self.plan.csource = self._function()
+        return self.plan
+
+    def _slice_of_S(self, node: ast.AST) -> tuple[int, int]:
+        if (isinstance(node, ast.Subscript) and isinstance(node.value, ast.Name)
+                and node.value.id == "_S" and isinstance(node.slice, ast.Slice)
+                and isinstance(node.slice.lower, ast.Constant)
+                and isinstance(node.slice.upper, ast.Constant) and node.slice.step is None):
+            return int(node.slice.lower.value), int(node.slice.upper.value)
+        raise _Unsupported("state unpacking from something other than a slice of _S")
+
+    def _ident(self, node: ast.AST) -> str:
+        if not isinstance(node, ast.Name) or not _IDENT.match(node.id):
+            raise _Unsupported("a target that is not a plain name")
+        return node.id
+
+    def _main_loop(self, loop: ast.For) -> None:
+        it = loop.iter
+        ok = (isinstance(loop.target, ast.Name) and loop.target.id == "_k"
+              and isinstance(it, ast.Call) and isinstance(it.func, ast.Name)
+              and it.func.id == "range" and len(it.args) == 2)
+        if not ok:
+            raise _Unsupported("the tick loop is not `for _k in range(_k0, _k0 + _n)`")
+        self.body_lines: list[str] = []
+        self.out = self.body_lines
+        self._block(loop.body, 2)
+
+    # ----- statements
+    def emit(self, indent: int, text: str) -> None:
+        self.out.append("    " * indent + text)
+
+    def _block(self, body: list[ast.stmt], ind: int) -> None:
+        for st in body:
+            if self._deopts(st):
+                self.emit(ind, "goto deopt;")
+                return  # the rest of the block is never reached in C
+            self._stmt(st, ind)
+
+    def _deopts(self, st: ast.stmt) -> bool:
+        """Statements only the Python tick runs: raise, events, noise refills."""
+        if isinstance(st, ast.Raise):
+            return True
+        value = st.value if isinstance(st, (ast.Expr, ast.Assign)) else None
+        if isinstance(value, ast.Call) and isinstance(value.func, ast.Attribute):
+            f = value.func
+            if isinstance(f.value, ast.Name) and (
+                    (f.value.id == "_ev" and f.attr == "append")
+                    or (f.value.id not in self.types and f.attr == "block")):
+                return True
+        return False
+
+    def _const_test(self, node: ast.AST) -> bool | None:
+        if isinstance(node, ast.Constant) and isinstance(node.value, (bool, int)):
+            return bool(node.value)
+        if isinstance(node, ast.Name) and node.id == "_ev":
+            return False  # every event deopts: in C the list is always empty
+        return None
+
+    def _stmt(self, st: ast.stmt, ind: int) -> None:
+        if isinstance(st, ast.Assign):
+            if len(st.targets) == 1:
+                self._assign(st.targets[0], st.value, ind)
+                return
+            code, ty = self.expr(st.value)
+            t = self.tmp()
+            self.emit(ind, f"{_CTYPE[self._concrete(ty)]} {t} = {code};")
+            for tgt in st.targets:
+                self._assign_code(tgt, t, self._concrete(ty), ind)
+        elif isinstance(st, ast.AugAssign):
+            if not isinstance(st.target, ast.Name):
+                raise _Unsupported("augmented assignment to something other than a name")
+            name = st.target.id
+            left = (self._name_load(name), self._var_type(name))
+            code, ty = self._binop(st.op, left, self.expr(st.value))
+            self._store_name(name, code, ty, ind)
+        elif isinstance(st, ast.If):
+            c = self._const_test(st.test)
+            if c is True:
+                self._block(st.body, ind)
+            elif c is False:
+                self._block(st.orelse, ind)
+            else:
+                self.emit(ind, f"if ({self.truth(st.test)}) {{")
+                self._block(st.body, ind + 1)
+                if st.orelse:
+                    self.emit(ind, "} else {")
+                    self._block(st.orelse, ind + 1)
+                self.emit(ind, "}")
+        elif isinstance(st, ast.While):
+            if st.orelse:
+                raise _Unsupported("while ... else")
+            self.emit(ind, f"while ({self.truth(st.test)}) {{")
+            self._block(st.body, ind + 1)
+            self.emit(ind, "}")
+        elif isinstance(st, ast.Break):
+            self.emit(ind, "break;")
+        elif isinstance(st, ast.Continue):
+            self.emit(ind, "continue;")
+        elif isinstance(st, ast.Pass):
+            pass
+        elif isinstance(st, ast.Try):
+            # any exception deopts, so the handlers never run in C (they report events)
+            if st.orelse or st.finalbody:
+                raise _Unsupported("try ... else/finally")
+            self.emit(ind, "{")
+            self._block(st.body, ind + 1)
+            self.emit(ind, "}")
+        elif isinstance(st, ast.Expr):
+            v = st.value
+            if (isinstance(v, ast.Call) and isinstance(v.func, ast.Name)
+                    and v.func.id == "_pack"):
+                self._pack(v, ind)
+            else:
+                code, _ = self.expr(v)
+                self.emit(ind, f"(void)({code});")
+        else:
+            raise _Unsupported(f"statement {type(st).__name__} at line {st.lineno}")
+
+    def _pack(self, call: ast.Call, ind: int) -> None:
+        a = call.args
+        if (len(a) < 3 or not isinstance(a[0], ast.Name) or a[0].id != "_REC"
+                or not isinstance(a[1], ast.Name) or a[1].id != "_roff"):
+            raise _Unsupported("unexpected recording call")
+        cols = len(a) - 2
+        self.emit(ind, f"if (!rec || v__roff < 0 || v__roff + {8 * cols} > rec_len) goto deopt;")
+        self.emit(ind, "{")
+        self.emit(ind + 1, f"double row[{cols}];")
+        for j, e in enumerate(a[2:]):
+            code, ty = self.expr(e)
+            self.emit(ind + 1, f"row[{j}] = {self._as_f(code, ty)};")
+        self.emit(ind + 1, f"memcpy(rec + v__roff, row, {8 * cols});")
+        self.emit(ind, "}")
+
+    def _assign(self, tgt: ast.AST, value: ast.AST, ind: int) -> None:
+        code, ty = self.expr(value)
+        if isinstance(tgt, ast.Name):
+            self._store_name(tgt.id, code, ty, ind)
+        else:
+            self._assign_code(tgt, code, ty, ind)
+
+    def _assign_code(self, tgt: ast.AST, code: str, ty: str, ind: int) -> None:
+        if isinstance(tgt, ast.Name):
+            self._store_name(tgt.id, code, ty, ind)
+            return
+        if isinstance(tgt, ast.Subscript) and isinstance(tgt.value, ast.Name):
+            name = tgt.value.id
+            if name not in self.arrays:
+                raise _Unsupported(f"item assignment into {name}, not an array")
+            j = self.arrays[name]
+            self.plan.mutated.add(self.plan.arrays[j])
+            elem = self.plan.array_elem[j]
+            if ty != elem and ty != _NEVER:
+                raise _Unsupported(f"a {ty} stored into an array of {elem} ({name})")
+            ix = self._index(j, tgt.slice)
+            self.emit(ind, f"{{ int64_t ix_ = {ix}; A{j}[ix_] = {code}; }}")
+            return
+        raise _Unsupported("assignment to something other than a name or array item")
+
+    def _store_name(self, name: str, code: str, ty: str, ind: int) -> None:
+        if not _IDENT.match(name) or name in self.arrays or name in self.objects:
+            raise _Unsupported(f"assignment to {name}")
+        if name in ("_k", "_k0", "_n", "_every") or name in self.helpers:
+            raise _Unsupported(f"assignment to {name}")
+        ty = self._concrete(ty)
+        have = self.types.get(name)
+        if have is None:
+            self.types[name] = ty
+        elif have != ty:
+            raise _Unsupported(f"{name} holds a {have} and is assigned a {ty}")
+        if name in self.slot_of:
+            self.assigned_slots.add(name)
+        self.emit(ind, f"v_{name} = {code};")
+
+    def _concrete(self, ty: str) -> str:
+        if ty == _NEVER:
+            raise _Unsupported("a value that always faults")
+        return ty
+
+    # ----- expressions: (C text, type)
+    def tmp(self) -> str:
+        self.ntmp += 1
+        return f"t{self.ntmp}_"
+
+    def _var_type(self, name: str) -> str:
+        ty = self.types.get(name)
+        if ty is None:
+            raise _Unsupported(f"{name} is used before it is assigned (or is not a number)")
+        return ty
+
+    def _name_load(self, name: str) -> str:
+        self._var_type(name)
+        return f"v_{name}"
+
+    def truth(self, node: ast.AST) -> str:
+        """C truth value of ``node`` in a test (and/or there need not yield bools)."""
+        if isinstance(node, ast.BoolOp):
+            op = " && " if isinstance(node.op, ast.And) else " || "
+            return "(" + op.join(self.truth(v) for v in node.values) + ")"
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.Not):
+            return f"(!{self.truth(node.operand)})"
+        code, ty = self.expr(node)
+        return self._truth_code(code, ty)
+
+    @staticmethod
+    def _truth_code(code: str, ty: str) -> str:
+        if ty == _F:
+            return f"(({code}) != 0.0)"
+        if ty == _NEVER:
+            return f"({code}, 0)"
+        return f"(({code}) != 0)"
+
+    @staticmethod
+    def _as_f(code: str, ty: str) -> str:
+        return code if ty == _F else f"((double)({code}))"
+
+    def expr(self, node: ast.AST) -> tuple[str, str]:
+        if isinstance(node, ast.Constant):
+            v = node.value
+            if isinstance(v, bool):
+                return ("1" if v else "0"), _B
+            if isinstance(v, int):
+                if abs(v) > _INT_MAX:
+                    raise _Unsupported(f"integer literal {v}")
+                return f"((int64_t){v}LL)", _I
+            if isinstance(v, float):
+                return _hexf(v), _F
+            raise _Unsupported(f"literal {v!r}")
+        if isinstance(node, ast.Name):
+            n = node.id
+            if n == "_inf":
+                return "HUGE_VAL", _F
+            if n == "_nan":
+                return '__builtin_nan("")', _F
+            return self._name_load(n), self._var_type(n)
+        if isinstance(node, ast.NamedExpr):
+            code, ty = self.expr(node.value)
+            name = node.target.id
+            ty = self._concrete(ty)
+            have = self.types.get(name)
+            if have is None:
+                self.types[name] = ty
+            elif have != ty:
+                raise _Unsupported(f"{name} holds a {have} and is assigned a {ty}")
+            if name in self.slot_of:
+                raise _Unsupported(f"walrus into a state slot ({name})")
+            return f"(v_{name} = {code})", ty
+        if isinstance(node, ast.BinOp):
+            return self._binop(node.op, self.expr(node.left), self.expr(node.right))
+        if isinstance(node, ast.UnaryOp):
+            code, ty = self.expr(node.operand)
+            if isinstance(node.op, ast.Not):
+                return f"(!{self._truth_code(code, ty)})", _B
+            if isinstance(node.op, ast.USub):
+                if ty == _F:
+                    return f"(-({code}))", _F
+                t = self.tmp()
+                return (f"({{ int64_t {t}; if (__builtin_sub_overflow((int64_t)0, (int64_t)({code}),"
+                        f" &{t})) goto deopt; {t}; }})"), _I
+            if isinstance(node.op, ast.UAdd):
+                return code, (_I if ty == _B else ty)
+            if isinstance(node.op, ast.Invert) and ty in (_I, _B):
+                return f"(~(int64_t)({code}))", _I
+            raise _Unsupported(f"unary {type(node.op).__name__} on {ty}")
+        if isinstance(node, ast.BoolOp):
+            parts = [self.expr(v) for v in node.values]
+            if any(ty != _B for _, ty in parts):
+                raise _Unsupported("and/or used for a value that is not a bool")
+            op = " && " if isinstance(node.op, ast.And) else " || "
+            return "(" + op.join(f"({c})" for c, _ in parts) + ")", _B
+        if isinstance(node, ast.Compare):
+            return self._compare(node)
+        if isinstance(node, ast.IfExp):
+            test = self.truth(node.test)
+            a, ta = self.expr(node.body)
+            b, tb = self.expr(node.orelse)
+            if ta == _NEVER and tb == _NEVER:
+                raise _Unsupported("both branches fault")
+            if ta == _NEVER:
+                ta = tb
+                a = f"({{ goto deopt; ({_CTYPE[tb]})0; }})"
+            if tb == _NEVER:
+                tb = ta
+                b = f"({{ goto deopt; ({_CTYPE[ta]})0; }})"
+            if ta != tb:
+                raise _Unsupported(f"a conditional of a {ta} or a {tb}")
+            return f"({test} ? ({a}) : ({b}))", ta
+        if isinstance(node, ast.Subscript):
+            if not isinstance(node.value, ast.Name) or node.value.id not in self.arrays:
+                raise _Unsupported("subscript of something other than an array")
+            j = self.arrays[node.value.id]
+            return f"A{j}[{self._index(j, node.slice)}]", self.plan.array_elem[j]
+        if isinstance(node, ast.Call):
+            return self._call(node)
+        raise _Unsupported(f"expression {type(node).__name__}")
+
+    def _index(self, j: int, node: ast.AST) -> str:
+        code, ty = self.expr(node)
+        if ty not in (_I, _B):
+            raise _Unsupported("an array index that is not an int")
+        t = self.tmp()
+        return (f"({{ int64_t {t} = ({code}); if ({t} < 0) {t} += L{j};"
+                f" if ({t} < 0 || {t} >= L{j}) goto deopt; {t}; }})")
+
+    def _binop(self, op: ast.operator, left: tuple[str, str], right: tuple[str, str]
+               ) -> tuple[str, str]:
+        (a, ta), (b, tb) = left, right
+        if _NEVER in (ta, tb):
+            raise _Unsupported("arithmetic on a value that always faults")
+        ints = ta in (_I, _B) and tb in (_I, _B)
+        if isinstance(op, (ast.Add, ast.Sub, ast.Mult)):
+            if ints:
+                fn = {ast.Add: "add", ast.Sub: "sub", ast.Mult: "mul"}[type(op)]
+                t = self.tmp()
+                return (f"({{ int64_t {t}; if (__builtin_{fn}_overflow((int64_t)({a}), "
+                        f"(int64_t)({b}), &{t})) goto deopt; {t}; }})"), _I
+            sym = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*"}[type(op)]
+            return f"({self._as_f(a, ta)} {sym} {self._as_f(b, tb)})", _F
+        if isinstance(op, ast.Div):
+            x, y = self.tmp(), self.tmp()
+            if ints:  # exact only while both convert exactly (|n| <= 2**53)
+                return (f"({{ int64_t {x} = ({a}), {y} = ({b}); if ({y} == 0 || {x} > (1LL << 53)"
+                        f" || {x} < -(1LL << 53) || {y} > (1LL << 53) || {y} < -(1LL << 53))"
+                        f" goto deopt; (double){x} / (double){y}; }})"), _F
+            return (f"({{ double {x} = {self._as_f(a, ta)}, {y} = {self._as_f(b, tb)};"
+                    f" if ({y} == 0.0) goto deopt; {x} / {y}; }})"), _F
+        if isinstance(op, (ast.Mod, ast.FloorDiv)):
+            x, y, r = self.tmp(), self.tmp(), self.tmp()
+            if ints:
+                if isinstance(op, ast.Mod):
+                    return (f"({{ int64_t {x} = ({a}), {y} = ({b}); if ({y} == 0) goto deopt;"
+                            f" int64_t {r} = {x} % {y}; if ({r} != 0 && (({r} < 0) != ({y} < 0)))"
+                            f" {r} += {y}; {r}; }})"), _I
+                return (f"({{ int64_t {x} = ({a}), {y} = ({b}); if ({y} == 0 || ({y} == -1 && "
+                        f"{x} == INT64_MIN)) goto deopt; int64_t {r} = {x} / {y}; if (({x} % {y}"
+                        f" != 0) && (({x} < 0) != ({y} < 0))) {r} -= 1; {r}; }})"), _I
+            if isinstance(op, ast.Mod):  # CPython float_rem
+                return (f"({{ double {x} = {self._as_f(a, ta)}, {y} = {self._as_f(b, tb)};"
+                        f" if ({y} == 0.0) goto deopt; double {r} = fmod({x}, {y});"
+                        f" if ({r} != 0.0) {{ if (({y} < 0) != ({r} < 0)) {r} += {y}; }}"
+                        f" else {r} = copysign(0.0, {y}); {r}; }})"), _F
+            raise _Unsupported("float floor division")
+        if isinstance(op, (ast.BitAnd, ast.BitOr, ast.BitXor)) and ints:
+            sym = {ast.BitAnd: "&", ast.BitOr: "|", ast.BitXor: "^"}[type(op)]
+            res = _B if ta == tb == _B else _I
+            return f"((int64_t)({a}) {sym} (int64_t)({b}))", res
+        if isinstance(op, (ast.LShift, ast.RShift)) and ints:
+            x, y = self.tmp(), self.tmp()
+            if isinstance(op, ast.RShift):
+                return (f"({{ int64_t {x} = ({a}), {y} = ({b}); if ({y} < 0) goto deopt;"
+                        f" {y} > 63 ? ({x} < 0 ? -1 : 0) : ({x} >> {y}); }})"), _I
+            return (f"({{ int64_t {x} = ({a}), {y} = ({b}); if ({y} < 0 || {y} > 62 ||"
+                    f" {x} > (INT64_MAX >> {y}) || {x} < (INT64_MIN >> {y})) goto deopt;"
+                    f" (int64_t)((uint64_t){x} << {y}); }})"), _I
+        raise _Unsupported(f"operator {type(op).__name__} on {ta}, {tb}")
+
+    def _compare(self, node: ast.Compare) -> tuple[str, str]:
+        ops = {ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">=", ast.Eq: "==",
+               ast.NotEq: "!="}
+        left = self.expr(node.left)
+        if len(node.ops) == 1 and isinstance(node.ops[0], (ast.Is, ast.IsNot)):
+            r = node.comparators[0]
+            if not (isinstance(r, ast.Constant) and r.value is None):
+                raise _Unsupported("`is` with something other than None")
+            # a number is never None
+            val = "0" if isinstance(node.ops[0], ast.Is) else "1"
+            return f"((void)({left[0]}), {val})", _B
+        terms = [left] + [self.expr(c) for c in node.comparators]
+        if any(ty == _NEVER for _, ty in terms):
+            raise _Unsupported("comparison with a value that always faults")
+        for op in node.ops:
+            if type(op) not in ops:
+                raise _Unsupported(f"comparison {type(op).__name__}")
+        if len(node.ops) == 1:
+            (a, ta), (b, tb) = terms
+            return f"({self._cmp_operand(a, ta, tb)} {ops[type(node.ops[0])]} " \
+                   f"{self._cmp_operand(b, tb, ta)})", _B
+        names = []
+        decl = []
+        for code, ty in terms[1:-1]:  # middle terms evaluate once
+            t = self.tmp()
+            names.append((t, ty))
+            decl.append((t, ty, code))
+        seq = [terms[0]] + [(t, ty) for t, ty in names] + [terms[-1]]
+        parts = []
+        for i, op in enumerate(node.ops):
+            (a, ta), (b, tb) = seq[i], seq[i + 1]
+            parts.append(f"({self._cmp_operand(a, ta, tb)} {ops[type(op)]} "
+                         f"{self._cmp_operand(b, tb, ta)})")
+        # left to right with short-circuit, each middle term evaluated just before its use
+        text = parts[-1]
+        for i in range(len(decl) - 1, -1, -1):
+            t, ty, code = decl[i]
+            text = f"({{ {_CTYPE[ty]} {t} = ({code}); ({parts[i]}) && {text}; }})"
+        return text, _B
+
+    @staticmethod
+    def _cmp_operand(code: str, ty: str, other: str) -> str:
+        if ty == _F or other != _F:
+            return f"({code})"
+        return f"((double)({code}))"
+
+    def _call(self, node: ast.Call) -> tuple[str, str]:
+        if node.keywords or not isinstance(node.func, ast.Name):
+            raise _Unsupported(f"a call the translation does not know: {ast.unparse(node)[:80]}")
+        f = node.func.id
+        if f == "_flt":
+            return "({ goto deopt; 0; })", _NEVER
+        if f == "len" and len(node.args) == 1 and isinstance(node.args[0], ast.Name) \
+                and node.args[0].id in self.arrays:
+            return f"L{self.arrays[node.args[0].id]}", _I
+        if f != "abs" and f not in self.helpers:
+            raise _Unsupported(f"call of {f}")
+        args = [self.expr(a) for a in node.args]
+        if any(ty == _NEVER for _, ty in args):
+            raise _Unsupported(f"{f}() of a value that always faults")
+        if f in _MATH1 and len(args) == 1:
+            x, r = self.tmp(), self.tmp()
+            return (f"({{ double {x} = {self._as_f(*args[0])}; errno = 0; double {r} = "
+                    f"{_MATH1[f]}({x}); if (vc_math_bad({x}, {r})) goto deopt; {r}; }})"), _F
+        if f in _CMATH1 and len(args) == 1:
+            return f"{_CMATH1[f]}({self._as_f(*args[0])})", _F
+        if f == "abs" and len(args) == 1:
+            code, ty = args[0]
+            if ty == _F:
+                return f"fabs({code})", _F
+            x = self.tmp()
+            return (f"({{ int64_t {x} = ({code}); if ({x} == INT64_MIN) goto deopt;"
+                    f" {x} < 0 ? -{x} : {x}; }})"), _I
+        if f == "_copysign" and len(args) == 2:
+            return f"copysign({self._as_f(*args[0])}, {self._as_f(*args[1])})", _F
+        if f == "_div0" and len(args) == 2:
+            return f"vc_div0({self._as_f(*args[0])}, {self._as_f(*args[1])})", _F
+        if f == "_float" and len(args) == 1:
+            return self._as_f(*args[0]), _F
+        if f in ("_round", "_floor", "_ceil", "_int") and len(args) == 1:
+            code, ty = args[0]
+            if ty != _F:
+                return f"((int64_t)({code}))", _I
+            fn = {"_round": "nearbyint", "_floor": "floor", "_ceil": "ceil", "_int": "trunc"}[f]
+            x = self.tmp()
+            return (f"({{ double {x} = ({code}); if (!(fabs({x}) < 4.0e18)) goto deopt;"
+                    f" (int64_t){fn}({x}); }})"), _I
+        if f == "_toint" and len(args) == 1:
+            x = self.tmp()
+            return (f"({{ double {x} = {self._as_f(*args[0])}; (-2147483649.0 < {x} && {x} <"
+                    f" 2147483648.0) ? (int64_t)trunc({x}) : (int64_t)(-2147483648LL); }})"), _I
+        if f in ("_idiv", "_imod") and len(args) == 2:
+            (a, ta), (b, tb) = args
+            if ta not in (_I, _B) or tb not in (_I, _B):
+                raise _Unsupported(f"{f}() of floats")
+            x, y, q = self.tmp(), self.tmp(), self.tmp()
+            if f == "_idiv":
+                return (f"({{ int64_t {x} = ({a}), {y} = ({b}); if ({y} == 0 || {x} == INT64_MIN"
+                        f" || {y} == INT64_MIN) goto deopt; int64_t {q} = ({x} < 0 ? -{x} : {x})"
+                        f" / ({y} < 0 ? -{y} : {y}); vc_wrap32((({x} < 0) == ({y} < 0)) ? {q} :"
+                        f" -{q}); }})"), _I
+            return (f"({{ int64_t {x} = ({a}), {y} = ({b}); if ({y} == 0 || {x} == INT64_MIN"
+                    f" || {y} == INT64_MIN) goto deopt; int64_t {q} = ({x} < 0 ? -{x} : {x})"
+                    f" % ({y} < 0 ? -{y} : {y}); {x} < 0 ? -{q} : {q}; }})"), _I
+        if f == "_c_quantize" and len(args) == 2:
+            x, bad = self.tmp(), self.tmp()
+            return (f"({{ int {bad} = 0; double {x} = vc_quantize({self._as_f(*args[0])}, "
+                    f"{self._as_f(*args[1])}, &{bad}); if ({bad}) goto deopt; {x}; }})"), _F
+        if f == "_c_fmod" and len(args) == 2:
+            return f"fmod({self._as_f(*args[0])}, {self._as_f(*args[1])})", _F
+        raise _Unsupported(f"call of {f} with {len(args)} arguments")
+
+    # ----- the C function
+    def _function(self) -> str:
+        p = self.plan
+        lines = [_HEADER, "int64_t vc_tick(char *st, char *rec, int64_t rec_len, void **ap,"
+                 " int64_t *al, char **bk, int64_t v__k0, int64_t v__n, int64_t v__roff,"
+                 " int64_t v__every, int64_t *out)", "{"]
+        w = lines.append
+        for name, ty in sorted(self.types.items()):
+            if name in ("_k0", "_n", "_roff", "_every"):
+                continue
+            i = self.slot_of.get(name)
+            if i is None:
+                w(f"    {_CTYPE[ty]} v_{name} = 0;")
+            elif ty == _F:
+                w(f"    double v_{name}; memcpy(&v_{name}, st + {8 * i}, 8);")
+            else:
+                w(f"    int64_t r_{name}; memcpy(&r_{name}, st + {8 * i}, 8);")
+                w(f"    {_CTYPE[ty]} v_{name} = ({_CTYPE[ty]})r_{name};" if ty == _I else
+                  f"    int v_{name} = (r_{name} & 0xff) != 0;")
+        for j, (slot, elem) in enumerate(zip(p.arrays, p.array_elem, strict=True)):
+            w(f"    {_CTYPE[elem]} *A{j} = ({_CTYPE[elem]} *)ap[{j}]; int64_t L{j} = al[{j}];"
+              f"  /* S[{slot}] */")
+        mutated = [j for j, s in enumerate(p.arrays) if s in p.mutated]
+        w("    int64_t roff0 = v__roff;")
+        w("    v__k = v__k0;")
+        w("    for (v__k = v__k0; v__k < v__k0 + v__n; v__k++) {")
+        w("        roff0 = v__roff;")
+        store = []
+        for i in p.rebound:
+            name = next(n for n, s in self.slot_of.items() if s == i)
+            ty = self.types[name]
+            if ty == _F:
+                store.append(f"memcpy(st + {8 * i}, &v_{name}, 8);")
+            else:
+                store.append(f"{{ int64_t r_ = (int64_t)v_{name}; memcpy(st + {8 * i}, &r_, 8); }}")
+        for s in store:  # the state at the start of this tick, should it deopt
+            w("        " + s)
+        for j in mutated:
+            w(f"        memcpy(bk[{j}], A{j}, (size_t)L{j} * 8);")
+        lines.extend(self.body_lines)
+        w("    }")
+        w("    out[0] = v__k; out[1] = v__roff;")
+        for s in store:
+            w("    " + s)
+        w("    return 0;")
+        w("deopt:")
+        for j in mutated:
+            w(f"    memcpy(A{j}, bk[{j}], (size_t)L{j} * 8);")
+        w("    out[0] = v__k; out[1] = roff0;")
+        w("    return 1;")
+        w("}")
+        return "\n".join(lines) + "\n"
+
+
+def translate(source: str, initial: list[Any]) -> TickPlan:
+    """The C translation of a station's tick source; raises TickBuildError with the reason."""
+    return _Translator(source, initial).run()
+
+
+# ----- building
+
+
+def cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "vcontroller" / "ticks"
+
+
+def _compiler() -> list[str]:
+    import shutil
+
+    cc = os.environ.get("CC") or "gcc"
+    parts = cc.split()
+    if not parts or shutil.which(parts[0]) is None:
+        raise TickBuildError(f"no C compiler ({cc!r} not found)")
+    return parts
+
+
+_VERSIONS: dict[tuple[str, ...], str] = {}
+
+
+def _compiler_version(cc: list[str]) -> str:
+    import subprocess
+
+    key = tuple(cc)
+    if key not in _VERSIONS:
+        try:
+            r = subprocess.run([*cc, "--version"], capture_output=True, text=True, timeout=30)
+        except (OSError, subprocess.SubprocessError) as exc:
+            raise TickBuildError(f"C compiler {cc[0]!r} does not run: {exc}") from None
+        if r.returncode != 0:
+            raise TickBuildError(f"C compiler {cc[0]!r} does not run: {r.stderr.strip()[:200]}")
+        _VERSIONS[key] = r.stdout
+    return _VERSIONS[key]
+
+
+def build_library(csource: str, log: Callable[[str], None] | None = None) -> Path:
+    """The shared library of ``csource``, from the cache or compiled into it."""
+    import hashlib
+    import subprocess
+    import tempfile
+
+    cc = _compiler()
+    version = _compiler_version(cc)
+    key = hashlib.sha256("\0".join([csource, version, " ".join(cc), *CFLAGS]).encode())
+    d = cache_dir()
+    lib = d / f"tick-{key.hexdigest()[:32]}.so"
+    if lib.exists():
+        return lib
+    d.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=d, prefix=".build-") as tmp:
+        src = Path(tmp) / "tick.c"
+        src.write_text(csource)
+        obj = Path(tmp) / "tick.so"
+        try:
+            r = subprocess.run([*cc, *CFLAGS, "-o", str(obj), str(src), "-lm"],
+                               capture_output=True, text=True, timeout=600)
+        except (OSError, subprocess.SubprocessError) as exc:
+            raise TickBuildError(f"C compiler failed: {exc}") from None
+        if r.returncode != 0:
+            first = (r.stderr.strip().splitlines() or ["?"])[0]
+            raise TickBuildError(f"C compiler failed: {first[:300]}")
+        os.replace(obj, lib)  # atomic: parallel builders of one station agree
+    return lib
+
+
+class CompiledTick:
+    """Drop-in replacement of the Python tick function: same arguments, same results.
+
+    Each call packs the scalar slots into the C state, runs the C ticks and unpacks the slots
+    the tick rebinds; a tick the C code leaves to Python runs through ``python_fn``.
+    """
+
+    def __init__(self, plan: TickPlan, lib_path: Path, python_fn: Callable, initial: list[Any]):
+        self.plan = plan
+        self.python_fn = python_fn
+        self.lib = ctypes.CDLL(str(lib_path))
+        f = self.lib.vc_tick
+        f.restype = ctypes.c_int64
+        i64 = ctypes.c_int64
+        f.argtypes = [ctypes.c_void_p, ctypes.c_void_p, i64, ctypes.c_void_p, ctypes.c_void_p,
+                      ctypes.c_void_p, i64, i64, i64, i64, ctypes.c_void_p]
+        self.cfn = f
+        n = plan.nslots
+        self.state = ctypes.create_string_buffer(8 * max(1, n))
+        self.st_addr = ctypes.addressof(self.state)
+        kinds = plan.kinds
+        scal = [i for i in range(n) if kinds[i] in (_F, _I, _B)]
+        self._get_in = itemgetter(*scal) if len(scal) > 1 else (lambda S, i=scal[0]: (S[i],))
+        self._pack_in = struct.Struct(self._format(scal, kinds)).pack_into
+        back = plan.rebound
+        self._unpack_out = struct.Struct(self._format(back, kinds)).unpack_from
+        runs: list[tuple[int, int, int, int]] = []  # S[a:b] = vals[c:d]
+        for pos, i in enumerate(back):
+            if runs and runs[-1][1] == i:
+                a, _, c, _ = runs[-1]
+                runs[-1] = (a, i + 1, c, pos + 1)
+            else:
+                runs.append((i, i + 1, pos, pos + 1))
+        self._runs = runs
+        na = len(plan.arrays)
+        self.na = na
+        self.aptr = (ctypes.c_void_p * max(1, na))()
+        self.alen = (ctypes.c_int64 * max(1, na))()
+        self.bkptr = (ctypes.c_void_p * max(1, na))()
+        self._abuf: list[Any] = [None] * na
+        self._bkbuf: list[Any] = [None] * na
+        self._acap = [0] * na
+        self._aobj: list[Any] = [None] * na  # the sequence last copied in (identity)
+        self._afmt = ["d" if e == _F else "q" for e in plan.array_elem]
+        self._amut = [s in plan.mutated for s in plan.arrays]
+        # arrays copied on every call: written by the tick, or lists someone may change in
+        # place; tuples and noise blocks (replaced, never changed) are copied when replaced
+        self._acopy = [s in plan.mutated or (s not in plan.refilled
+                                             and isinstance(initial[s], list))
+                       for s in plan.arrays]
+        self._mut_ix = [j for j in range(na) if self._amut[j]]
+        self._arg_addrs = (ctypes.addressof(self.aptr), ctypes.addressof(self.alen),
+                           ctypes.addressof(self.bkptr))
+        self._out = (ctypes.c_int64 * 2)()
+        self._out_addr = ctypes.addressof(self._out)
+        self._rec_obj: Any = None
+        self._rec_addr = 0
+        self._rec_view: Any = None
+        self.deopts = 0  # ticks run by the Python function (for benchmarks and tests)
+        self.__name__ = "vc_tick"
+
+    @staticmethod
+    def _format(slots: list[int], kinds: list[str]) -> str:
+        """A struct format of these 8-byte slots (a bool is its first byte, 0 or 1)."""
+        parts = ["<"]
+        pos = 0
+        for i in slots:
+            if i > pos:
+                parts.append(f"{8 * (i - pos)}x")
+            parts.append({_F: "d", _I: "q", _B: "?7x"}[kinds[i]])
+            pos = i + 1
+        return "".join(parts)
+
+    def _array_in(self, j: int, seq: Any) -> None:
+        m = len(seq)
+        if m > self._acap[j] or self._abuf[j] is None:
+            cap = max(m, 1)
+            self._abuf[j] = ctypes.create_string_buffer(8 * cap)
+            self._bkbuf[j] = ctypes.create_string_buffer(8 * cap)
+            self._acap[j] = cap
+            self.aptr[j] = ctypes.addressof(self._abuf[j])
+            self.bkptr[j] = ctypes.addressof(self._bkbuf[j])
+        struct.pack_into(f"<{m}{self._afmt[j]}", self._abuf[j], 0, *seq)
+        self.alen[j] = m
+        self._aobj[j] = seq
+
+    def _sync_in(self, S: list) -> None:
+        self._pack_in(self.state, 0, *self._get_in(S))
+        plan = self.plan
+        for j in range(self.na):
+            seq = S[plan.arrays[j]]
+            if self._acopy[j] or seq is not self._aobj[j]:
+                if not isinstance(seq, (list, tuple)):
+                    raise TypeError("not a sequence")
+                self._array_in(j, seq)
+
+    def _sync_out(self, S: list) -> None:
+        vals = self._unpack_out(self.state, 0)
+        for a, b, c, d in self._runs:
+            S[a:b] = vals[c:d]
+        plan = self.plan
+        for j in self._mut_ix:
+            seq = S[plan.arrays[j]]
+            m = self.alen[j]
+            seq[:] = struct.unpack_from(f"<{m}{self._afmt[j]}", self._abuf[j], 0)
+
+    def __call__(self, S, k0, n, REC, roff, every, pack, ev):
+        try:
+            self._sync_in(S)
+        except (struct.error, TypeError):
+            return self.python_fn(S, k0, n, REC, roff, every, pack, ev)  # a slot of a new type
+        if REC is None:
+            rec_addr, rec_len = 0, 0
+        else:
+            if REC is not self._rec_obj:
+                self._rec_view = (ctypes.c_char * len(REC)).from_buffer(REC)
+                self._rec_obj = REC
+                self._rec_addr = ctypes.addressof(self._rec_view)
+            rec_addr, rec_len = self._rec_addr, len(REC)
+        end = k0 + n
+        k = k0
+        out = self._out
+        ap, al, bk = self._arg_addrs
+        while True:
+            status = self.cfn(self.st_addr, rec_addr, rec_len, ap, al, bk, k, end - k, roff,
+                              every, self._out_addr)
+            k, roff = out[0], out[1]
+            if status == 0:
+                self._sync_out(S)
+                return k, roff
+            # the C code stopped at the start of tick k: Python runs it
+            self._sync_out(S)
+            self.deopts += 1
+            k, roff = self.python_fn(S, k, 1, REC, roff, every, pack, ev)
+            if ev or k >= end:
+                return k, roff
+            try:
+                self._sync_in(S)
+            except (struct.error, TypeError):
+                return self.python_fn(S, k, end - k, REC, roff, every, pack, ev)
+
+
+def build_compiled_tick(program, python_fn: Callable,
+                        log: Callable[[str], None] | None = None) -> CompiledTick:
+    """The compiled tick of a built station (a StationProgram); raises TickBuildError."""
+    try:
+        plan = translate(program.source, list(program.initial))
+    except TickBuildError:
+        raise
+    except (RecursionError, ValueError, KeyError, AttributeError) as exc:
+        raise TickBuildError(f"translation failed: {exc!r}") from None
+    lib = build_library(plan.csource, log)
+    try:
+        tick = CompiledTick(plan, lib, python_fn, list(program.initial))
+    except OSError as exc:
+        raise TickBuildError(f"compiled tick does not load: {exc}") from None
+    return tick
+
+
+def tick_mode(cfg) -> str:
+    """The engine asked for: VCONTROLLER_TICK, else the station's [station] tick."""
+    env = os.environ.get(ENV_TICK, "").strip().lower()
+    if env:
+        if env not in TICK_MODES:
+            raise TickBuildError(f"{ENV_TICK}={env!r}: expected one of {', '.join(TICK_MODES)}")
+        return env
+    return getattr(cfg, "tick", DEFAULT_TICK)
+
+
+def select_tick(program, python_fn: Callable, log: Callable[[str], None]) -> Callable:
+    """The tick function a runtime uses: compiled or Python, per docs/running.md."""
+    mode = tick_mode(program.cfg)
+    if mode == "python":
+        return python_fn
+    try:
+        return build_compiled_tick(program, python_fn, log)
+    except TickBuildError as exc:
+        if mode == "compiled":
+            raise
+        log(f'station "{program.cfg.name}": running the Python tick ({exc})')
+        return python_fn
