@@ -1001,13 +1001,22 @@ def tick_mode(cfg) -> str:
 
 def select_tick(program, python_fn: Callable, log: Callable[[str], None]) -> Callable:
     """The tick function a runtime uses: compiled or Python, per docs/running.md."""
-    mode = tick_mode(program.cfg)
+    try:
+        mode = tick_mode(program.cfg)
+    except TickBuildError as exc:
+        from vcontroller.station.signals import StationBuildError
+
+        raise StationBuildError([str(exc)]) from None
     if mode == "python":
         return python_fn
     try:
         return build_compiled_tick(program, python_fn, log)
     except TickBuildError as exc:
         if mode == "compiled":
-            raise
+            from vcontroller.station.signals import StationBuildError
+
+            where = (f"{ENV_TICK}=compiled" if os.environ.get(ENV_TICK)
+                     else 'station.tick = "compiled"')
+            raise StationBuildError([f"{where}: the tick cannot be compiled: {exc}"]) from None
         log(f'station "{program.cfg.name}": running the Python tick ({exc})')
         return python_fn

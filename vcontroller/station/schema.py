@@ -15,6 +15,7 @@ import re
 from dataclasses import dataclass
 from typing import Any
 
+from vcontroller.station.ctick import DEFAULT_TICK, TICK_MODES
 from vcontroller.station.layout import DEFAULT_OPERATION_BUDGET, VALVE_LIMIT
 from vcontroller.station.toml_lines import line_of
 from vcontroller.text import did_you_mean, show
@@ -122,6 +123,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "seed": Key("int", default=0, doc="noise seed (vcontroller run --seed overrides it)"),
         "calc_budget": Key("int", default=DEFAULT_OPERATION_BUDGET, unit="ops",
                            doc="per-tick operation budget of loops in calculations"),
+        "tick": Key("str", default=DEFAULT_TICK,
+                    doc=f"tick engine: {' | '.join(TICK_MODES)} (compiled C or Python)"),
     },
     "signal": {
         "name": Key("str", True, doc="the signal's name"),

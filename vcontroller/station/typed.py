@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from vcontroller.station.ctick import DEFAULT_TICK, TICK_MODES
 from vcontroller.station.layout import DEFAULT_OPERATION_BUDGET
 from vcontroller.station.schema import (
     ACTIONS,
@@ -266,6 +267,7 @@ class StationConfig:
     description: str = ""
     seed: int = 0
     calc_budget: int = DEFAULT_OPERATION_BUDGET
+    tick: str = DEFAULT_TICK  # tick engine (docs/running.md, "Compiled tick")
     signals: list[SignalCfg] = field(default_factory=list)
     channels: list[ChannelCfg] = field(default_factory=list)
     calculated: list[CalcCfg] = field(default_factory=list)
@@ -304,10 +306,14 @@ def build_config(raw: dict, path: Path, text: str, v: Validator) -> StationConfi
         description=st.get("description", ""),
         seed=st.get("seed", 0),
         calc_budget=st.get("calc_budget", DEFAULT_OPERATION_BUDGET),
+        tick=st.get("tick", DEFAULT_TICK),
         raw=raw,
     )
     if cfg.calc_budget < 1:
         v.error("station.calc_budget", "must be at least 1")
+    if cfg.tick not in TICK_MODES:
+        choices = ", ".join(f'"{m}"' for m in TICK_MODES)
+        v.error("station.tick", f'expected one of {choices}, got "{cfg.tick}"')
     ndof = _specimen_dofs(raw.get("specimen", {}))
     names: dict[str, str] = {}
     for i, s in enumerate(raw.get("signals", [])):
