@@ -66,6 +66,9 @@ class Lockstep:
         assert isinstance(self.c.fn, CompiledTick)
         self.rows: dict[str, list[bytes]] = {"py": [], "c": []}
         self.ticks = 0
+        self.messages: dict[str, list[str]] = {"py": [], "c": []}
+        self.py.add_listener(self.messages["py"].append)
+        self.c.add_listener(self.messages["c"].append)
         if record:
             for key, rt in (("py", self.py), ("c", self.c)):
                 cols = 1 + len(rt.program.recorded)
@@ -108,6 +111,7 @@ class Lockstep:
             [(f.unit, f.tick, f.message) for f in c.faults]
         assert py.interlocks() == c.interlocks()
         assert py.trip_count == c.trip_count
+        assert self.messages["py"] == self.messages["c"]
         for rt in (py, c):
             if rt.recording is not None:
                 rt.recording.flush()

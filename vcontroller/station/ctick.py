@@ -60,6 +60,8 @@ _CMATH1 = {"_c_exp": "exp", "_c_sinh": "sinh", "_c_cosh": "cosh", "_c_log": "vc_
            "_c_log10": "vc_c_log10", "_c_floor": "vc_c_floor", "_c_ceil": "vc_c_ceil"}
 
 _HEADER = r"""
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
 #include <errno.h>
 #include <math.h>
 #include <stdint.h>
@@ -708,10 +710,11 @@ class _Translator:
     # ----- the C function
     def _function(self) -> str:
         p = self.plan
-        lines = [_HEADER, "int64_t vc_tick(char *st, char *rec, int64_t rec_len, void **ap,"
+        lines = [_HEADER, "static int64_t vc_tick(char *st, char *rec, int64_t rec_len, void **ap,"
                  " int64_t *al, char **bk, int64_t v__k0, int64_t v__n, int64_t v__roff,"
                  " int64_t v__every, int64_t *out)", "{"]
         w = lines.append
+        w("    double *SD = (double *)st; int64_t *SI = (int64_t *)st;")
         for name, ty in sorted(self.types.items()):
             if name in ("_k0", "_n", "_roff", "_every"):
                 continue
@@ -719,11 +722,11 @@ class _Translator:
             if i is None:
                 w(f"    {_CTYPE[ty]} v_{name} = 0;")
             elif ty == _F:
-                w(f"    double v_{name}; memcpy(&v_{name}, st + {8 * i}, 8);")
+                w(f"    double v_{name} = SD[{i}];")
+            elif ty == _I:
+                w(f"    int64_t v_{name} = SI[{i}];")
             else:
-                w(f"    int64_t r_{name}; memcpy(&r_{name}, st + {8 * i}, 8);")
-                w(f"    {_CTYPE[ty]} v_{name} = ({_CTYPE[ty]})r_{name};" if ty == _I else
-                  f"    int v_{name} = (r_{name} & 0xff) != 0;")
+                w(f"    int v_{name} = (SI[{i}] & 0xff) != 0;")
         for j, (slot, elem) in enumerate(zip(p.arrays, p.array_elem, strict=True)):
             w(f"    {_CTYPE[elem]} *A{j} = ({_CTYPE[elem]} *)ap[{j}]; int64_t L{j} = al[{j}];"
               f"  /* S[{slot}] */")
@@ -737,9 +740,9 @@ class _Translator:
             name = next(n for n, s in self.slot_of.items() if s == i)
             ty = self.types[name]
             if ty == _F:
-                store.append(f"memcpy(st + {8 * i}, &v_{name}, 8);")
+                store.append(f"SD[{i}] = v_{name};")
             else:
-                store.append(f"{{ int64_t r_ = (int64_t)v_{name}; memcpy(st + {8 * i}, &r_, 8); }}")
+                store.append(f"SI[{i}] = (int64_t)v_{name};")
         for s in store:  # the state at the start of this tick, should it deopt
             w("        " + s)
         for j in mutated:
@@ -756,7 +759,94 @@ class _Translator:
         w("    out[0] = v__k; out[1] = roff0;")
         w("    return 1;")
         w("}")
+        lines.extend(self._sync_functions())
         return "\n".join(lines) + "\n"
+
+    def _sync_functions(self) -> list[str]:
+        """vc_call: the state list -> C state, the ticks, the rebound slots -> the list.
+
+        Every scalar must have its exact type (float, int, bool) and every array item too,
+        else the call is left to Python (status 2); a value written back replaces the list's
+        item only where it changed (bit for bit), as the Python tick's result would compare.
+        """
+        p = self.plan
+        n = p.nslots
+        L_ = ["", "#define VC_SAME(a, b) (memcmp(&(a), &(b), 8) == 0)",
+              "int64_t vc_call(PyObject *S, char *st, void **ap, int64_t *al, int64_t *acap,"
+              " char **bk, PyObject **acache, char *rec, int64_t rec_len, int64_t k0, int64_t n,"
+              " int64_t roff, int64_t every, int64_t *out)", "{",
+              "    double *SD = (double *)st; int64_t *SI = (int64_t *)st; PyObject *o;",
+              "    int ov = 0; Py_ssize_t m, q;",
+              f"    if (!PyList_CheckExact(S) || PyList_GET_SIZE(S) != {n}) return 2;"]
+        w = L_.append
+        for i, k in enumerate(p.kinds):
+            if k == _F:
+                w(f"    o = PyList_GET_ITEM(S, {i}); if (!PyFloat_CheckExact(o)) return 2;"
+                  f" SD[{i}] = PyFloat_AS_DOUBLE(o);")
+            elif k == _I:
+                w(f"    o = PyList_GET_ITEM(S, {i}); if (!PyLong_CheckExact(o)) return 2;"
+                  f" SI[{i}] = PyLong_AsLongLongAndOverflow(o, &ov); if (ov) return 2;")
+            elif k == _B:
+                w(f"    o = PyList_GET_ITEM(S, {i}); if (o == Py_True) SI[{i}] = 1;"
+                  f" else if (o == Py_False) SI[{i}] = 0; else return 2;")
+        for j, slot in enumerate(p.arrays):
+            elem = p.array_elem[j]
+            cached = slot not in p.mutated and (slot in p.refilled
+                                                or isinstance(self.initial[slot], tuple))
+            check = "PyFloat_CheckExact" if elem == _F else "PyLong_CheckExact"
+            get = ("((double *)ap[{j}])[q] = PyFloat_AS_DOUBLE(it);" if elem == _F else
+                   "((int64_t *)ap[{j}])[q] = PyLong_AsLongLongAndOverflow(it, &ov);"
+                   " if (ov) return 2;").format(j=j)
+            w(f"    o = PyList_GET_ITEM(S, {slot});")
+            cond = f"o != acache[{j}]" if cached else "1"
+            w(f"    if ({cond}) {{")
+            if slot in p.mutated:
+                w("        if (!PyList_CheckExact(o)) return 2;")
+            w("        if (PyList_CheckExact(o)) m = PyList_GET_SIZE(o);"
+              " else if (PyTuple_CheckExact(o)) m = PyTuple_GET_SIZE(o); else return 2;")
+            w(f"        if (m > acap[{j}]) {{ out[0] = {j}; out[1] = m; return 3; }}")
+            w("        PyObject **items = PyList_CheckExact(o) ? ((PyListObject *)o)->ob_item"
+              " : ((PyTupleObject *)o)->ob_item;")
+            w(f"        for (q = 0; q < m; q++) {{ PyObject *it = items[q]; if (!{check}(it))"
+              f" {{ Py_CLEAR(acache[{j}]); return 2; }} {get} }}")
+            w(f"        al[{j}] = m;")
+            if cached:
+                w(f"        Py_INCREF(o); Py_XSETREF(acache[{j}], o);")
+            w("    }")
+        w("    int64_t rc = vc_tick(st, rec, rec_len, ap, al, bk, k0, n, roff, every, out);")
+        for i in p.rebound:
+            k = p.kinds[i]
+            w(f"    o = PyList_GET_ITEM(S, {i});")
+            if k == _F:
+                w(f"    if (!(PyFloat_CheckExact(o) && VC_SAME(((PyFloatObject *)o)->ob_fval,"
+                  f" SD[{i}]))) {{ PyObject *v = PyFloat_FromDouble(SD[{i}]); if (!v) return -1;"
+                  f" PyList_SetItem(S, {i}, v); }}")
+            elif k == _I:
+                w(f"    if (!(PyLong_CheckExact(o) && PyLong_AsLongLongAndOverflow(o, &ov) =="
+                  f" SI[{i}] && !ov)) {{ PyObject *v = PyLong_FromLongLong(SI[{i}]); if (!v)"
+                  f" return -1; PyList_SetItem(S, {i}, v); }}")
+            else:
+                w(f"    {{ PyObject *v = SI[{i}] ? Py_True : Py_False; if (o != v) {{"
+                  f" Py_INCREF(v); PyList_SetItem(S, {i}, v); }} }}")
+        for j, slot in enumerate(p.arrays):
+            if slot not in p.mutated:
+                continue
+            elem = p.array_elem[j]
+            w(f"    o = PyList_GET_ITEM(S, {slot}); m = al[{j}];")
+            if elem == _F:
+                w(f"    for (q = 0; q < m; q++) {{ PyObject *it = PyList_GET_ITEM(o, q);"
+                  f" double d = ((double *)ap[{j}])[q]; if (!(PyFloat_CheckExact(it) &&"
+                  f" VC_SAME(((PyFloatObject *)it)->ob_fval, d))) {{ PyObject *v ="
+                  f" PyFloat_FromDouble(d); if (!v) return -1; PyList_SetItem(o, q, v); }} }}")
+            else:
+                w(f"    for (q = 0; q < m; q++) {{ int64_t d = ((int64_t *)ap[{j}])[q];"
+                  f" PyObject *v = PyLong_FromLongLong(d); if (!v) return -1;"
+                  f" PyList_SetItem(o, q, v); }}")
+        w("    return rc;")
+        w("}")
+        w("void vc_release(PyObject **acache, int64_t n)")
+        w("{ for (int64_t j = 0; j < n; j++) Py_CLEAR(acache[j]); }")
+        return L_
 
 
 def translate(source: str, initial: list[Any]) -> TickPlan:
@@ -806,9 +896,17 @@ def build_library(csource: str, log: Callable[[str], None] | None = None) -> Pat
     import subprocess
     import tempfile
 
+    import sys
+    import sysconfig
+
     cc = _compiler()
     version = _compiler_version(cc)
-    key = hashlib.sha256("\0".join([csource, version, " ".join(cc), *CFLAGS]).encode())
+    include = sysconfig.get_paths()["include"]
+    if not os.path.exists(os.path.join(include, "Python.h")):
+        raise TickBuildError(f"no Python.h in {include} (the Python development headers)")
+    flags = [*CFLAGS, f"-I{include}"]
+    key = hashlib.sha256("\0".join([csource, version, " ".join(cc), *flags,
+                                     sys.version]).encode())
     d = cache_dir()
     lib = d / f"tick-{key.hexdigest()[:32]}.so"
     if lib.exists():
@@ -819,7 +917,7 @@ def build_library(csource: str, log: Callable[[str], None] | None = None) -> Pat
         src.write_text(csource)
         obj = Path(tmp) / "tick.so"
         try:
-            r = subprocess.run([*cc, *CFLAGS, "-o", str(obj), str(src), "-lm"],
+            r = subprocess.run([*cc, *flags, "-o", str(obj), str(src), "-lm"],
                                capture_output=True, text=True, timeout=600)
         except (OSError, subprocess.SubprocessError) as exc:
             raise TickBuildError(f"C compiler failed: {exc}") from None
@@ -833,114 +931,56 @@ def build_library(csource: str, log: Callable[[str], None] | None = None) -> Pat
 class CompiledTick:
     """Drop-in replacement of the Python tick function: same arguments, same results.
 
-    Each call packs the scalar slots into the C state, runs the C ticks and unpacks the slots
-    the tick rebinds; a tick the C code leaves to Python runs through ``python_fn``.
+    ``vc_call`` reads the state list into the C state, runs the C ticks and writes back the
+    slots the tick rebinds; a tick the C code leaves to Python runs through ``python_fn``,
+    and a call whose state holds a value of an unexpected type runs wholly in Python.
     """
 
     def __init__(self, plan: TickPlan, lib_path: Path, python_fn: Callable, initial: list[Any]):
         self.plan = plan
         self.python_fn = python_fn
-        self.lib = ctypes.CDLL(str(lib_path))
-        f = self.lib.vc_tick
+        self.lib = ctypes.PyDLL(str(lib_path))  # holds the GIL: vc_call uses the C API
+        f = self.lib.vc_call
         f.restype = ctypes.c_int64
-        i64 = ctypes.c_int64
-        f.argtypes = [ctypes.c_void_p, ctypes.c_void_p, i64, ctypes.c_void_p, ctypes.c_void_p,
-                      ctypes.c_void_p, i64, i64, i64, i64, ctypes.c_void_p]
+        vp, i64 = ctypes.c_void_p, ctypes.c_int64
+        f.argtypes = [ctypes.py_object, vp, vp, vp, vp, vp, vp, vp, i64, i64, i64, i64, i64, vp]
         self.cfn = f
-        n = plan.nslots
-        self.state = ctypes.create_string_buffer(8 * max(1, n))
-        self.st_addr = ctypes.addressof(self.state)
-        kinds = plan.kinds
-        scal = [i for i in range(n) if kinds[i] in (_F, _I, _B)]
-        self._get_in = itemgetter(*scal) if len(scal) > 1 else (lambda S, i=scal[0]: (S[i],))
-        self._pack_in = struct.Struct(self._format(scal, kinds)).pack_into
-        back = plan.rebound
-        self._unpack_out = struct.Struct(self._format(back, kinds)).unpack_from
-        runs: list[tuple[int, int, int, int]] = []  # S[a:b] = vals[c:d]
-        for pos, i in enumerate(back):
-            if runs and runs[-1][1] == i:
-                a, _, c, _ = runs[-1]
-                runs[-1] = (a, i + 1, c, pos + 1)
-            else:
-                runs.append((i, i + 1, pos, pos + 1))
-        self._runs = runs
+        self.state = ctypes.create_string_buffer(8 * max(1, plan.nslots))
         na = len(plan.arrays)
         self.na = na
         self.aptr = (ctypes.c_void_p * max(1, na))()
         self.alen = (ctypes.c_int64 * max(1, na))()
+        self.acap = (ctypes.c_int64 * max(1, na))()
         self.bkptr = (ctypes.c_void_p * max(1, na))()
-        self._abuf: list[Any] = [None] * na
-        self._bkbuf: list[Any] = [None] * na
-        self._acap = [0] * na
-        self._aobj: list[Any] = [None] * na  # the sequence last copied in (identity)
-        self._afmt = ["d" if e == _F else "q" for e in plan.array_elem]
-        self._amut = [s in plan.mutated for s in plan.arrays]
-        # arrays copied on every call: written by the tick, or lists someone may change in
-        # place; tuples and noise blocks (replaced, never changed) are copied when replaced
-        self._acopy = [s in plan.mutated or (s not in plan.refilled
-                                             and isinstance(initial[s], list))
-                       for s in plan.arrays]
-        self._mut_ix = [j for j in range(na) if self._amut[j]]
-        self._arg_addrs = (ctypes.addressof(self.aptr), ctypes.addressof(self.alen),
-                           ctypes.addressof(self.bkptr))
+        self.acache = (ctypes.c_void_p * max(1, na))()  # owned references (vc_release)
+        self._bufs: list[Any] = [None] * (2 * na)
+        for j, slot in enumerate(plan.arrays):
+            self._resize(j, max(256, 2 * len(initial[slot])))
         self._out = (ctypes.c_int64 * 2)()
+        self._addrs = tuple(ctypes.addressof(x) for x in (
+            self.state, self.aptr, self.alen, self.acap, self.bkptr, self.acache))
         self._out_addr = ctypes.addressof(self._out)
         self._rec_obj: Any = None
         self._rec_addr = 0
         self._rec_view: Any = None
-        self.deopts = 0  # ticks run by the Python function (for benchmarks and tests)
-        self.__name__ = "vc_tick"
+        self.deopts = 0  # ticks run by the Python function (benchmarks and tests read it)
+        self.fallbacks = 0  # calls run wholly in Python (a slot of another type)
+        release = self.lib.vc_release
+        release.argtypes = [vp, i64]
+        import weakref
 
-    @staticmethod
-    def _format(slots: list[int], kinds: list[str]) -> str:
-        """A struct format of these 8-byte slots (a bool is its first byte, 0 or 1)."""
-        parts = ["<"]
-        pos = 0
-        for i in slots:
-            if i > pos:
-                parts.append(f"{8 * (i - pos)}x")
-            parts.append({_F: "d", _I: "q", _B: "?7x"}[kinds[i]])
-            pos = i + 1
-        return "".join(parts)
+        weakref.finalize(self, release, ctypes.addressof(self.acache), na)
+        self._keep = (self.acache, self.lib)
 
-    def _array_in(self, j: int, seq: Any) -> None:
-        m = len(seq)
-        if m > self._acap[j] or self._abuf[j] is None:
-            cap = max(m, 1)
-            self._abuf[j] = ctypes.create_string_buffer(8 * cap)
-            self._bkbuf[j] = ctypes.create_string_buffer(8 * cap)
-            self._acap[j] = cap
-            self.aptr[j] = ctypes.addressof(self._abuf[j])
-            self.bkptr[j] = ctypes.addressof(self._bkbuf[j])
-        struct.pack_into(f"<{m}{self._afmt[j]}", self._abuf[j], 0, *seq)
-        self.alen[j] = m
-        self._aobj[j] = seq
-
-    def _sync_in(self, S: list) -> None:
-        self._pack_in(self.state, 0, *self._get_in(S))
-        plan = self.plan
-        for j in range(self.na):
-            seq = S[plan.arrays[j]]
-            if self._acopy[j] or seq is not self._aobj[j]:
-                if not isinstance(seq, (list, tuple)):
-                    raise TypeError("not a sequence")
-                self._array_in(j, seq)
-
-    def _sync_out(self, S: list) -> None:
-        vals = self._unpack_out(self.state, 0)
-        for a, b, c, d in self._runs:
-            S[a:b] = vals[c:d]
-        plan = self.plan
-        for j in self._mut_ix:
-            seq = S[plan.arrays[j]]
-            m = self.alen[j]
-            seq[:] = struct.unpack_from(f"<{m}{self._afmt[j]}", self._abuf[j], 0)
+    def _resize(self, j: int, cap: int) -> None:
+        buf = ctypes.create_string_buffer(8 * cap)
+        bk = ctypes.create_string_buffer(8 * cap)
+        self._bufs[2 * j], self._bufs[2 * j + 1] = buf, bk
+        self.aptr[j] = ctypes.addressof(buf)
+        self.bkptr[j] = ctypes.addressof(bk)
+        self.acap[j] = cap
 
     def __call__(self, S, k0, n, REC, roff, every, pack, ev):
-        try:
-            self._sync_in(S)
-        except (struct.error, TypeError):
-            return self.python_fn(S, k0, n, REC, roff, every, pack, ev)  # a slot of a new type
         if REC is None:
             rec_addr, rec_len = 0, 0
         else:
@@ -952,24 +992,24 @@ class CompiledTick:
         end = k0 + n
         k = k0
         out = self._out
-        ap, al, bk = self._arg_addrs
+        st, ap, al, acap, bk, acache = self._addrs
         while True:
-            status = self.cfn(self.st_addr, rec_addr, rec_len, ap, al, bk, k, end - k, roff,
-                              every, self._out_addr)
-            k, roff = out[0], out[1]
+            status = self.cfn(S, st, ap, al, acap, bk, acache, rec_addr, rec_len, k, end - k,
+                              roff, every, self._out_addr)
             if status == 0:
-                self._sync_out(S)
-                return k, roff
-            # the C code stopped at the start of tick k: Python runs it
-            self._sync_out(S)
-            self.deopts += 1
-            k, roff = self.python_fn(S, k, 1, REC, roff, every, pack, ev)
-            if ev or k >= end:
-                return k, roff
-            try:
-                self._sync_in(S)
-            except (struct.error, TypeError):
+                return out[0], out[1]
+            if status == 1:  # the C code stopped at the start of tick out[0]: Python runs it
+                self.deopts += 1
+                k, roff = self.python_fn(S, out[0], 1, REC, out[1], every, pack, ev)
+                if ev or k >= end:
+                    return k, roff
+            elif status == 3:  # an array longer than its buffer
+                self._resize(out[0], 2 * out[1])
+            elif status == 2:
+                self.fallbacks += 1
                 return self.python_fn(S, k, end - k, REC, roff, every, pack, ev)
+            else:
+                raise MemoryError("compiled tick: out of memory writing the state back")
 
 
 def build_compiled_tick(program, python_fn: Callable,
