@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import ast
 import ctypes
+import functools
 import os
 import re
 import struct
@@ -87,6 +88,76 @@ static int vc_math_bad(double a, double r) {
     return errno != 0 && !(errno == ERANGE && fabs(r) < 1.5);
 }
 static int64_t vc_wrap32(int64_t v) { return (int64_t)(int32_t)(uint32_t)(uint64_t)v; }
+"""
+
+
+# The extension module around vc_call: vc_run(ctx, python_fn, *the tick's arguments) runs the
+# ticks and the deoptimised ones through python_fn; vc_release frees a context's arrays.
+_MODULE = r"""
+static PyObject *vc_pycall(PyObject *fn, PyObject *S, int64_t k, int64_t n, PyObject *REC,
+                           int64_t roff, PyObject *every, PyObject *pack, PyObject *ev)
+{
+    PyObject *a[8];
+    a[0] = S; a[1] = PyLong_FromLongLong(k); a[2] = PyLong_FromLongLong(n); a[3] = REC;
+    a[4] = PyLong_FromLongLong(roff); a[5] = every; a[6] = pack; a[7] = ev;
+    PyObject *r = NULL;
+    if (a[1] && a[2] && a[4]) r = PyObject_Vectorcall(fn, a, 8, NULL);
+    Py_XDECREF(a[1]); Py_XDECREF(a[2]); Py_XDECREF(a[4]);
+    return r;
+}
+
+static PyObject *vc_run(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 10) { PyErr_SetString(PyExc_TypeError, "vc_run takes 10 arguments"); return NULL; }
+    int64_t *ctx = (int64_t *)PyLong_AsVoidPtr(args[0]);
+    PyObject *fn = args[1], *S = args[2], *REC = args[5], *pack = args[8], *ev = args[9];
+    int64_t k = PyLong_AsLongLong(args[3]), n = PyLong_AsLongLong(args[4]);
+    int64_t roff = PyLong_AsLongLong(args[6]), every = PyLong_AsLongLong(args[7]);
+    if (PyErr_Occurred()) return NULL;
+    char *rec = NULL; int64_t rec_len = 0;
+    if (REC != Py_None) {
+        if (!PyByteArray_CheckExact(REC)) { ctx[7]++; return vc_pycall(fn, S, k, n, REC, roff, args[7], pack, ev); }
+        rec = PyByteArray_AS_STRING(REC); rec_len = PyByteArray_GET_SIZE(REC);
+    }
+    if (!PyList_CheckExact(ev) || every < 1) { ctx[7]++; return vc_pycall(fn, S, k, n, REC, roff, args[7], pack, ev); }
+    int64_t end = k + n, out[2];
+    for (;;) {
+        int64_t rc = vc_call(S, ctx, rec, rec_len, k, end - k, roff, every, out);
+        if (rc == 0) return Py_BuildValue("(LL)", (long long)out[0], (long long)out[1]);
+        if (rc == 2) { ctx[7]++; return vc_pycall(fn, S, k, end - k, REC, roff, args[7], pack, ev); }
+        if (rc != 1) return NULL;
+        ctx[6]++;  /* the C code stopped at the start of tick out[0]: Python runs it */
+        PyObject *r = vc_pycall(fn, S, out[0], 1, REC, out[1], args[7], pack, ev);
+        if (!r) return NULL;
+        if (!PyTuple_CheckExact(r) || PyTuple_GET_SIZE(r) != 2) return r;
+        k = PyLong_AsLongLong(PyTuple_GET_ITEM(r, 0));
+        roff = PyLong_AsLongLong(PyTuple_GET_ITEM(r, 1));
+        if (PyErr_Occurred()) { Py_DECREF(r); return NULL; }
+        if (PyList_GET_SIZE(ev) > 0 || k >= end) return r;
+        Py_DECREF(r);
+    }
+}
+
+static PyObject *vc_release(PyObject *self, PyObject *arg)
+{
+    int64_t *ctx = (int64_t *)PyLong_AsVoidPtr(arg);
+    if (!ctx) return NULL;
+    void **ap = (void **)ctx[1]; char **bk = (char **)ctx[4]; PyObject **acache = (PyObject **)ctx[5];
+    int64_t *acap = (int64_t *)ctx[3];
+    for (int j = 0; j < NARRAYS; j++) {
+        PyMem_Free(ap[j]); ap[j] = NULL; PyMem_Free(bk[j]); bk[j] = NULL; acap[j] = 0;
+        Py_CLEAR(acache[j]);
+    }
+    Py_RETURN_NONE;
+}
+
+static PyMethodDef vc_methods[] = {
+    {"vc_run", (PyCFunction)(void (*)(void))vc_run, METH_FASTCALL, "run ticks"},
+    {"vc_release", vc_release, METH_O, "free a context"},
+    {NULL, NULL, 0, NULL}
+};
+static struct PyModuleDef vc_module = {PyModuleDef_HEAD_INIT, "MODNAME", NULL, -1, vc_methods};
+PyMODINIT_FUNC PyInit_MODNAME(void) { return PyModule_Create(&vc_module); }
 """
 
 
@@ -772,9 +843,11 @@ class _Translator:
         p = self.plan
         n = p.nslots
         L_ = ["", "#define VC_SAME(a, b) (memcmp(&(a), &(b), 8) == 0)",
-              "int64_t vc_call(PyObject *S, char *st, void **ap, int64_t *al, int64_t *acap,"
-              " char **bk, PyObject **acache, char *rec, int64_t rec_len, int64_t k0, int64_t n,"
-              " int64_t roff, int64_t every, int64_t *out)", "{",
+              "static int64_t vc_call(PyObject *S, int64_t *ctx, char *rec, int64_t rec_len,"
+              " int64_t k0, int64_t n, int64_t roff, int64_t every, int64_t *out)", "{",
+              "    char *st = (char *)ctx[0]; void **ap = (void **)ctx[1];"
+              " int64_t *al = (int64_t *)ctx[2]; int64_t *acap = (int64_t *)ctx[3];"
+              " char **bk = (char **)ctx[4]; PyObject **acache = (PyObject **)ctx[5];",
               "    double *SD = (double *)st; int64_t *SI = (int64_t *)st; PyObject *o;",
               "    int ov = 0; Py_ssize_t m, q;",
               f"    if (!PyList_CheckExact(S) || PyList_GET_SIZE(S) != {n}) return 2;"]
@@ -804,7 +877,10 @@ class _Translator:
                 w("        if (!PyList_CheckExact(o)) return 2;")
             w("        if (PyList_CheckExact(o)) m = PyList_GET_SIZE(o);"
               " else if (PyTuple_CheckExact(o)) m = PyTuple_GET_SIZE(o); else return 2;")
-            w(f"        if (m > acap[{j}]) {{ out[0] = {j}; out[1] = m; return 3; }}")
+            w(f"        if (m > acap[{j}] || !ap[{j}]) {{ size_t c = m < 8 ? 16 : (size_t)(2 * m);"
+              f" void *a = PyMem_Realloc(ap[{j}], c * 8); if (!a) {{ PyErr_NoMemory(); return -1; }}"
+              f" ap[{j}] = a; a = PyMem_Realloc(bk[{j}], c * 8); if (!a) {{ PyErr_NoMemory();"
+              f" return -1; }} bk[{j}] = a; acap[{j}] = (int64_t)c; }}")
             w("        PyObject **items = PyList_CheckExact(o) ? ((PyListObject *)o)->ob_item"
               " : ((PyTupleObject *)o)->ob_item;")
             w(f"        for (q = 0; q < m; q++) {{ PyObject *it = items[q]; if (!{check}(it))"
@@ -844,8 +920,7 @@ class _Translator:
                   f" PyList_SetItem(o, q, v); }}")
         w("    return rc;")
         w("}")
-        w("void vc_release(PyObject **acache, int64_t n)")
-        w("{ for (int64_t j = 0; j < n; j++) Py_CLEAR(acache[j]); }")
+        L_.append(_MODULE.replace("NARRAYS", str(len(p.arrays))))
         return L_
 
 
@@ -890,8 +965,8 @@ def _compiler_version(cc: list[str]) -> str:
     return _VERSIONS[key]
 
 
-def build_library(csource: str, log: Callable[[str], None] | None = None) -> Path:
-    """The shared library of ``csource``, from the cache or compiled into it."""
+def build_library(csource: str, log: Callable[[str], None] | None = None) -> tuple[Path, str]:
+    """The extension module of ``csource`` (its file and name), from the cache or compiled."""
     import hashlib
     import subprocess
     import tempfile
@@ -905,12 +980,14 @@ def build_library(csource: str, log: Callable[[str], None] | None = None) -> Pat
     if not os.path.exists(os.path.join(include, "Python.h")):
         raise TickBuildError(f"no Python.h in {include} (the Python development headers)")
     flags = [*CFLAGS, f"-I{include}"]
+    name = "vctick_" + hashlib.sha256(csource.encode()).hexdigest()[:20]
+    csource = csource.replace("MODNAME", name)
     key = hashlib.sha256("\0".join([csource, version, " ".join(cc), *flags,
                                      sys.version]).encode())
     d = cache_dir()
     lib = d / f"tick-{key.hexdigest()[:32]}.so"
     if lib.exists():
-        return lib
+        return lib, name
     d.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=d, prefix=".build-") as tmp:
         src = Path(tmp) / "tick.c"
@@ -925,91 +1002,55 @@ def build_library(csource: str, log: Callable[[str], None] | None = None) -> Pat
             first = (r.stderr.strip().splitlines() or ["?"])[0]
             raise TickBuildError(f"C compiler failed: {first[:300]}")
         os.replace(obj, lib)  # atomic: parallel builders of one station agree
-    return lib
+    return lib, name
 
 
-class CompiledTick:
+class CompiledTick(functools.partial):
     """Drop-in replacement of the Python tick function: same arguments, same results.
 
-    ``vc_call`` reads the state list into the C state, runs the C ticks and writes back the
-    slots the tick rebinds; a tick the C code leaves to Python runs through ``python_fn``,
-    and a call whose state holds a value of an unexpected type runs wholly in Python.
+    A partial of the extension's ``vc_run`` (the call path stays in C): it reads the state
+    list into the C state, runs the C ticks, writes back the slots the tick rebinds and runs
+    any tick the C code leaves to Python through ``python_fn``; a call whose state holds a
+    value of an unexpected type runs wholly in Python.
     """
 
-    def __init__(self, plan: TickPlan, lib_path: Path, python_fn: Callable, initial: list[Any]):
-        self.plan = plan
-        self.python_fn = python_fn
-        self.lib = ctypes.PyDLL(str(lib_path))  # holds the GIL: vc_call uses the C API
-        f = self.lib.vc_call
-        f.restype = ctypes.c_int64
-        vp, i64 = ctypes.c_void_p, ctypes.c_int64
-        f.argtypes = [ctypes.py_object, vp, vp, vp, vp, vp, vp, vp, i64, i64, i64, i64, i64, vp]
-        self.cfn = f
-        self.state = ctypes.create_string_buffer(8 * max(1, plan.nslots))
-        na = len(plan.arrays)
-        self.na = na
-        self.aptr = (ctypes.c_void_p * max(1, na))()
-        self.alen = (ctypes.c_int64 * max(1, na))()
-        self.acap = (ctypes.c_int64 * max(1, na))()
-        self.bkptr = (ctypes.c_void_p * max(1, na))()
-        self.acache = (ctypes.c_void_p * max(1, na))()  # owned references (vc_release)
-        self._bufs: list[Any] = [None] * (2 * na)
-        for j, slot in enumerate(plan.arrays):
-            self._resize(j, max(256, 2 * len(initial[slot])))
-        self._out = (ctypes.c_int64 * 2)()
-        self._addrs = tuple(ctypes.addressof(x) for x in (
-            self.state, self.aptr, self.alen, self.acap, self.bkptr, self.acache))
-        self._out_addr = ctypes.addressof(self._out)
-        self._rec_obj: Any = None
-        self._rec_addr = 0
-        self._rec_view: Any = None
-        self.deopts = 0  # ticks run by the Python function (benchmarks and tests read it)
-        self.fallbacks = 0  # calls run wholly in Python (a slot of another type)
-        release = self.lib.vc_release
-        release.argtypes = [vp, i64]
-        import weakref
+    plan: TickPlan
+    python_fn: Callable
 
-        weakref.finalize(self, release, ctypes.addressof(self.acache), na)
-        self._keep = (self.acache, self.lib)
+    @property
+    def deopts(self) -> int:
+        """Ticks run by the Python function (events, noise refills, faults)."""
+        return int(self._ctx[6])
 
-    def _resize(self, j: int, cap: int) -> None:
-        buf = ctypes.create_string_buffer(8 * cap)
-        bk = ctypes.create_string_buffer(8 * cap)
-        self._bufs[2 * j], self._bufs[2 * j + 1] = buf, bk
-        self.aptr[j] = ctypes.addressof(buf)
-        self.bkptr[j] = ctypes.addressof(bk)
-        self.acap[j] = cap
+    @property
+    def fallbacks(self) -> int:
+        """Calls run wholly in Python (a slot or array item of another type)."""
+        return int(self._ctx[7])
 
-    def __call__(self, S, k0, n, REC, roff, every, pack, ev):
-        if REC is None:
-            rec_addr, rec_len = 0, 0
-        else:
-            if REC is not self._rec_obj:
-                self._rec_view = (ctypes.c_char * len(REC)).from_buffer(REC)
-                self._rec_obj = REC
-                self._rec_addr = ctypes.addressof(self._rec_view)
-            rec_addr, rec_len = self._rec_addr, len(REC)
-        end = k0 + n
-        k = k0
-        out = self._out
-        st, ap, al, acap, bk, acache = self._addrs
-        while True:
-            status = self.cfn(S, st, ap, al, acap, bk, acache, rec_addr, rec_len, k, end - k,
-                              roff, every, self._out_addr)
-            if status == 0:
-                return out[0], out[1]
-            if status == 1:  # the C code stopped at the start of tick out[0]: Python runs it
-                self.deopts += 1
-                k, roff = self.python_fn(S, out[0], 1, REC, out[1], every, pack, ev)
-                if ev or k >= end:
-                    return k, roff
-            elif status == 3:  # an array longer than its buffer
-                self._resize(out[0], 2 * out[1])
-            elif status == 2:
-                self.fallbacks += 1
-                return self.python_fn(S, k, end - k, REC, roff, every, pack, ev)
-            else:
-                raise MemoryError("compiled tick: out of memory writing the state back")
+
+def _load(plan: TickPlan, lib: Path, name: str, python_fn: Callable) -> CompiledTick:
+    import importlib.machinery
+    import importlib.util
+    import weakref
+
+    loader = importlib.machinery.ExtensionFileLoader(name, str(lib))
+    spec = importlib.util.spec_from_file_location(name, str(lib), loader=loader)
+    if spec is None:
+        raise TickBuildError(f"compiled tick does not load from {lib}")
+    mod = importlib.util.module_from_spec(spec)
+    loader.exec_module(mod)
+    na = max(1, len(plan.arrays))
+    state = ctypes.create_string_buffer(8 * max(1, plan.nslots))
+    parts = [(ctypes.c_void_p * na)(), (ctypes.c_int64 * na)(), (ctypes.c_int64 * na)(),
+             (ctypes.c_void_p * na)(), (ctypes.c_void_p * na)()]
+    ctx = (ctypes.c_int64 * 8)(ctypes.addressof(state), *(ctypes.addressof(x) for x in parts))
+    tick = CompiledTick(mod.vc_run, ctypes.addressof(ctx), python_fn)
+    tick.plan = plan
+    tick.python_fn = python_fn
+    tick._ctx = ctx
+    tick._keep = (state, parts, mod)
+    weakref.finalize(tick, mod.vc_release, ctypes.addressof(ctx))
+    return tick
 
 
 def build_compiled_tick(program, python_fn: Callable,
@@ -1021,10 +1062,10 @@ def build_compiled_tick(program, python_fn: Callable,
         raise
     except (RecursionError, ValueError, KeyError, AttributeError) as exc:
         raise TickBuildError(f"translation failed: {exc!r}") from None
-    lib = build_library(plan.csource, log)
+    lib, name = build_library(plan.csource, log)
     try:
-        tick = CompiledTick(plan, lib, python_fn, list(program.initial))
-    except OSError as exc:
+        tick = _load(plan, lib, name, python_fn)
+    except (OSError, ImportError) as exc:
         raise TickBuildError(f"compiled tick does not load: {exc}") from None
     return tick
 
