@@ -45,6 +45,7 @@ ENV_TICK = "VCONTROLLER_TICK"  # overrides the station key (tests, benchmarks)
 CFLAGS = ("-O2", "-fno-fast-math", "-ffp-contract=off", "-fno-builtin", "-fno-strict-aliasing",
           "-fPIC", "-shared")
 
+LARGE_SOURCE = 400_000  # characters of C
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _F, _I, _B = "f", "i", "b"  # C double, int64_t, int (a Python float, int, bool)
 _CTYPE = {_F: "double", _I: "int64_t", _B: "int"}
@@ -774,6 +775,19 @@ class _Translator:
             x, bad = self.tmp(), self.tmp()
             return (f"({{ int {bad} = 0; double {x} = vc_quantize({self._as_f(*args[0])}, "
                     f"{self._as_f(*args[1])}, &{bad}); if ({bad}) goto deopt; {x}; }})"), _F
+        if f == "_atan2" and len(args) == 2:
+            # CPython special-cases zeros, infinities and NaN itself: those ticks deopt
+            y, x = self.tmp(), self.tmp()
+            return (f"({{ double {y} = {self._as_f(*args[0])}, {x} = {self._as_f(*args[1])};"
+                    f" if (!({y} - {y} == 0.0 && {x} - {x} == 0.0 && {y} != 0.0 && {x} != 0.0))"
+                    f" goto deopt; atan2({y}, {x}); }})"), _F
+        if f == "_c_pow" and len(args) == 2:
+            # finite, non-zero base, real result: math.pow is libm's pow (overflow: the same
+            # infinities c_pow returns); the other cases deopt
+            x, y = self.tmp(), self.tmp()
+            return (f"({{ double {x} = {self._as_f(*args[0])}, {y} = {self._as_f(*args[1])};"
+                    f" if (!({x} - {x} == 0.0 && {y} - {y} == 0.0 && {x} != 0.0 && ({x} > 0.0"
+                    f" || {y} == floor({y})))) goto deopt; pow({x}, {y}); }})"), _F
         if f == "_c_fmod" and len(args) == 2:
             return f"fmod({self._as_f(*args[0])}, {self._as_f(*args[1])})", _F
         raise _Unsupported(f"call of {f} with {len(args)} arguments")
@@ -979,7 +993,9 @@ def build_library(csource: str, log: Callable[[str], None] | None = None) -> tup
     include = sysconfig.get_paths()["include"]
     if not os.path.exists(os.path.join(include, "Python.h")):
         raise TickBuildError(f"no Python.h in {include} (the Python development headers)")
-    flags = [*CFLAGS, f"-I{include}"]
+    # -O1 for very large ticks (a 6-DOF station's): -O2 takes minutes there for little gain
+    opt = ["-O1"] if len(csource) > LARGE_SOURCE else []
+    flags = [*CFLAGS, *opt, f"-I{include}"]
     name = "vctick_" + hashlib.sha256(csource.encode()).hexdigest()[:20]
     csource = csource.replace("MODNAME", name)
     key = hashlib.sha256("\0".join([csource, version, " ".join(cc), *flags,
