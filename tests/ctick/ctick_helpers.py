@@ -39,7 +39,7 @@ def tick_env(value: str | None):
             os.environ["VCONTROLLER_TICK"] = old
 
 
-def make(path: Path | str, engine: str, overrides: list[str] | None = None) -> StationRuntime:
+def make(path: Path | str, engine: str | None, overrides: list[str] | None = None) -> StationRuntime:
     lines: list[str] = []
     with tick_env(engine):
         rt = StationRuntime(build_station(load_station(path, overrides)), log=lines.append)
