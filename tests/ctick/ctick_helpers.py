@@ -39,7 +39,8 @@ def tick_env(value: str | None):
             os.environ["VCONTROLLER_TICK"] = old
 
 
-def make(path: Path | str, engine: str | None, overrides: list[str] | None = None) -> StationRuntime:
+def make(path: Path | str, engine: str | None,
+         overrides: list[str] | None = None) -> StationRuntime:
     lines: list[str] = []
     with tick_env(engine):
         rt = StationRuntime(build_station(load_station(path, overrides)), log=lines.append)
@@ -81,7 +82,7 @@ class Lockstep:
         for rt in (self.py, self.c):
             try:
                 results.append(("ok", getattr(rt, op)(*args, **kwargs)))
-            except Exception as exc:  # noqa: BLE001 - the refusal itself is compared
+            except Exception as exc:
                 results.append(("error", str(exc)))
         assert results[0] == results[1], (op, results)
 

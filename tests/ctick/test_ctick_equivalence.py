@@ -23,7 +23,7 @@ def exercise(ls: Lockstep) -> None:
     ls.both("request_hsm", "high")
     ls.run(200, 1)
     ls.run(600, 37)
-    ch, fb, lo, hi = first_channel_feedback(py)
+    ch, _fb, lo, hi = first_channel_feedback(py)
     ls.both("ramp", {ch: 0.3 * hi}, 0.1)
     ls.run(300, 1)
     ls.run(1024)
@@ -62,11 +62,9 @@ def exercise(ls: Lockstep) -> None:
 def test_engines_agree_on_a_shipped_station(station):
     ls = Lockstep(STATIONS / f"{station}.toml")
     exercise(ls)
-    py = ls.py
     assert ls.ticks > 3000
     assert ls.deopts > 0  # events went through the Python tick
     text = "\n".join(ls.messages["py"])
-    print(text)
     assert "HSM" in text
 
 
@@ -87,7 +85,8 @@ def test_engines_agree_on_table_commands(kind):
     pts = "[[1.0, 0.2], [-2.0, 0.3], [0.5, 0.1]]" if kind == "segments" else \
         "[[0.0, 0.0], [0.2, 3.0], [0.5, -1.0], [0.9, 0.0]]"
     ls = Lockstep(STATIONS / "uniaxial.toml", [
-        f"channels[0].command.type={kind}", f"channels[0].command.{kind if kind == 'segments' else 'points'}={pts}"])
+        f"channels[0].command.type={kind}",
+        f"channels[0].command.{'segments' if kind == 'segments' else 'points'}={pts}"])
     ls.both("request_hsm", "high")
     ls.run(500, 1)
     ls.run(1200, 250)

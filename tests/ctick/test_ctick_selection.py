@@ -47,7 +47,8 @@ def test_the_station_key_selects_the_engine(value, is_compiled):
 def test_a_bad_key_value_is_refused():
     with pytest.raises(StationConfigError) as err:
         load_station(IDEAL, ["station.tick=fast"])
-    assert 'station.tick: expected one of "auto", "compiled", "python", got "fast"' in str(err.value)
+    assert 'station.tick: expected one of "auto", "compiled", "python", got "fast"' \
+        in str(err.value)
 
 
 def test_the_environment_overrides_the_key():

@@ -1,4 +1,4 @@
-"""Compiled station tick: the generated tick function translated to C (docs/running.md, "Compiled tick").
+"""Compiled station tick: the generated tick function in C (docs/running.md, "Compiled tick").
 
 The tick function codegen.py emits uses a small, regular subset of Python.  ``translate`` reads
 its syntax tree (``ast``: comments never reach the C text, only validated identifiers and
@@ -21,9 +21,7 @@ import ctypes
 import functools
 import os
 import re
-import struct
 from collections.abc import Callable
-from operator import itemgetter
 from pathlib import Path
 from typing import Any
 
@@ -68,8 +66,10 @@ _HEADER = r"""
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
-static double vc_c_log(double x) { return x > 0.0 ? log(x) : (x == 0.0 ? -HUGE_VAL : __builtin_nan("")); }
-static double vc_c_log10(double x) { return x > 0.0 ? log10(x) : (x == 0.0 ? -HUGE_VAL : __builtin_nan("")); }
+static double vc_c_log(double x)
+{ return x > 0.0 ? log(x) : (x == 0.0 ? -HUGE_VAL : __builtin_nan("")); }
+static double vc_c_log10(double x)
+{ return x > 0.0 ? log10(x) : (x == 0.0 ? -HUGE_VAL : __builtin_nan("")); }
 static double vc_c_floor(double x) { return x - x == 0.0 ? copysign(floor(x), x) : x; }
 static double vc_c_ceil(double x) { return x - x == 0.0 ? copysign(ceil(x), x) : x; }
 static double vc_div0(double a, double b) {
@@ -117,15 +117,24 @@ static PyObject *vc_run(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     if (PyErr_Occurred()) return NULL;
     char *rec = NULL; int64_t rec_len = 0;
     if (REC != Py_None) {
-        if (!PyByteArray_CheckExact(REC)) { ctx[7]++; return vc_pycall(fn, S, k, n, REC, roff, args[7], pack, ev); }
+        if (!PyByteArray_CheckExact(REC)) {
+            ctx[7]++;
+            return vc_pycall(fn, S, k, n, REC, roff, args[7], pack, ev);
+        }
         rec = PyByteArray_AS_STRING(REC); rec_len = PyByteArray_GET_SIZE(REC);
     }
-    if (!PyList_CheckExact(ev) || every < 1) { ctx[7]++; return vc_pycall(fn, S, k, n, REC, roff, args[7], pack, ev); }
+    if (!PyList_CheckExact(ev) || every < 1) {
+        ctx[7]++;
+        return vc_pycall(fn, S, k, n, REC, roff, args[7], pack, ev);
+    }
     int64_t end = k + n, out[2];
     for (;;) {
         int64_t rc = vc_call(S, ctx, rec, rec_len, k, end - k, roff, every, out);
         if (rc == 0) return Py_BuildValue("(LL)", (long long)out[0], (long long)out[1]);
-        if (rc == 2) { ctx[7]++; return vc_pycall(fn, S, k, end - k, REC, roff, args[7], pack, ev); }
+        if (rc == 2) {
+            ctx[7]++;
+            return vc_pycall(fn, S, k, end - k, REC, roff, args[7], pack, ev);
+        }
         if (rc != 1) return NULL;
         ctx[6]++;  /* the C code stopped at the start of tick out[0]: Python runs it */
         PyObject *r = vc_pycall(fn, S, out[0], 1, REC, out[1], args[7], pack, ev);
@@ -143,7 +152,8 @@ static PyObject *vc_release(PyObject *self, PyObject *arg)
 {
     int64_t *ctx = (int64_t *)PyLong_AsVoidPtr(arg);
     if (!ctx) return NULL;
-    void **ap = (void **)ctx[1]; char **bk = (char **)ctx[4]; PyObject **acache = (PyObject **)ctx[5];
+    void **ap = (void **)ctx[1]; char **bk = (char **)ctx[4];
+    PyObject **acache = (PyObject **)ctx[5];
     int64_t *acap = (int64_t *)ctx[3];
     for (int j = 0; j < NARRAYS; j++) {
         PyMem_Free(ap[j]); ap[j] = NULL; PyMem_Free(bk[j]); bk[j] = NULL; acap[j] = 0;
@@ -568,8 +578,8 @@ class _Translator:
                 if ty == _F:
                     return f"(-({code}))", _F
                 t = self.tmp()
-                return (f"({{ int64_t {t}; if (__builtin_sub_overflow((int64_t)0, (int64_t)({code}),"
-                        f" &{t})) goto deopt; {t}; }})"), _I
+                return (f"({{ int64_t {t}; if (__builtin_sub_overflow((int64_t)0,"
+                        f" (int64_t)({code}), &{t})) goto deopt; {t}; }})"), _I
             if isinstance(node.op, ast.UAdd):
                 return code, (_I if ty == _B else ty)
             if isinstance(node.op, ast.Invert) and ty in (_I, _B):
@@ -892,7 +902,8 @@ class _Translator:
             w("        if (PyList_CheckExact(o)) m = PyList_GET_SIZE(o);"
               " else if (PyTuple_CheckExact(o)) m = PyTuple_GET_SIZE(o); else return 2;")
             w(f"        if (m > acap[{j}] || !ap[{j}]) {{ size_t c = m < 8 ? 16 : (size_t)(2 * m);"
-              f" void *a = PyMem_Realloc(ap[{j}], c * 8); if (!a) {{ PyErr_NoMemory(); return -1; }}"
+              f" void *a = PyMem_Realloc(ap[{j}], c * 8);"
+              f" if (!a) {{ PyErr_NoMemory(); return -1; }}"
               f" ap[{j}] = a; a = PyMem_Realloc(bk[{j}], c * 8); if (!a) {{ PyErr_NoMemory();"
               f" return -1; }} bk[{j}] = a; acap[{j}] = (int64_t)c; }}")
             w("        PyObject **items = PyList_CheckExact(o) ? ((PyListObject *)o)->ob_item"
@@ -983,10 +994,9 @@ def build_library(csource: str, log: Callable[[str], None] | None = None) -> tup
     """The extension module of ``csource`` (its file and name), from the cache or compiled."""
     import hashlib
     import subprocess
-    import tempfile
-
     import sys
     import sysconfig
+    import tempfile
 
     cc = _compiler()
     version = _compiler_version(cc)

@@ -20,7 +20,6 @@ from vcontroller.log import log_stderr
 from vcontroller.station import layout as L
 from vcontroller.station.codegen import StationProgram
 from vcontroller.station.compensator import COMP_FIRST
-from vcontroller.station.ctick import select_tick
 from vcontroller.station.control import (
     ChannelInfo,
     LimitInfo,
@@ -28,6 +27,7 @@ from vcontroller.station.control import (
     SignalInfo,
     StationError,
 )
+from vcontroller.station.ctick import select_tick
 from vcontroller.station.layout import (
     EV_FAULT,
     EV_HSM,
