@@ -1075,8 +1075,13 @@ def _load(plan: TickPlan, lib: Path, name: str, python_fn: Callable) -> Compiled
     tick.python_fn = python_fn
     tick._ctx = ctx
     tick._keep = (state, parts, mod)
-    weakref.finalize(tick, mod.vc_release, ctypes.addressof(ctx))
+    # the finalizer keeps the context's buffers alive until it has freed the arrays
+    weakref.finalize(tick, _release, mod.vc_release, ctx, parts, state)
     return tick
+
+
+def _release(release: Callable, ctx: Any, *buffers: Any) -> None:
+    release(ctypes.addressof(ctx))
 
 
 def build_compiled_tick(program, python_fn: Callable,
