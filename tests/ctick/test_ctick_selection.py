@@ -150,3 +150,14 @@ def test_vcontroller_run_takes_the_key_on_the_command_line(tmp_path):
                        timeout=120, env={**os.environ, "VCONTROLLER_TICK": ""})
     assert r.returncode == 1
     assert 'station.tick: expected one of "auto", "compiled", "python", got "slow"' in r.stderr
+
+
+def test_an_unusable_cache_still_compiles_in_a_private_directory(tmp_path, monkeypatch):
+    """A cache this user cannot use (here: XDG_CACHE_HOME is a file) costs the caching only."""
+    blocker = tmp_path / "not-a-directory"
+    blocker.write_text("")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(blocker))
+    rt = make(IDEAL, "compiled")
+    assert compiled(rt)
+    rt.run(10)
+    assert blocker.read_text() == ""

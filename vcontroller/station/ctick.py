@@ -993,7 +993,6 @@ def _compiler_version(cc: list[str]) -> str:
 def build_library(csource: str, log: Callable[[str], None] | None = None) -> tuple[Path, str]:
     """The extension module of ``csource`` (its file and name), from the cache or compiled."""
     import hashlib
-    import subprocess
     import sys
     import sysconfig
     import tempfile
@@ -1010,11 +1009,29 @@ def build_library(csource: str, log: Callable[[str], None] | None = None) -> tup
     csource = csource.replace("MODNAME", name)
     key = hashlib.sha256("\0".join([csource, version, " ".join(cc), *flags,
                                      sys.version]).encode())
-    d = cache_dir()
-    lib = d / f"tick-{key.hexdigest()[:32]}.so"
-    if lib.exists():
-        return lib, name
-    d.mkdir(parents=True, exist_ok=True)
+    file = f"tick-{key.hexdigest()[:32]}.so"
+    try:
+        d = cache_dir()
+        lib = d / file
+        if lib.exists():
+            return lib, name
+        d.mkdir(parents=True, exist_ok=True)
+        return _compile(cc, flags, csource, d, lib), name
+    except OSError:
+        # a cache this user may not read or write (another user's HOME, not a directory):
+        # build in a private temporary directory, removed when the process ends
+        import atexit
+        import shutil
+
+        d = Path(tempfile.mkdtemp(prefix="vcontroller-ticks-"))
+        atexit.register(shutil.rmtree, d, True)
+        return _compile(cc, flags, csource, d, d / file), name
+
+
+def _compile(cc: list[str], flags: list[str], csource: str, d: Path, lib: Path) -> Path:
+    import subprocess
+    import tempfile
+
     with tempfile.TemporaryDirectory(dir=d, prefix=".build-") as tmp:
         src = Path(tmp) / "tick.c"
         src.write_text(csource)
@@ -1028,7 +1045,7 @@ def build_library(csource: str, log: Callable[[str], None] | None = None) -> tup
             first = (r.stderr.strip().splitlines() or ["?"])[0]
             raise TickBuildError(f"C compiler failed: {first[:300]}")
         os.replace(obj, lib)  # atomic: parallel builders of one station agree
-    return lib, name
+    return lib
 
 
 class CompiledTick(functools.partial):
