@@ -5,7 +5,9 @@ For each station, two runtimes are built (VCONTROLLER_TICK=python and =compiled)
 brought to high pressure, and ticks run in calls of one tick (``n1``: a rehearsal's model
 step, a real-time loop at 1 tick per wake-up, so the per-call cost of syncing the state is
 in it) and of 1024 ticks (``n1024``: the fast clock).  Rounds alternate the two engines and
-each figure is the fastest round; ``ratio`` is python / compiled.  ``build_s`` is the
+each figure is the fastest round, as wall time (``*_us``) and as this process's CPU time
+(``*_cpu_us``, steadier on a shared machine); ``ratio`` and ``cpu_ratio`` are python /
+compiled.  ``build_s`` is the
 compiled runtime's construction (the C compiler runs unless the tick is in the cache,
 docs/running.md "Compiled tick"); ``deopt_ticks`` the ticks the compiled engine left to
 Python (events, noise refills).  The machine may be shared: compare within one run.
@@ -42,12 +44,14 @@ def build(name: str, engine: str):
     return rt, built
 
 
-def per_tick(rt, ticks: int, n: int) -> float:
+def per_tick(rt, ticks: int, n: int) -> tuple[float, float]:
+    """(wall, CPU) microseconds per tick over ``ticks`` ticks run in calls of n."""
     calls = max(1, ticks // n)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(calls):
         rt.run(n)
-    return (time.perf_counter() - t0) / (calls * n) * 1e6
+    k = calls * n
+    return (time.perf_counter() - t0) / k * 1e6, (time.process_time() - c0) / k * 1e6
 
 
 def bench(name: str, ticks: int, rounds: int) -> dict:
@@ -55,13 +59,18 @@ def bench(name: str, ticks: int, rounds: int) -> dict:
     c, built = build(name, "compiled")
     out: dict = {"build_s": round(built, 3)}
     for n in (1, 1024):
-        best = {"python": float("inf"), "compiled": float("inf")}
+        wall = {"python": float("inf"), "compiled": float("inf")}
+        cpu = dict(wall)
         for _ in range(rounds):
             for engine, rt in (("python", py), ("compiled", c)):
-                best[engine] = min(best[engine], per_tick(rt, max(ticks, n), n))
-        out[f"n{n}"] = {"python_us": round(best["python"], 2),
-                        "compiled_us": round(best["compiled"], 2),
-                        "ratio": round(best["python"] / best["compiled"], 2)}
+                w, u = per_tick(rt, max(ticks, n), n)
+                wall[engine], cpu[engine] = min(wall[engine], w), min(cpu[engine], u)
+        out[f"n{n}"] = {"python_us": round(wall["python"], 2),
+                        "compiled_us": round(wall["compiled"], 2),
+                        "ratio": round(wall["python"] / wall["compiled"], 2),
+                        "python_cpu_us": round(cpu["python"], 2),
+                        "compiled_cpu_us": round(cpu["compiled"], 2),
+                        "cpu_ratio": round(cpu["python"] / max(cpu["compiled"], 1e-3), 2)}
     out["deopt_ticks"] = c.fn.deopts
     out["ticks_run"] = c.tick
     return out

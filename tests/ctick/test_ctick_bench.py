@@ -23,5 +23,6 @@ def test_the_documented_benchmark_runs():
     out = json.loads(r.stdout)
     ideal = out["stations"]["ideal"]
     for n in ("n1", "n1024"):
-        assert set(ideal[n]) == {"python_us", "compiled_us", "ratio"}
+        assert set(ideal[n]) == {"python_us", "compiled_us", "ratio", "python_cpu_us",
+                                 "compiled_cpu_us", "cpu_ratio"}
     assert ideal["ticks_run"] > 0
