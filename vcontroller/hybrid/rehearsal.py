@@ -331,6 +331,7 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
     watch = GrowthWatch(rt, rt.log)
     drive = _Driver(rt, watch)
     verdict = Verdict(names)
+    verdict.watch_steps(bounds)
     timings = {"ticks": 0.0, "session": 0.0, "integrator": 0.0}
     rclock = None
     if clock == "realtime":
@@ -496,6 +497,7 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
         seen = watch.episodes
         commit = elem.commit
         step_ = integ.step
+        note_step = verdict.note_step
         for step in range(1, nsteps + 1):
             now[0] = step * dt
             step_(measure)
@@ -503,6 +505,7 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
             D[step] = integ.d
             SIG[step] = read()
             commit()
+            note_step(integ.t, take_d(integ.d.tolist()))
             if rt.trip_count != trips:  # a limit detector tripped this step
                 trips = rt.trip_count
                 note_trips(integ.t)

@@ -175,6 +175,17 @@ class CompensatorCode:
         if comp.type == "ats":
             gen.ns["_ats_update"] = ats_update
 
+    def gain(self, ch: ChannelInfo) -> float:
+        """force-rate: the channel's own gain from ``gains`` (port DOF order), else ``gain``.
+
+        One gain cannot suit DOFs in different units (mm and kN against rad and kN*mm), so
+        ``gains`` gives each port DOF its own (docs/compensation.md).
+        """
+        if not self.comp.gains:
+            return self.comp.gain
+        order = self.gen.cfg.compensated_channels()
+        return self.comp.gains[order.index(ch.cfg.name)]
+
     def names(self, ch: ChannelInfo) -> Names:
         return Names(ch.prefix, COMP_FIELDS)
 
@@ -280,7 +291,7 @@ class CompensatorCode:
             e(t, f"{k.kx1} = {x}")
             e(t, f"{k.ky1} = {out}")
         elif typ == "force-rate":
-            self._force_rate(t, k, x, out, force, extra)
+            self._force_rate(t, ch, k, x, out, force, extra)
         elif typ == "ats":
             self._ats(t, k, x, fb, out, extra)
         else:  # pragma: no cover - validated in typed.py
@@ -320,8 +331,8 @@ class CompensatorCode:
         e(t, f"{extra[0]} = {k.kal}")
         e(t, f"{extra[1]} = {k.kti}")
 
-    def _force_rate(self, t: int, k: Names, x: str, out: str, force: str | None,
-                    extra: list[str]) -> None:
+    def _force_rate(self, t: int, ch: ChannelInfo, k: Names, x: str, out: str,
+                    force: str | None, extra: list[str]) -> None:
         """command + gain x low-passed d(force)/dt (rehearsal-paper.md, method 2)."""
         e, comp, r = self.gen.emit, self.comp, self.rate
         if force is None:  # a channel without a port DOF force: nothing to follow
@@ -340,7 +351,7 @@ class CompensatorCode:
         else:
             e(t + 1, f"{k.klp} = {rate_expr}")
         e(t, f"{k.kF1} = _cF")
-        e(t, f"{out} = {x} + {_lit(comp.gain)} * {k.klp}")
+        e(t, f"{out} = {x} + {_lit(self.gain(ch))} * {k.klp}")
         e(t, f"{extra[0]} = {k.klp}")
 
     def _sos(self, t: int, k: Names, which: str, src: str, dst: str) -> None:

@@ -302,6 +302,8 @@ SCHEMA["compensator"] = {
                      doc="ats: adapt only while |feedback| exceeds it (0.01 in)"),
     "gain": Key("num", default=0.0, unit="{command} s/{force}",
                 doc="force-rate: command added per unit of force rate"),
+    "gains": Key("numlist", unit="{command} s/{force}",
+                 doc="force-rate: one gain per port DOF, in port order (instead of gain)"),
     "cutoff": Key("num", default=20.0, unit="Hz",
                   doc="force-rate: low-pass of the force rate; ats: Butterworth of the "
                   "derivatives (0: off)"),
@@ -451,6 +453,9 @@ class Validator:
                 if len(bad) > 5:
                     self.error(path, f"and {len(bad) - 5} more strings that cannot be names")
                 return not bad
+        elif typ == "numlist":
+            ok = isinstance(v, list) and all(is_num(x) and math.isfinite(x) for x in v)
+            want = "an array of finite numbers"
         elif typ == "intlist":
             ok = isinstance(v, list) and all(isinstance(x, int) and not isinstance(x, bool)
                                              for x in v)

@@ -245,6 +245,7 @@ class CompensatorCfg:
     update: int = 16
     threshold: float = 0.254
     gain: float = 0.0
+    gains: tuple[float, ...] = ()  # force-rate: per port DOF, in port order (empty: gain)
     cutoff: float = 20.0
 
     @property
@@ -481,6 +482,10 @@ def build_config(raw: dict, path: Path, text: str, v: Validator) -> StationConfi
     if cfg.compensator.active and not cfg.compensated_channels():
         v.error("compensator.type", "a compensator acts on the control channels a hybrid "
                 "port drives, and no [[ports.dofs]] names one")
+    n_dofs = len(cfg.compensated_channels())
+    if cfg.compensator.gains and len(cfg.compensator.gains) != n_dofs:
+        v.error("compensator.gains", f"one gain per port DOF ({n_dofs}: "
+                + ", ".join(cfg.compensated_channels()) + f"), got {len(cfg.compensator.gains)}")
     cfg.actuator = _actuator(raw, rate, v)
     _friction(raw, v)
     return cfg
@@ -546,6 +551,11 @@ def _compensator(c: dict, rate: int, v: Validator) -> CompensatorCfg:
     if comp.threshold < 0:
         v.error(f"{k}.threshold", "must not be negative")
     comp.gain = _get(c, "gain", 0.0)
+    gains = c.get("gains", [])
+    comp.gains = (tuple(float(g) for g in gains) if isinstance(gains, list)
+                  and all(is_num(g) for g in gains) else ())
+    if comp.gains and "gain" in c:
+        v.error(f"{k}.gains", "give either gain (every port DOF) or gains (one per port DOF)")
     comp.cutoff = _get(c, "cutoff", 20.0)
     if comp.cutoff < 0:
         v.error(f"{k}.cutoff", "must not be negative (0: no filter)")
