@@ -1,6 +1,8 @@
 """The MAST example (examples/mast/model.toml) rehearsed on stations/mast-6dof.toml: with the
 swivel friction off the quasi-static test is stable and follows the reference response; at the
-nominal friction the rotational DOFs' measured moments jump from step to step."""
+nominal friction the rotational DOFs' measured moments jump from step to step and the test is
+unstable in the rotational DOFs (a step oscillation, docs/mast.md); the force-rate
+compensation with the gain docs/mast.md gives makes it stable again."""
 
 from __future__ import annotations
 
@@ -13,18 +15,21 @@ import pytest
 from mast_helpers import ROOT
 
 COMMAND = ["rehearse", "stations/mast-6dof.toml", "--model", "examples/mast/model.toml", "-q"]
+FORCE_RATE = ["--set", "compensator.type=force-rate", "--set", "compensator.gain=-3e-11"]
+CASES = {0.0: ["--set", "friction.level=0"], 1.0: ["--set", "friction.level=1"],
+         "force-rate": ["--set", "friction.level=1", *FORCE_RATE]}
 
 
 @pytest.fixture(scope="module")
-def rehearsals(tmp_path_factory: pytest.TempPathFactory) -> dict[float, tuple[dict, dict]]:
-    """{friction level: (summary, history columns)}, each rehearsed once."""
+def rehearsals(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """{friction level or "force-rate": (summary, history columns)}, each rehearsed once (the
+    commands docs/mast.md shows, with --summary and --history)."""
     tmp = tmp_path_factory.mktemp("mast")
     out = {}
-    for level in (0.0, 1.0):
+    for level, sets in CASES.items():
         summary, history = tmp / f"s{level}.json", tmp / f"h{level}.csv"
-        proc = subprocess.run([sys.executable, "-m", "vcontroller", *COMMAND, "--set",
-                               f"friction.level={level:g}", "--summary", str(summary),
-                               "--history", str(history)],
+        proc = subprocess.run([sys.executable, "-m", "vcontroller", *COMMAND, *sets,
+                               "--summary", str(summary), "--history", str(history)],
                               cwd=ROOT, capture_output=True, text=True, timeout=900)
         assert proc.returncode == 0, proc.stdout + proc.stderr
         cols = np.genfromtxt(history, delimiter=",", names=True)
@@ -63,6 +68,31 @@ def test_nominal_friction_makes_the_moments_jump(rehearsals) -> None:
         assert jump > 2e4 and jump > 20 * step_jumps(off, dof, "force_kN"), dof
     for dof in ("X", "Y"):
         assert step_jumps(on, dof, "force_kN") < 5 * step_jumps(off, dof, "force_kN"), dof
+
+
+def test_nominal_friction_is_unstable_in_the_rotational_dofs(rehearsals) -> None:
+    """At friction.level=1 the swivels' pre-sliding stiffness puts the rotational DOFs beyond
+    central difference's limit (docs/mast.md): their trials reverse at every step or two, the
+    verdict's step oscillation.  Only rotations are named: the translations' swivel
+    stiffness is of the order of the column's, far inside the limit."""
+    s, _ = rehearsals[1.0]
+    assert not s["stable"], s
+    assert s["unstable_dofs"] and set(s["unstable_dofs"]) <= {"RX", "RY", "RZ"}, s
+    assert s["instability"].startswith("step oscillation"), s
+    assert s["steps_done"] == 600  # a step oscillation does not stop the rehearsal
+    assert s["onset_s"] < 0.5, s  # it sets in within the first steps
+
+
+def test_force_rate_makes_it_stable_again(rehearsals) -> None:
+    """compensator.type=force-rate, gain -3e-11 rad s/(kN mm) (docs/mast.md: the rotations'
+    apparent stiffness brought under the integrator's limit; 1e-10 mm s/kN on the
+    translations, nothing): stable, and the response much nearer the reference than without
+    it (J4 22 % when written, against 68 %)."""
+    s, _ = rehearsals["force-rate"]
+    s1, _ = rehearsals[1.0]
+    assert s["stable"] and s["unstable_dofs"] == [], s
+    assert s["steps_done"] == 600
+    assert s["J4"] < 0.6 * s1["J4"], (s["J4"], s1["J4"])
 
 
 def test_the_openseespy_model_gives_the_same_response(rehearsals, tmp_path) -> None:
