@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-for path in (HERE, HERE.parent / "hybrid", HERE.parent / "ports"):
+for path in (HERE, HERE.parent / "hybrid", HERE.parent / "ports", HERE.parent / "station"):
     if str(path) not in sys.path:
         sys.path.insert(0, str(path))
 

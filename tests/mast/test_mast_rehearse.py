@@ -85,8 +85,8 @@ def test_nominal_friction_is_unstable_in_the_rotational_dofs(rehearsals) -> None
 
 def test_force_rate_makes_it_stable_again(rehearsals) -> None:
     """compensator.type=force-rate, gain -3e-11 rad s/(kN mm) (docs/mast.md: the rotations'
-    apparent stiffness brought under the integrator's limit; 1e-10 mm s/kN on the
-    translations, nothing): stable, and the response much nearer the reference than without
+    apparent stiffness brought under the integrator's limit; the same number in mm s/kN on
+    the translations is nothing): stable, and the response much nearer the reference than without
     it (J4 22 % when written, against 68 %)."""
     s, _ = rehearsals["force-rate"]
     s1, _ = rehearsals[1.0]
