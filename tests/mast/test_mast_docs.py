@@ -1,6 +1,7 @@
 """Every command docs/mast.md and the MAST station file's comments show runs as shown, from
 the repository root's layout, and ends by itself (the tune commands are tests/tune's, the
-rehearsal is tests/mast/test_mast_rehearse.py's, with a --summary added)."""
+rehearsals and the figure script tests/mast/test_mast_rehearse.py's, with a --summary added,
+the sweeps tests/mast/test_mast_sweep.py's)."""
 
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ def _commands() -> list[str]:
         m = re.match(r"^#\s+(vcontroller .*)$", line)
         if m:
             out.append(m.group(1).strip())
-    return [c for c in out if c.split()[1] not in ("tune", "rehearse")]
+    return [c for c in out if c.split()[1] not in ("tune", "rehearse", "sweep")]
 
 
 def test_the_page_shows_commands() -> None:

@@ -95,6 +95,16 @@ def test_force_rate_makes_it_stable_again(rehearsals) -> None:
     assert s["J4"] < 0.6 * s1["J4"], (s["J4"], s1["J4"])
 
 
+def test_the_figure_script_draws_the_figures(tmp_path) -> None:
+    """The command docs/mast.md shows for its figures (four rehearsals of its own)."""
+    out = tmp_path / "figures"
+    proc = subprocess.run([sys.executable, "examples/mast/figures.py", "--out", str(out)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=230)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    for name in ("mast-moments.png", "mast-reversals.png"):
+        assert (out / name).stat().st_size > 10_000, name
+
+
 def test_the_openseespy_model_gives_the_same_response(rehearsals, tmp_path) -> None:
     """examples/mast/opensees_mast.py, the same model with a 6-DOF genericClient element, run
     by ``vcontroller rehearse --client`` (the command docs/mast.md shows, with --out): stable,
