@@ -10,7 +10,9 @@
                the rounds; trust the minimum on a shared machine.
 ``rehearsal``  wall seconds of the 600-step quasi-static rehearsal of examples/mast/model.toml
                (friction off), as ``vcontroller rehearse`` runs it in process (its summary's
-               ``wall_s``), once.  Target <= 10 s.
+               ``wall_s``), once.  Target <= 10 s.  ``cases`` adds the nominal friction
+               (unstable: the verdict's step watch runs every step) and the nominal with the
+               force-rate compensation (docs/mast.md), each with its verdict.
 
 Usage: ``python tools/bench_mast.py [--rounds 5] [--seconds 2] [--only tick,rehearsal]``
 """
@@ -68,20 +70,37 @@ def bench_tick(rounds: int, seconds: float) -> dict:
     return out
 
 
-def bench_rehearsal() -> dict:
+CASES = {"friction off": ["friction.level=0"], "nominal friction": ["friction.level=1"],
+         "nominal, force-rate": ["friction.level=1", "compensator.type=force-rate",
+                                 "compensator.gain=-3e-11"]}
+
+
+def _rehearse(sets: list[str]) -> dict:
     import subprocess
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
         summary = Path(tmp) / "s.json"
         subprocess.run([sys.executable, "-m", "vcontroller", "rehearse", str(MAST), "--model",
-                        str(ROOT / "examples" / "mast" / "model.toml"), "--set",
-                        "friction.level=0", "-q", "--summary", str(summary)], check=True,
-                       capture_output=True, timeout=600)
-        s = json.loads(summary.read_text())
-    return {"steps": s["steps_done"], "ticks_per_step": s["ticks_per_step"],
-            "wall_s": round(s["wall_s"], 2), "target_s": TARGET_REHEARSAL_S,
-            "ok": s["wall_s"] <= TARGET_REHEARSAL_S}
+                        str(ROOT / "examples" / "mast" / "model.toml"),
+                        *(w for x in sets for w in ("--set", x)), "-q", "--summary",
+                        str(summary)], check=True, capture_output=True, timeout=600)
+        return json.loads(summary.read_text())
+
+
+def bench_rehearsal(cases: bool) -> dict:
+    s = _rehearse(CASES["friction off"])
+    out = {"steps": s["steps_done"], "ticks_per_step": s["ticks_per_step"],
+           "wall_s": round(s["wall_s"], 2), "target_s": TARGET_REHEARSAL_S,
+           "ok": s["wall_s"] <= TARGET_REHEARSAL_S}
+    if cases:
+        out["cases"] = {}
+        for name, sets in CASES.items():
+            c = s if name == "friction off" else _rehearse(sets)
+            out["cases"][name] = {"wall_s": round(c["wall_s"], 2), "stable": c["stable"],
+                                  "unstable_dofs": c["unstable_dofs"],
+                                  "J4": round(c["J4"], 1)}
+    return out
 
 
 def main() -> int:
@@ -89,6 +108,8 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--seconds", type=float, default=2.0, help="simulated seconds per round")
     ap.add_argument("--only", default="tick,rehearsal", help="comma-separated parts")
+    ap.add_argument("--cases", action="store_true",
+                    help="rehearse the nominal friction with and without force-rate too")
     args = ap.parse_args()
     parts = set(args.only.split(","))
     doc: dict = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
@@ -96,7 +117,7 @@ def main() -> int:
     if "tick" in parts:
         doc["tick"] = bench_tick(args.rounds, args.seconds)
     if "rehearsal" in parts:
-        doc["rehearsal"] = bench_rehearsal()
+        doc["rehearsal"] = bench_rehearsal(args.cases)
     print(json.dumps(doc, indent=2))
     return 0
 

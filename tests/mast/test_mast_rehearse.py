@@ -127,3 +127,20 @@ def test_the_openseespy_model_gives_the_same_response(rehearsals, tmp_path) -> N
     for j in (0, 1, 3, 4):
         want = float(np.max(np.abs(cols[f"u{j}_mm"])))
         assert abs(got[j] - want) <= 0.02 * want, (j, got[j], want)
+
+
+def test_the_openseespy_model_sees_the_instability_too(tmp_path) -> None:
+    """The same model as an openseespy genericClient (``--client``) at the nominal friction:
+    the client rehearsal's verdict watches its trials step by step too, and names the
+    rotational DOFs."""
+    pytest.importorskip("openseespy.opensees")
+    summary = tmp_path / "s.json"
+    client = f"{sys.executable} examples/mast/opensees_mast.py --port {{port}}"
+    proc = subprocess.run([sys.executable, "-m", "vcontroller", "rehearse",
+                           "stations/mast-6dof.toml", "--set", "friction.level=1", "-q",
+                           "--summary", str(summary), "--client", client],
+                          cwd=ROOT, capture_output=True, text=True, timeout=230)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    s = json.loads(summary.read_text())
+    assert not s["stable"] and s["instability"].startswith("step oscillation"), s
+    assert s["unstable_dofs"] and set(s["unstable_dofs"]) <= {"RX", "RY", "RZ"}, s

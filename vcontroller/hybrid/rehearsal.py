@@ -606,10 +606,16 @@ def rehearse_client(station: Station, command: str | Sequence[str], *, clock: st
             trips.append((m[1], float(m[2])))
         station_log(line)
 
+    verdict.watch_steps([bounds[name] for name in names])
+    fed = [0]  # history rows the step watch has seen
+
     def stop_if(h: dict[str, np.ndarray]) -> str | None:
         cmd, force = h["command"], h["force"]
         if not len(cmd):
             return None
+        for i in range(fed[0], len(cmd)):
+            verdict.note_step(float(h["time"][i]), cmd[i].tolist())
+        fed[0] = len(cmd)
         t = float(h["time"][-1])  # every DOF at once: the verdict zips them with its channels
         if not verdict.check_trial(t, [float(x) for x in np.abs(cmd[-1])],
                                    [bounds[name] for name in names]) or \
