@@ -1,6 +1,8 @@
 """The MAST example (examples/mast/model.toml) rehearsed on stations/mast-6dof.toml: with the
 swivel friction off the quasi-static test is stable and follows the reference response; at the
-nominal friction the rotational DOFs' measured moments jump from step to step."""
+nominal friction the rotational DOFs' measured moments jump from step to step and the test is
+unstable in the rotational DOFs (a step oscillation, docs/mast.md); the force-rate
+compensation with the gain docs/mast.md gives makes it stable again."""
 
 from __future__ import annotations
 
@@ -13,18 +15,21 @@ import pytest
 from mast_helpers import ROOT
 
 COMMAND = ["rehearse", "stations/mast-6dof.toml", "--model", "examples/mast/model.toml", "-q"]
+FORCE_RATE = ["--set", "compensator.type=force-rate", "--set", "compensator.gain=-3e-11"]
+CASES = {0.0: ["--set", "friction.level=0"], 1.0: ["--set", "friction.level=1"],
+         "force-rate": ["--set", "friction.level=1", *FORCE_RATE]}
 
 
 @pytest.fixture(scope="module")
-def rehearsals(tmp_path_factory: pytest.TempPathFactory) -> dict[float, tuple[dict, dict]]:
-    """{friction level: (summary, history columns)}, each rehearsed once."""
+def rehearsals(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """{friction level or "force-rate": (summary, history columns)}, each rehearsed once (the
+    commands docs/mast.md shows, with --summary and --history)."""
     tmp = tmp_path_factory.mktemp("mast")
     out = {}
-    for level in (0.0, 1.0):
+    for level, sets in CASES.items():
         summary, history = tmp / f"s{level}.json", tmp / f"h{level}.csv"
-        proc = subprocess.run([sys.executable, "-m", "vcontroller", *COMMAND, "--set",
-                               f"friction.level={level:g}", "--summary", str(summary),
-                               "--history", str(history)],
+        proc = subprocess.run([sys.executable, "-m", "vcontroller", *COMMAND, *sets,
+                               "--summary", str(summary), "--history", str(history)],
                               cwd=ROOT, capture_output=True, text=True, timeout=900)
         assert proc.returncode == 0, proc.stdout + proc.stderr
         cols = np.genfromtxt(history, delimiter=",", names=True)
@@ -65,6 +70,41 @@ def test_nominal_friction_makes_the_moments_jump(rehearsals) -> None:
         assert step_jumps(on, dof, "force_kN") < 5 * step_jumps(off, dof, "force_kN"), dof
 
 
+def test_nominal_friction_is_unstable_in_the_rotational_dofs(rehearsals) -> None:
+    """At friction.level=1 the swivels' pre-sliding stiffness puts the rotational DOFs beyond
+    central difference's limit (docs/mast.md): their trials reverse at every step or two, the
+    verdict's step oscillation.  Only rotations are named: the translations' swivel
+    stiffness is of the order of the column's, far inside the limit."""
+    s, _ = rehearsals[1.0]
+    assert not s["stable"], s
+    assert s["unstable_dofs"] and set(s["unstable_dofs"]) <= {"RX", "RY", "RZ"}, s
+    assert s["instability"].startswith("step oscillation"), s
+    assert s["steps_done"] == 600  # a step oscillation does not stop the rehearsal
+    assert s["onset_s"] < 0.5, s  # it sets in within the first steps
+
+
+def test_force_rate_makes_it_stable_again(rehearsals) -> None:
+    """compensator.type=force-rate, gain -3e-11 rad s/(kN mm) (docs/mast.md: the rotations'
+    apparent stiffness brought under the integrator's limit; the same number in mm s/kN on
+    the translations is nothing): stable, and the response much nearer the reference than without
+    it (J4 22 % when written, against 68 %)."""
+    s, _ = rehearsals["force-rate"]
+    s1, _ = rehearsals[1.0]
+    assert s["stable"] and s["unstable_dofs"] == [], s
+    assert s["steps_done"] == 600
+    assert s["J4"] < 0.6 * s1["J4"], (s["J4"], s1["J4"])
+
+
+def test_the_figure_script_draws_the_figures(tmp_path) -> None:
+    """The command docs/mast.md shows for its figures (four rehearsals of its own)."""
+    out = tmp_path / "figures"
+    proc = subprocess.run([sys.executable, "examples/mast/figures.py", "--out", str(out)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=230)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    for name in ("mast-moments.png", "mast-reversals.png"):
+        assert (out / name).stat().st_size > 10_000, name
+
+
 def test_the_openseespy_model_gives_the_same_response(rehearsals, tmp_path) -> None:
     """examples/mast/opensees_mast.py, the same model with a 6-DOF genericClient element, run
     by ``vcontroller rehearse --client`` (the command docs/mast.md shows, with --out): stable,
@@ -87,3 +127,20 @@ def test_the_openseespy_model_gives_the_same_response(rehearsals, tmp_path) -> N
     for j in (0, 1, 3, 4):
         want = float(np.max(np.abs(cols[f"u{j}_mm"])))
         assert abs(got[j] - want) <= 0.02 * want, (j, got[j], want)
+
+
+def test_the_openseespy_model_sees_the_instability_too(tmp_path) -> None:
+    """The same model as an openseespy genericClient (``--client``) at the nominal friction:
+    the client rehearsal's verdict watches its trials step by step too, and names the
+    rotational DOFs."""
+    pytest.importorskip("openseespy.opensees")
+    summary = tmp_path / "s.json"
+    client = f"{sys.executable} examples/mast/opensees_mast.py --port {{port}}"
+    proc = subprocess.run([sys.executable, "-m", "vcontroller", "rehearse",
+                           "stations/mast-6dof.toml", "--set", "friction.level=1", "-q",
+                           "--summary", str(summary), "--client", client],
+                          cwd=ROOT, capture_output=True, text=True, timeout=230)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    s = json.loads(summary.read_text())
+    assert not s["stable"] and s["instability"].startswith("step oscillation"), s
+    assert s["unstable_dofs"] and set(s["unstable_dofs"]) <= {"RX", "RY", "RZ"}, s

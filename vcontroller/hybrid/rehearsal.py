@@ -354,6 +354,7 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
     watch = GrowthWatch(rt, rt.log)
     drive = _Driver(rt, watch)
     verdict = Verdict(names)
+    verdict.watch_steps(bounds)
     timings = {"ticks": 0.0, "session": 0.0, "integrator": 0.0}
     rclock = None
     if clock == "realtime":
@@ -569,14 +570,17 @@ def rehearse(station: Station, model: HybridModel, *, clock: str = "fast",
                 return integ.d.tolist()
 
         add_tick, add_d, add_sig = ST.append, D.append, SIG.append
+        note_step = verdict.note_step
         for step in range(1, nsteps + 1):
             now[0] = step * dt
-            add_d(fast()[:n])
+            d_now = fast()[:n]
+            add_d(d_now)
             add_tick(rt.tick)
             add_sig(read())
             if not step % _PARK_ROWS:
                 park()
             commit()
+            note_step(integ.t, take_d(d_now))
             if rt.trip_count != trips:  # a limit detector tripped this step
                 trips = rt.trip_count
                 note_trips(integ.t)
@@ -680,10 +684,16 @@ def rehearse_client(station: Station, command: str | Sequence[str], *, clock: st
             trips.append((m[1], float(m[2])))
         station_log(line)
 
+    verdict.watch_steps([bounds[name] for name in names])
+    fed = [0]  # history rows the step watch has seen
+
     def stop_if(h: dict[str, np.ndarray]) -> str | None:
         cmd, force = h["command"], h["force"]
         if not len(cmd):
             return None
+        for i in range(fed[0], len(cmd)):
+            verdict.note_step(float(h["time"][i]), cmd[i].tolist())
+        fed[0] = len(cmd)
         t = float(h["time"][-1])  # every DOF at once: the verdict zips them with its channels
         if not verdict.check_trial(t, [float(x) for x in np.abs(cmd[-1])],
                                    [bounds[name] for name in names]) or \
