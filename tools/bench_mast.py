@@ -6,8 +6,11 @@
                servovalve, oil column, loading-train filter, LuGre swivel, LVDT and load cell),
                the DOF kinematics both ways, the crosshead's true pose and the specimen.  Target
                <= 25 µs.  stations/uniaxial.toml runs in the same rounds, interleaved, as the
-               measure of the machine's load (its own target is 6 µs).  Min and median over
-               the rounds; trust the minimum on a shared machine.
+               measure of the machine's load (its own target is 6 µs).  ``mast-6dof`` is the
+               Python tick (the default), ``mast-6dof compiled`` the same station with
+               ``station.tick="compiled"`` (docs/running.md, "Compiled tick"; its first build
+               takes about 40 s, cached after).  Min and median over the rounds; trust the
+               minimum on a shared machine.
 ``rehearsal``  wall seconds of the 600-step quasi-static rehearsal of examples/mast/model.toml
                (friction off), as ``vcontroller rehearse`` runs it in process (its summary's
                ``wall_s``), once.  Target <= 10 s.  ``cases`` adds the nominal friction
@@ -36,12 +39,13 @@ TARGET_US = 25.0
 TARGET_REHEARSAL_S = 10.0
 
 
-def _runtime(path: Path):
+def _runtime(path: Path, tick: str = "python"):
     from vcontroller.station.build import build_station
     from vcontroller.station.config import load_station
     from vcontroller.station.runtime import StationRuntime
 
-    rt = StationRuntime(build_station(load_station(path)), log=lambda _m: None)
+    rt = StationRuntime(build_station(load_station(path, [f'station.tick="{tick}"'])),
+                        log=lambda _m: None)
     rt.start()
     return rt
 
@@ -49,7 +53,9 @@ def _runtime(path: Path):
 def bench_tick(rounds: int, seconds: float) -> dict:
     from vcontroller.loop.runner import run_fast
 
-    runtimes = {"mast-6dof": _runtime(MAST), "uniaxial": _runtime(UNIAXIAL)}
+    os.environ.pop("VCONTROLLER_TICK", None)  # the station key chooses the tick
+    runtimes = {"mast-6dof": _runtime(MAST), "mast-6dof compiled": _runtime(MAST, "compiled"),
+                "uniaxial": _runtime(UNIAXIAL)}
     for rt in runtimes.values():
         run_fast(rt, 1.0)  # hydraulics up, caches warm
     samples: dict[str, list[float]] = {name: [] for name in runtimes}
@@ -67,6 +73,9 @@ def bench_tick(rounds: int, seconds: float) -> dict:
              ok=m["us_per_tick_min"] <= TARGET_US,
              ratio_to_uniaxial=round(m["us_per_tick_min"] / out["uniaxial"]["us_per_tick_min"],
                                      1))
+    c = out["mast-6dof compiled"]  # the same station, its tick compiled (docs/running.md)
+    c.update(target_us=TARGET_US, ok=c["us_per_tick_min"] <= TARGET_US,
+             ratio_python_over_compiled=round(m["us_per_tick_min"] / c["us_per_tick_min"], 1))
     return out
 
 

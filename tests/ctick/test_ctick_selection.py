@@ -26,10 +26,12 @@ def compiled(rt: StationRuntime) -> bool:
     return isinstance(rt.fn, CompiledTick)
 
 
-def test_the_default_is_auto_and_compiles():
-    assert DEFAULT_TICK == "auto"
+def test_the_default_is_python_and_auto_compiles():
+    assert DEFAULT_TICK == "python"
     rt = make(IDEAL, None)  # VCONTROLLER_TICK unset
-    assert rt.cfg.tick == "auto"
+    assert rt.cfg.tick == "python"
+    assert not compiled(rt)
+    rt = make(IDEAL, "auto")
     assert compiled(rt)
     assert rt.log_lines == []
 

@@ -38,7 +38,8 @@ __all__ = [
 ]
 
 TICK_MODES = ("auto", "compiled", "python")
-DEFAULT_TICK = "auto"  # the station key's default ([station] tick)
+DEFAULT_TICK = "python"  # the station key's default ([station] tick): compiling is asked for
+# (a station variant compiles in 1-5 s, a 6-DOF one in about 40 s: too long for every --set)
 ENV_TICK = "VCONTROLLER_TICK"  # overrides the station key (tests, benchmarks)
 CFLAGS = ("-O2", "-fno-fast-math", "-ffp-contract=off", "-fno-builtin", "-fno-strict-aliasing",
           "-fPIC", "-shared")
