@@ -486,15 +486,20 @@ class _Translator:
             raise _Unsupported(f"assignment to {name}")
         if name in ("_k", "_k0", "_n", "_every") or name in self.helpers:
             raise _Unsupported(f"assignment to {name}")
+        self._bind_type(name, ty)
+        if name in self.slot_of:
+            self.assigned_slots.add(name)
+        self.emit(ind, f"v_{name} = {code};")
+
+    def _bind_type(self, name: str, ty: str) -> str:
+        """A variable keeps one C type: the first assignment sets it, a different one refuses."""
         ty = self._concrete(ty)
         have = self.types.get(name)
         if have is None:
             self.types[name] = ty
         elif have != ty:
             raise _Unsupported(f"{name} holds a {have} and is assigned a {ty}")
-        if name in self.slot_of:
-            self.assigned_slots.add(name)
-        self.emit(ind, f"v_{name} = {code};")
+        return ty
 
     def _concrete(self, ty: str) -> str:
         if ty == _NEVER:
@@ -560,12 +565,7 @@ class _Translator:
         if isinstance(node, ast.NamedExpr):
             code, ty = self.expr(node.value)
             name = node.target.id
-            ty = self._concrete(ty)
-            have = self.types.get(name)
-            if have is None:
-                self.types[name] = ty
-            elif have != ty:
-                raise _Unsupported(f"{name} holds a {have} and is assigned a {ty}")
+            ty = self._bind_type(name, ty)
             if name in self.slot_of:
                 raise _Unsupported(f"walrus into a state slot ({name})")
             return f"(v_{name} = {code})", ty

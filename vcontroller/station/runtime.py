@@ -538,8 +538,8 @@ class StationRuntime:
         S = self.S
         rid = self._ramp_seq + 1
         info = self._ramp_info
-        if len(targets) == 1:  # one channel (a 1-DOF port): no lists to build
-            [(name, target)] = targets.items()
+        plan = []  # every target checked before any is stored: a refusal changes nothing
+        for name, target in targets.items():
             ch = info.get(name)
             if ch is None:
                 self._ch(name)  # raises with the list of channels
@@ -548,8 +548,9 @@ class StationRuntime:
             lo, hi = ranges[S[mode_ix]]
             if not lo <= target <= hi:  # NaN and inf fail here too
                 self.check_command(name, target, "ramp target")
-            self._ramp_seq = rid
-            prog, spt, r0, rt, rd, rn, ri, rid_ix, src, _done = ix
+            plan.append((ix, target))
+        self._ramp_seq = rid
+        for (prog, spt, r0, rt, rd, rn, ri, rid_ix, src, _done), target in plan:
             start = S[prog]
             goal = target - S[spt]
             S[r0] = start
@@ -559,33 +560,7 @@ class StationRuntime:
             S[ri] = 0.0
             S[rid_ix] = rid
             S[src] = SRC_RAMP
-            self._ramps[rid] = [ix]
-        else:
-            plan = []
-            chans = []
-            for name, target in targets.items():
-                ch = info.get(name)
-                if ch is None:
-                    self._ch(name)  # raises with the list of channels
-                ix, mode_ix, ranges = ch
-                target = float(target)
-                lo, hi = ranges[S[mode_ix]]
-                if not lo <= target <= hi:  # NaN and inf fail here too
-                    self.check_command(name, target, "ramp target")
-                plan.append((ix, target))
-                chans.append(ix)
-            self._ramp_seq = rid
-            for (prog, spt, r0, rt, rd, rn, ri, rid_ix, src, _done), target in plan:
-                start = S[prog]
-                goal = target - S[spt]
-                S[r0] = start
-                S[rt] = goal
-                S[rd] = goal - start
-                S[rn] = n
-                S[ri] = 0.0
-                S[rid_ix] = rid
-                S[src] = SRC_RAMP
-            self._ramps[rid] = chans
+        self._ramps[rid] = [ix for ix, _ in plan]
         end = self.tick + int(n)
         if end > self._ramp_end:
             self._ramp_end = end
